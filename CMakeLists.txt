@@ -1,0 +1,47 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+cmake_minimum_required(VERSION 3.25)
+project(d2vr VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake"
+     "/usr/lib/x86_64-linux-gnu/cmake/OpenVDB")
+
+option(D2VR_NATIVE_ARCH "Tune for this CPU (-march=native)" ON)
+option(D2VR_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(D2VR_BUILD_BENCH "Build Google Benchmark binaries" ON)
+
+# Debian's python3 is the interpreter Blender embeds; never pick up a pyenv one.
+set(Python3_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python used for the module and tests")
+find_package(Python3 3.11 REQUIRED COMPONENTS Interpreter Development.Module)
+find_package(pybind11 CONFIG REQUIRED)
+find_package(TBB REQUIRED)
+find_package(glm CONFIG REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(FFTW3F REQUIRED IMPORTED_TARGET fftw3f)
+find_package(OpenVDB REQUIRED)
+find_package(OpenImageIO CONFIG REQUIRED)
+include(FixOpenImageIO)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(GTest REQUIRED)
+
+add_library(d2vr_warnings INTERFACE)
+target_compile_options(d2vr_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow)
+if(D2VR_NATIVE_ARCH)
+  target_compile_options(d2vr_warnings INTERFACE -march=native)
+endif()
+if(D2VR_SANITIZE)
+  target_compile_options(d2vr_warnings INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  target_link_options(d2vr_warnings INTERFACE -fsanitize=address,undefined)
+endif()
+
+add_subdirectory(native)
+
+enable_testing()
+add_subdirectory(tests)

@@ -1,0 +1,38 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+# Entry points for a fresh Debian 12 machine: `make demo` and `make test`.
+BUILD ?= build
+JOBS ?= $(shell nproc)
+PY := /usr/bin/python3
+export PYTHONPATH := $(CURDIR)/$(BUILD)/python
+
+.PHONY: all deps configure build test bench demo report sanitize addon clean
+
+all: build
+
+deps:
+	@bash scripts/install_deps.sh
+
+$(BUILD)/CMakeCache.txt:
+	cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=$(PY)
+
+configure: deps $(BUILD)/CMakeCache.txt
+
+build: configure
+	cmake --build $(BUILD) -j $(JOBS)
+
+test: build
+	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
+
+bench: build
+	$(PY) tests/bench/run_benchmarks.py --build $(BUILD) --out out/bench
+
+demo: build
+	$(PY) samples/demo.py --out out
+
+sanitize: deps
+	cmake -S . -B build-sanitize -DCMAKE_BUILD_TYPE=RelWithDebInfo -DD2VR_SANITIZE=ON -DD2VR_BUILD_BENCH=OFF -DPython3_EXECUTABLE=$(PY)
+	cmake --build build-sanitize -j $(JOBS) --target d2vr_tests
+	cd build-sanitize && ctest --output-on-failure -L native -j $(JOBS)
+
+clean:
+	rm -rf $(BUILD) build-sanitize out

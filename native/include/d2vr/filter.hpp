@@ -1,0 +1,55 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// Ramp filtering of projection rows: Q = P * h with the discrete spatial-domain ramp kernel
+// (h[0] = 1/(4 du^2), h[odd n] = -1/(pi n du)^2, h[even] = 0), zero padding to >= 2U (a fast FFT
+// size), and a window as defined by MATLAB's iradon (frequency nu in cycles/pixel, cut-off d in
+// (0, 1]: zero above nu = d/2). Units: P in (line integral), Q in P/mm^2 * mm = P/mm, so that
+// f = sum_i w_i Q_i is the attenuation in 1/mm. The exact derivative dQ/du is taken in the
+// frequency domain (times i 2 pi nu) and only when asked for.
+// Filtered rows are stored wider than the detector: `apron` columns each side hold the filter's
+// response beyond the detector edge (the projection itself is zero there).
+#include <d2vr/projection_set.hpp>
+
+#include <cstddef>
+#include <string>
+#include <vector>
+
+namespace d2vr {
+
+/// Apodization window applied to the ramp.
+enum class FilterWindow { ram_lak, shepp_logan, cosine, hamming, hann };
+
+/// Parses "ram-lak" / "ramlak" / "shepp-logan" / "cosine" / "hamming" / "hann"; lists them on error.
+FilterWindow parse_filter_window(const std::string& name);
+std::string to_string(FilterWindow w);
+
+/// What to filter and which derivative projections to produce.
+struct FilterOptions {
+    FilterWindow window = FilterWindow::ram_lak;
+    double cutoff = 1.0;          ///< fraction of Nyquist kept, (0, 1]
+    bool derivative_u = false;    ///< also produce dQ/du (per pixel), exact spectral derivative
+    std::size_t apron = 4;        ///< filtered columns kept beyond each detector edge
+};
+
+/// Ramp-filtered projections Q_i (and optionally dQ_i/du), [view][row][apron + column + apron].
+struct FilteredProjections {
+    std::size_t views = 0, rows = 0, cols = 0;  ///< detector size (cols without the aprons)
+    std::size_t apron = 0;
+    std::size_t pitch() const { return cols + 2 * apron; }  ///< floats per stored row
+    std::vector<float> q;     ///< views * rows * pitch(); column c of the detector at [apron + c]
+    std::vector<float> dq_du; ///< same layout, d Q / d u per pixel; empty unless asked for
+    FilterOptions options;
+    double du_mm = 1.0;
+};
+
+/// The frequency response (real, length n_fft/2+1) of the windowed discrete ramp, in 1/pixel^2
+/// units times du: multiply an FFT of a row by it and divide by n_fft to filter.
+std::vector<double> ramp_response(std::size_t n_fft, const FilterOptions& options, double du_mm);
+
+/// Smallest FFT-friendly length (factors 2, 3, 5) >= max(2 * cols, 64).
+std::size_t filter_fft_size(std::size_t cols);
+
+/// Filters every row of every view (TBB over rows, FFTW plans made once per size and reused).
+FilteredProjections filter_projections(const ProjectionSet& set, const FilterOptions& options);
+
+}  // namespace d2vr

@@ -1,0 +1,46 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// Scanner geometry. World units are millimetres, the rotation axis is world z. Each view i has a
+// 3x4 world->detector matrix M_i mapping (x, y, z, 1) to (u*w, v*w, w) in detector pixel units,
+// with pixel centres at integer + 0.5 (column c covers u in [c, c+1)). Parallel beam is the
+// affine case w = 1:  u_i = (x cos(th_i) + y sin(th_i)) / du + c_u + cor,   v = z / dv + c_v.
+// One representation for every beam type, so the CPU sampler and the GLSL shader share it.
+#include <array>
+#include <cstddef>
+#include <vector>
+
+namespace d2vr {
+
+/// Row-major 3x4 world(mm)->detector(pixel) matrix of one view.
+using ViewMatrix = std::array<float, 12>;
+
+/// How the angular weights w_i of the FBP sum are chosen.
+enum class AngularWeighting {
+    automatic,  ///< uniform_180 if the angles are a uniform 180° set, else gaps (with 360° halving)
+    uniform,    ///< w_i = pi / K (the seed's Eq. 2); assumes K views uniform over 180°
+    gaps,       ///< w_i = half the angular gap on each side (non-uniform sets), halved for 360° scans
+};
+
+/// Parallel-beam geometry of a scan rotating about world z.
+struct ParallelGeometry {
+    std::vector<double> angles_rad;  ///< one per view, finite, distinct modulo 360°
+    double du_mm = 1.0;              ///< detector column pitch
+    double dv_mm = 1.0;              ///< detector row pitch
+    double cor_offset_px = 0.0;      ///< centre of rotation minus detector centre, in columns
+    double center_u_px = 0.0;        ///< detector u of the axis before the offset; default U/2
+    double center_v_px = 0.0;        ///< detector v of z = 0; default V/2
+    AngularWeighting weighting = AngularWeighting::automatic;
+};
+
+/// Builds the per-view 3x4 matrices of a parallel geometry (validated by ProjectionSet).
+std::vector<ViewMatrix> parallel_view_matrices(const ParallelGeometry& g);
+
+/// FBP weights w_i for a set of angles (radians). For gaps: w_i = (gap to previous + gap to next)/2
+/// over the sorted angles taken modulo the covered range; a set spanning ~360° is halved since
+/// every ray is then measured twice. Uniform: pi / K.
+std::vector<double> angular_weights(const std::vector<double>& angles_rad, AngularWeighting w);
+
+/// Whether the angles are K uniformly spaced views over a half turn (step pi/K, within 1e-6 rad).
+bool is_uniform_half_turn(const std::vector<double>& angles_rad);
+
+}  // namespace d2vr

@@ -1,0 +1,73 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// 1-D interpolation kernels shared by the projection sampler and the grid baseline.
+// Sample positions s are in "index space": sample k sits at s = k (a pixel centre at u = k + 0.5
+// has s = u - 0.5). Each kernel gives the integer base index and tap weights (and their
+// derivatives with respect to s) for its support.
+#include <cmath>
+#include <string>
+
+namespace d2vr {
+
+/// Interpolation in u and v (projections) or x, y, z (grids).
+enum class Interpolation {
+    nearest,      ///< 1 tap
+    linear,       ///< 2 taps, C0
+    catmull_rom,  ///< 4 taps, C1, interpolating, cubic convergence
+    bspline,      ///< 4 taps on prefiltered coefficients, C2, interpolating after prefilter
+};
+
+/// Parses "nearest" / "linear" / "catmull-rom" (or "cubic") / "bspline"; lists them on error.
+Interpolation parse_interpolation(const std::string& name);
+std::string to_string(Interpolation i);
+/// Number of taps of the kernel (1, 2 or 4).
+int kernel_taps(Interpolation i);
+/// Index offset of the first tap relative to floor(s): 0 for nearest/linear, -1 for cubics.
+int kernel_first_offset(Interpolation i);
+
+namespace detail {
+
+/// Tap weights w[k] (and dw[k] = d w[k] / d s) at fraction f = s - floor(s) in [0, 1).
+template <Interpolation I>
+inline void kernel_weights(float f, float* w, float* dw) {
+    if constexpr (I == Interpolation::nearest) {
+        w[0] = 1.0f;
+        if (dw) dw[0] = 0.0f;
+    } else if constexpr (I == Interpolation::linear) {
+        w[0] = 1.0f - f;
+        w[1] = f;
+        if (dw) { dw[0] = -1.0f; dw[1] = 1.0f; }
+    } else if constexpr (I == Interpolation::catmull_rom) {
+        const float f2 = f * f, f3 = f2 * f;
+        w[0] = 0.5f * (-f3 + 2.0f * f2 - f);
+        w[1] = 0.5f * (3.0f * f3 - 5.0f * f2 + 2.0f);
+        w[2] = 0.5f * (-3.0f * f3 + 4.0f * f2 + f);
+        w[3] = 0.5f * (f3 - f2);
+        if (dw) {
+            dw[0] = 0.5f * (-3.0f * f2 + 4.0f * f - 1.0f);
+            dw[1] = 0.5f * (9.0f * f2 - 10.0f * f);
+            dw[2] = 0.5f * (-9.0f * f2 + 8.0f * f + 1.0f);
+            dw[3] = 0.5f * (3.0f * f2 - 2.0f * f);
+        }
+    } else {  // cubic B-spline
+        const float g = 1.0f - f, f2 = f * f, f3 = f2 * f;
+        w[0] = g * g * g / 6.0f;
+        w[1] = (3.0f * f3 - 6.0f * f2 + 4.0f) / 6.0f;
+        w[2] = (-3.0f * f3 + 3.0f * f2 + 3.0f * f + 1.0f) / 6.0f;
+        w[3] = f3 / 6.0f;
+        if (dw) {
+            dw[0] = -0.5f * g * g;
+            dw[1] = 1.5f * f2 - 2.0f * f;
+            dw[2] = -1.5f * f2 + f + 0.5f;
+            dw[3] = 0.5f * f2;
+        }
+    }
+}
+
+}  // namespace detail
+
+/// In-place cubic B-spline prefilter of n samples with stride (Unser's recursive filter, pole
+/// sqrt(3) - 2, mirror boundary) so that B-spline interpolation passes through the samples.
+void bspline_prefilter(float* data, std::size_t n, std::size_t stride);
+
+}  // namespace d2vr

@@ -1,0 +1,88 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// D2VR: the field f(x) = sum_i w_i Q_i(M_i x) evaluated straight from the filtered projections,
+// with gradients from the projections' derivatives,
+//   grad f(x) = sum_i w_i (dQ_i/du grad u_i + dQ_i/dv grad v_i)   (spectral, the default), or
+// central differences of f itself (the seed's Newton quotients, kept as a baseline).
+// Domain: the points every view sees (u in [0, U], v in [0, V] on every detector); outside it the
+// value and gradient are NaN. Sums over views run in float blocks flushed into double, so large K
+// stays accurate (tested against a double reference at K = 4096).
+#include <d2vr/field.hpp>
+#include <d2vr/filter.hpp>
+#include <d2vr/interpolation.hpp>
+#include <d2vr/projection_set.hpp>
+
+#include <memory>
+#include <vector>
+
+namespace d2vr {
+
+/// How ProjectionField computes gradients.
+enum class GradientMethod {
+    spectral,           ///< dQ/du exact in frequency domain, dQ/dv from the kernel's derivative
+    finite_difference,  ///< central differences of f with a step of one detector pixel (seed)
+};
+GradientMethod parse_gradient_method(const std::string& name);
+std::string to_string(GradientMethod g);
+
+/// Options of a ProjectionField.
+struct ProjectionFieldOptions {
+    FilterOptions filter;                         ///< window and cut-off (derivative set as needed)
+    Interpolation interpolation = Interpolation::linear;
+    GradientMethod gradient = GradientMethod::spectral;
+    bool with_gradients = false;  ///< make dQ/du now; otherwise gradients() makes it on first use
+};
+
+/// Sampling tables of one view: Q (and dQ/du) with aprons; what the octree and GPU upload read.
+struct ViewTable {
+    const float* q = nullptr;      ///< rows_padded x pitch floats
+    const float* dq_du = nullptr;  ///< same layout or null
+    std::size_t pitch = 0;         ///< floats per row
+    std::size_t rows_padded = 0;
+    std::size_t apron_u = 0, apron_v = 0;  ///< stored column c <-> detector column c - apron_u
+};
+
+/// The D2VR field of a projection set.
+class ProjectionField final : public Field {
+public:
+    ProjectionField(const ProjectionSet& set, ProjectionFieldOptions options = {});
+
+    void values(const float* p_world, std::size_t n, float* out) const override;
+    void gradients(const float* p_world, std::size_t n, float* out) const override;
+    Aabb bounds() const override { return m_bounds; }
+    bool clip_ray(const std::array<double, 3>& o, const std::array<double, 3>& d, double& t0,
+                  double& t1) const override;
+    double lookups_per_value() const override;
+    std::string name() const override;
+
+    /// Fraction of views whose detector sees each point (1 inside the domain).
+    void coverage(const float* p_world, std::size_t n, float* out) const;
+
+    std::size_t views() const { return m_views; }
+    std::size_t rows() const { return m_rows; }
+    std::size_t cols() const { return m_cols; }
+    const std::vector<ViewMatrix>& matrices() const { return m_matrices; }
+    const std::vector<float>& weights() const { return m_weights; }
+    const ProjectionFieldOptions& options() const { return m_options; }
+    /// Whether dQ/du is present (made on demand by gradients() or ensure_gradients()).
+    bool has_gradients() const;
+    /// Makes the derivative projections now (thread-safe, idempotent).
+    void ensure_gradients() const;
+    /// Sampling table of view i (coefficients if B-spline: the prefiltered values).
+    ViewTable view_table(std::size_t i) const;
+
+private:
+    struct Tables;
+    void build_tables(Tables& t, const FilteredProjections& fp) const;
+
+    std::size_t m_views, m_rows, m_cols;
+    std::vector<ViewMatrix> m_matrices;
+    std::vector<float> m_weights;
+    ProjectionFieldOptions m_options;
+    Aabb m_bounds;
+    double m_du_mm, m_dv_mm;
+    std::shared_ptr<const ProjectionSet> m_set;  // kept to make dQ/du on demand
+    std::shared_ptr<Tables> m_tables;
+};
+
+}  // namespace d2vr

@@ -1,0 +1,15 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+# d2vr._native: thin pybind11 binding, one bind_<area>.cpp per header area.
+file(GLOB D2VR_BIND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+pybind11_add_module(_native MODULE ${D2VR_BIND_SOURCES})
+target_link_libraries(_native PRIVATE d2vr_core d2vr_warnings)
+# The importable package lives in the build tree: build/python/d2vr/{__init__.py,...,_native*.so}.
+set(D2VR_PY_OUT ${PROJECT_BINARY_DIR}/python/d2vr)
+set_target_properties(_native PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${D2VR_PY_OUT})
+file(GLOB D2VR_PY_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/d2vr/*.py)
+add_custom_target(d2vr_python ALL
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${D2VR_PY_OUT}
+  COMMAND ${CMAKE_COMMAND} -E copy_if_different ${D2VR_PY_FILES} ${D2VR_PY_OUT}
+  DEPENDS ${D2VR_PY_FILES}
+  COMMENT "Copying the d2vr Python package")
+add_dependencies(_native d2vr_python)

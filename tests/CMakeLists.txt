@@ -1,0 +1,22 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+# ctest is the single entry; labels: native, python, blender, gpu, samples.
+include(GoogleTest)
+file(GLOB D2VR_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/native/*_test.cpp)
+add_executable(d2vr_tests ${D2VR_TEST_SOURCES})
+target_link_libraries(d2vr_tests PRIVATE d2vr_core d2vr_warnings GTest::gtest_main)
+target_compile_definitions(d2vr_tests PRIVATE D2VR_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data")
+gtest_discover_tests(d2vr_tests PROPERTIES LABELS native DISCOVERY_TIMEOUT 60)
+
+set(D2VR_PYTEST_ENV "PYTHONPATH=${PROJECT_BINARY_DIR}/python;D2VR_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+add_test(NAME pytest_bindings
+  COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
+set_tests_properties(pytest_bindings PROPERTIES LABELS python ENVIRONMENT "${D2VR_PYTEST_ENV}")
+
+# Each sample script a user runs, run from an explicit list in a quick mode.
+add_test(NAME sample_table1
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/table1.py --quick --json ${PROJECT_BINARY_DIR}/table1_quick.json)
+set_tests_properties(sample_table1 PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
+
+if(D2VR_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()
