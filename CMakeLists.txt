@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 cmake_minimum_required(VERSION 3.25)
-project(d2vr VERSION 0.1.0 LANGUAGES CXX)
+project(d2vr VERSION 0.1.0 LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -32,7 +32,7 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(GTest REQUIRED)
 
 add_library(d2vr_warnings INTERFACE)
-target_compile_options(d2vr_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow)
+target_compile_options(d2vr_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -fopenmp-simd)
 if(D2VR_NATIVE_ARCH)
   target_compile_options(d2vr_warnings INTERFACE -march=native)
 endif()

@@ -5,6 +5,7 @@
 // as the seed's grid DVR). Voxel (i, j, k) has its centre at lo + (i + 0.5, j + 0.5, k + 0.5) * h;
 // data is [z][y][x]. Points outside the box are NaN. Built either by FBP onto the grid from a
 // ProjectionField (`reconstruct`, multithreaded) or from any volume (e.g. a real CT).
+// Interpolation: nearest, trilinear, tricubic Catmull-Rom, or cubic B-spline (prefiltered).
 #include <d2vr/field.hpp>
 #include <d2vr/interpolation.hpp>
 
@@ -46,6 +47,7 @@ private:
     float sample(double x, double y, double z) const;
 
     std::vector<float> m_data;
+    std::vector<float> m_coeff;  // B-spline coefficients (bspline only)
     std::array<std::size_t, 3> m_size;
     Aabb m_box;
     std::array<double, 3> m_voxel;

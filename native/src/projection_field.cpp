@@ -1,0 +1,331 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// The D2VR sampler. A sample costs one gather-and-accumulate per view, so the loop is organised
+// for it: points in chunks of kChunk, views outermost, the chunk's points innermost (vectorised:
+// clamps as min/max, gathers from one view's table that stays in cache), float partial sums per
+// block of kViewBlock views flushed into double (float alone loses ~sqrt(K) eps of the sum of
+// magnitudes, which matters at K in the thousands).
+#include <d2vr/error.hpp>
+#include <d2vr/projection_field.hpp>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <mutex>
+#include <sstream>
+
+namespace d2vr {
+
+namespace {
+constexpr std::size_t kChunk = 128;
+constexpr std::size_t kViewBlock = 32;
+constexpr std::size_t kApronV = 3;  // replicated rows above and below the detector
+}  // namespace
+
+struct ProjectionField::Tables {
+    std::vector<float> q;   // views * rows_padded * pitch
+    std::vector<float> dq;  // same, d Q / d u per pixel, or empty
+    std::size_t pitch = 0, rows_padded = 0, apron_u = 0, apron_v = kApronV;
+    std::once_flag gradient_once;
+};
+
+GradientMethod parse_gradient_method(const std::string& name) {
+    if (name == "spectral" || name == "projection") return GradientMethod::spectral;
+    if (name == "finite-difference" || name == "finite_difference" || name == "fd")
+        return GradientMethod::finite_difference;
+    throw_error<InvalidArgument>("gradient method: unknown name '", name,
+                                 "'; expected one of spectral, finite-difference");
+}
+
+std::string to_string(GradientMethod g) {
+    return g == GradientMethod::spectral ? "spectral" : "finite-difference";
+}
+
+namespace {
+
+// Copies filtered rows into the sampling layout: each view is (rows + 2 kApronV) x pitch with
+// rows replicated at the top and bottom edges (so a kernel straddling the edge sees the edge
+// value, not a fall to zero), then prefilters for B-splines.
+void layout_view_tables(const std::vector<float>& src, std::size_t views, std::size_t rows, std::size_t pitch,
+                        Interpolation interp, std::vector<float>& dst) {
+    const std::size_t rows_padded = rows + 2 * kApronV;
+    check_allocation("ProjectionField", 4.0 * static_cast<double>(views * rows_padded * pitch));
+    dst.assign(views * rows_padded * pitch, 0.0f);
+    tbb::parallel_for(std::size_t(0), views, [&](std::size_t i) {
+        const float* s = src.data() + i * rows * pitch;
+        float* d = dst.data() + i * rows_padded * pitch;
+        for (std::size_t r = 0; r < rows_padded; ++r) {
+            const std::size_t from = static_cast<std::size_t>(
+                std::clamp<long>(static_cast<long>(r) - static_cast<long>(kApronV), 0, static_cast<long>(rows) - 1));
+            std::copy_n(s + from * pitch, pitch, d + r * pitch);
+        }
+        if (interp == Interpolation::bspline) {
+            for (std::size_t r = 0; r < rows_padded; ++r) bspline_prefilter(d + r * pitch, pitch, 1);
+            for (std::size_t c = 0; c < pitch; ++c) bspline_prefilter(d + c, rows_padded, pitch);
+        }
+    });
+}
+
+struct Geometry1 {  // what the kernel needs of the field, flattened
+    const float* q;
+    const float* dq;
+    std::size_t pitch, rows_padded, view_stride;
+    float apron_u, apron_v;
+    float cols, rows;
+    int max_base_u, max_base_v;
+};
+
+// Accumulates sum_i w_i Q_i(u_i, v_i) (or the gradient) over the views for `n <= kChunk` points.
+// Mode 0: value into out[n]; mode 1: gradient into out[3n]. Points some view misses get NaN.
+template <Interpolation I, int Mode>
+void accumulate_chunk(const Geometry1& g, const std::vector<ViewMatrix>& mats, const std::vector<float>& weights,
+                      const float* p, std::size_t n, float* out) {
+    constexpr int T = I == Interpolation::nearest ? 1 : I == Interpolation::linear ? 2 : 4;
+    constexpr int first = T == 4 ? -1 : 0;
+    constexpr int C = Mode == 0 ? 1 : 3;
+    alignas(64) float px[kChunk], py[kChunk], pz[kChunk];
+    alignas(64) float acc[C][kChunk];
+    alignas(64) int miss[kChunk];
+    double total[C][kChunk];
+    for (std::size_t k = 0; k < n; ++k) {
+        px[k] = p[3 * k];
+        py[k] = p[3 * k + 1];
+        pz[k] = p[3 * k + 2];
+        miss[k] = 0;
+        for (int c = 0; c < C; ++c) total[c][k] = 0.0, acc[c][k] = 0.0f;
+    }
+    const std::size_t views = mats.size();
+    for (std::size_t i = 0; i < views; ++i) {
+        const ViewMatrix& m = mats[i];
+        const float w = weights[i];
+        const float* q = g.q + i * g.view_stride;
+        const float* dq = Mode == 1 && g.dq ? g.dq + i * g.view_stride : nullptr;
+        const float pitch = static_cast<float>(g.pitch);
+        (void)pitch;
+#pragma omp simd
+        for (std::size_t k = 0; k < n; ++k) {
+            const float u = m[0] * px[k] + m[1] * py[k] + m[2] * pz[k] + m[3];
+            const float v = m[4] * px[k] + m[5] * py[k] + m[6] * pz[k] + m[7];
+            const bool inside = (u >= 0.0f) & (u <= g.cols) & (v >= 0.0f) & (v <= g.rows);
+            miss[k] += inside ? 0 : 1;
+            // Index space: stored sample j sits at s = j; a pixel centre u = c + 0.5 is s = c + apron.
+            float su = u - 0.5f + g.apron_u, sv = v - 0.5f + g.apron_v;
+            if constexpr (I == Interpolation::nearest) su += 0.5f, sv += 0.5f;
+            const float fu0 = std::floor(su), fv0 = std::floor(sv);
+            const float fu = su - fu0, fv = sv - fv0;
+            const int bu = std::clamp(static_cast<int>(fu0) + first, 0, g.max_base_u);
+            const int bv = std::clamp(static_cast<int>(fv0) + first, 0, g.max_base_v);
+            float wu[T], wv[T], dwv[T];
+            detail::kernel_weights<I>(fu, wu, nullptr);
+            detail::kernel_weights<I>(fv, wv, Mode == 1 ? dwv : nullptr);
+            const std::size_t base = static_cast<std::size_t>(bv) * g.pitch + static_cast<std::size_t>(bu);
+            if constexpr (Mode == 0) {
+                float val = 0.0f;
+                for (int a = 0; a < T; ++a) {
+                    const float* row = q + base + static_cast<std::size_t>(a) * g.pitch;
+                    float r = 0.0f;
+                    for (int b = 0; b < T; ++b) r += wu[b] * row[b];
+                    val += wv[a] * r;
+                }
+                acc[0][k] += w * val;
+            } else {
+                float qu = 0.0f, qv = 0.0f;
+                for (int a = 0; a < T; ++a) {
+                    const float* row = q + base + static_cast<std::size_t>(a) * g.pitch;
+                    const float* drow = dq + base + static_cast<std::size_t>(a) * g.pitch;
+                    float r = 0.0f, dr = 0.0f;
+                    for (int b = 0; b < T; ++b) r += wu[b] * row[b], dr += wu[b] * drow[b];
+                    qv += dwv[a] * r;
+                    qu += wv[a] * dr;
+                }
+                // grad f += w (dQ/du grad u + dQ/dv grad v); grad u, grad v are the matrix rows.
+                acc[0][k] += w * (qu * m[0] + qv * m[4]);
+                acc[1][k] += w * (qu * m[1] + qv * m[5]);
+                acc[2][k] += w * (qu * m[2] + qv * m[6]);
+            }
+        }
+        if ((i + 1) % kViewBlock == 0 || i + 1 == views) {
+            for (int c = 0; c < C; ++c)
+                for (std::size_t k = 0; k < n; ++k) total[c][k] += acc[c][k], acc[c][k] = 0.0f;
+        }
+    }
+    for (std::size_t k = 0; k < n; ++k)
+        for (int c = 0; c < C; ++c) out[C * k + c] = miss[k] ? kNaN : static_cast<float>(total[c][k]);
+}
+
+template <int Mode>
+void accumulate(Interpolation interp, const Geometry1& g, const std::vector<ViewMatrix>& mats,
+                const std::vector<float>& weights, const float* p, std::size_t n, float* out) {
+    constexpr int C = Mode == 0 ? 1 : 3;
+    auto run = [&](std::size_t begin, std::size_t end) {
+        for (std::size_t s = begin; s < end; s += kChunk) {
+            const std::size_t m = std::min(kChunk, end - s);
+            switch (interp) {
+                case Interpolation::nearest: accumulate_chunk<Interpolation::nearest, Mode>(g, mats, weights, p + 3 * s, m, out + C * s); break;
+                case Interpolation::linear: accumulate_chunk<Interpolation::linear, Mode>(g, mats, weights, p + 3 * s, m, out + C * s); break;
+                case Interpolation::catmull_rom: accumulate_chunk<Interpolation::catmull_rom, Mode>(g, mats, weights, p + 3 * s, m, out + C * s); break;
+                case Interpolation::bspline: accumulate_chunk<Interpolation::bspline, Mode>(g, mats, weights, p + 3 * s, m, out + C * s); break;
+            }
+        }
+    };
+    if (n <= 4 * kChunk) {
+        run(0, n);
+        return;
+    }
+    const std::size_t chunks = (n + kChunk - 1) / kChunk;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, chunks, 4), [&](const tbb::blocked_range<std::size_t>& r) {
+        run(r.begin() * kChunk, std::min(n, r.end() * kChunk));
+    });
+}
+
+}  // namespace
+
+ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOptions options)
+    : m_views(set.views()),
+      m_rows(set.rows()),
+      m_cols(set.cols()),
+      m_matrices(set.matrices()),
+      m_options(options),
+      m_du_mm(set.geometry().du_mm),
+      m_dv_mm(set.geometry().dv_mm),
+      m_set(std::make_shared<const ProjectionSet>(set)),
+      m_tables(std::make_shared<Tables>()) {
+    for (double w : set.weights()) m_weights.push_back(static_cast<float>(w));
+    const bool need_du = options.with_gradients && options.gradient == GradientMethod::spectral;
+    m_options.filter.derivative_u = need_du;
+    if (m_options.filter.apron < 3)
+        throw_error<InvalidArgument>("ProjectionField: filter.apron is ", m_options.filter.apron,
+                                     "; expected >= 3 (the cubic kernels reach 2 columns beyond the detector)");
+    const FilteredProjections fp = filter_projections(set, m_options.filter);
+    build_tables(*m_tables, fp);
+    if (need_du) std::call_once(m_tables->gradient_once, [] {});
+    const double r = set.covered_radius_mm();
+    const auto z = set.covered_z_mm();
+    m_bounds.lo = {-r, -r, z[0]};
+    m_bounds.hi = {r, r, z[1]};
+}
+
+void ProjectionField::build_tables(Tables& t, const FilteredProjections& fp) const {
+    t.pitch = fp.pitch();
+    t.apron_u = fp.apron;
+    t.rows_padded = m_rows + 2 * kApronV;
+    layout_view_tables(fp.q, m_views, m_rows, t.pitch, m_options.interpolation, t.q);
+    if (!fp.dq_du.empty()) layout_view_tables(fp.dq_du, m_views, m_rows, t.pitch, m_options.interpolation, t.dq);
+}
+
+bool ProjectionField::has_gradients() const { return !m_tables->dq.empty(); }
+
+void ProjectionField::ensure_gradients() const {
+    if (m_options.gradient != GradientMethod::spectral) return;
+    std::call_once(m_tables->gradient_once, [this] {
+        FilterOptions fo = m_options.filter;
+        fo.derivative_u = true;
+        const FilteredProjections fp = filter_projections(*m_set, fo);
+        layout_view_tables(fp.dq_du, m_views, m_rows, fp.pitch(), m_options.interpolation, m_tables->dq);
+    });
+}
+
+ViewTable ProjectionField::view_table(std::size_t i) const {
+    if (i >= m_views)
+        throw_error<InvalidArgument>("ProjectionField.view_table: view ", i, " out of range; expected < ", m_views);
+    const Tables& t = *m_tables;
+    const std::size_t stride = t.rows_padded * t.pitch;
+    return ViewTable{t.q.data() + i * stride, t.dq.empty() ? nullptr : t.dq.data() + i * stride, t.pitch,
+                     t.rows_padded, t.apron_u, t.apron_v};
+}
+
+namespace {
+Geometry1 flatten(const ViewTable& first, std::size_t views, std::size_t rows, std::size_t cols, int taps) {
+    (void)views;
+    Geometry1 g{};
+    g.q = first.q;
+    g.dq = first.dq_du;
+    g.pitch = first.pitch;
+    g.rows_padded = first.rows_padded;
+    g.view_stride = first.rows_padded * first.pitch;
+    g.apron_u = static_cast<float>(first.apron_u);
+    g.apron_v = static_cast<float>(first.apron_v);
+    g.cols = static_cast<float>(cols);
+    g.rows = static_cast<float>(rows);
+    g.max_base_u = static_cast<int>(first.pitch) - taps;
+    g.max_base_v = static_cast<int>(first.rows_padded) - taps;
+    return g;
+}
+}  // namespace
+
+void ProjectionField::values(const float* p_world, std::size_t n, float* out) const {
+    const Geometry1 g = flatten(view_table(0), m_views, m_rows, m_cols, kernel_taps(m_options.interpolation));
+    accumulate<0>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out);
+}
+
+void ProjectionField::gradients(const float* p_world, std::size_t n, float* out) const {
+    if (m_options.gradient == GradientMethod::finite_difference) {
+        // The seed's estimate: central differences of f itself, one detector pixel each way.
+        const float h[3] = {static_cast<float>(m_du_mm), static_cast<float>(m_du_mm), static_cast<float>(m_dv_mm)};
+        std::vector<float> shifted(3 * n), fp(n), fm(n);
+        for (int a = 0; a < 3; ++a) {
+            std::copy_n(p_world, 3 * n, shifted.data());
+            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] += h[a];
+            values(shifted.data(), n, fp.data());
+            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] -= 2.0f * h[a];
+            values(shifted.data(), n, fm.data());
+            for (std::size_t k = 0; k < n; ++k) out[3 * k + a] = (fp[k] - fm[k]) / (2.0f * h[a]);
+        }
+        return;
+    }
+    ensure_gradients();
+    const Geometry1 g = flatten(view_table(0), m_views, m_rows, m_cols, kernel_taps(m_options.interpolation));
+    accumulate<1>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out);
+}
+
+void ProjectionField::coverage(const float* p, std::size_t n, float* out) const {
+    for (std::size_t k = 0; k < n; ++k) {
+        std::size_t seen = 0;
+        for (const ViewMatrix& m : m_matrices) {
+            const float u = m[0] * p[3 * k] + m[1] * p[3 * k + 1] + m[2] * p[3 * k + 2] + m[3];
+            const float v = m[4] * p[3 * k] + m[5] * p[3 * k + 1] + m[6] * p[3 * k + 2] + m[7];
+            seen += (u >= 0.0f && u <= static_cast<float>(m_cols) && v >= 0.0f && v <= static_cast<float>(m_rows));
+        }
+        out[k] = static_cast<float>(seen) / static_cast<float>(m_views);
+    }
+}
+
+bool ProjectionField::clip_ray(const std::array<double, 3>& o, const std::array<double, 3>& d, double& t0,
+                               double& t1) const {
+    if (!clip_ray_to_box(m_bounds, o, d, t0, t1)) return false;
+    // Each view sees a slab 0 <= u <= U, 0 <= v <= V; u and v are affine along the ray.
+    auto slab = [&](double a0, double a1, double lo, double hi) {
+        if (a1 == 0.0) return a0 >= lo && a0 <= hi;
+        double ta = (lo - a0) / a1, tb = (hi - a0) / a1;
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+        return t0 <= t1;
+    };
+    // Shrink by a relative hair so float rounding at the very edge cannot flag a sample as missed.
+    const double eps_u = 1e-4, eps_v = 1e-4;
+    for (const ViewMatrix& m : m_matrices) {
+        const double u0 = m[0] * o[0] + m[1] * o[1] + m[2] * o[2] + m[3];
+        const double u1 = m[0] * d[0] + m[1] * d[1] + m[2] * d[2];
+        const double v0 = m[4] * o[0] + m[5] * o[1] + m[6] * o[2] + m[7];
+        const double v1 = m[4] * d[0] + m[5] * d[1] + m[6] * d[2];
+        if (!slab(u0, u1, eps_u * m_cols, m_cols * (1.0 - eps_u))) return false;
+        if (!slab(v0, v1, eps_v * m_rows, m_rows * (1.0 - eps_v))) return false;
+    }
+    return true;
+}
+
+double ProjectionField::lookups_per_value() const {
+    const double taps = kernel_taps(m_options.interpolation);
+    return static_cast<double>(m_views) * taps * taps;
+}
+
+std::string ProjectionField::name() const {
+    std::ostringstream os;
+    os << "d2vr " << to_string(m_options.interpolation) << " K=" << m_views << " " << m_rows << "x" << m_cols << " "
+       << to_string(m_options.filter.window);
+    return os.str();
+}
+
+}  // namespace d2vr

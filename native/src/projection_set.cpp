@@ -1,0 +1,89 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#include <d2vr/error.hpp>
+#include <d2vr/projection_set.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+namespace d2vr {
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+
+void validate(const std::vector<float>& data, std::size_t views, std::size_t rows, std::size_t cols,
+              const ParallelGeometry& g) {
+    constexpr const char* where = "ProjectionSet";
+    if (views == 0) throw_error<ShapeError>(where, ": views is 0; expected at least 1 view, got 0");
+    if (rows == 0 || cols == 0)
+        throw_error<ShapeError>(where, ": detector size is ", rows, " x ", cols,
+                                " (rows x cols); expected both >= 1");
+    const double expected = static_cast<double>(views) * static_cast<double>(rows) * static_cast<double>(cols);
+    if (static_cast<double>(data.size()) != expected)
+        throw_error<ShapeError>(where, ": data has ", data.size(), " values; expected views*rows*cols = ",
+                                views, "*", rows, "*", cols, " = ", static_cast<std::size_t>(expected));
+    if (g.angles_rad.size() != views)
+        throw_error<ShapeError>(where, ": geometry.angles_rad has ", g.angles_rad.size(),
+                                " angles; expected ", views, " (one per view), got ", g.angles_rad.size());
+    for (std::size_t i = 0; i < views; ++i)
+        if (!std::isfinite(g.angles_rad[i]))
+            throw_error<GeometryError>(where, ": geometry.angles_rad[", i, "] is not finite; expected a finite angle, got ",
+                                       g.angles_rad[i]);
+    // Duplicates modulo a full turn measure the same rays twice and would double their weight.
+    std::vector<std::pair<double, std::size_t>> wrapped(views);
+    for (std::size_t i = 0; i < views; ++i) {
+        double a = std::fmod(g.angles_rad[i], 2.0 * kPi);
+        if (a < 0) a += 2.0 * kPi;
+        wrapped[i] = {a, i};
+    }
+    std::sort(wrapped.begin(), wrapped.end());
+    for (std::size_t j = 0; j < views; ++j) {
+        const auto& a = wrapped[j];
+        const auto& b = wrapped[(j + 1) % views];
+        double gap = b.first - a.first;
+        if (j + 1 == views) gap += 2.0 * kPi;
+        if (views > 1 && std::abs(gap) < 1e-9)
+            throw_error<GeometryError>(where, ": geometry.angles_rad has a duplicate angle (views ", std::min(a.second, b.second),
+                                       " and ", std::max(a.second, b.second), ", ", a.first * 180.0 / kPi,
+                                       " deg); expected distinct angles modulo 360 deg. Merge or drop the repeated view");
+    }
+    auto positive = [&](const char* name, double v) {
+        if (!(v > 0.0) || !std::isfinite(v))
+            throw_error<GeometryError>(where, ": geometry.", name, " is ", v, "; expected a finite value > 0 (mm)");
+    };
+    positive("du_mm", g.du_mm);
+    positive("dv_mm", g.dv_mm);
+    for (auto [name, v] : {std::pair{"cor_offset_px", g.cor_offset_px}, std::pair{"center_u_px", g.center_u_px},
+                           std::pair{"center_v_px", g.center_v_px}})
+        if (!std::isfinite(v)) throw_error<GeometryError>(where, ": geometry.", name, " is ", v, "; expected a finite value");
+    const std::size_t per_view = rows * cols;
+    for (std::size_t k = 0; k < data.size(); ++k)
+        if (!std::isfinite(data[k]))
+            throw_error<InvalidArgument>(where, ": data[", k / per_view, "][", (k % per_view) / cols, "][", k % cols,
+                                         "] (view, row, column) is ", data[k], "; expected finite line integrals");
+}
+}  // namespace
+
+ProjectionSet::ProjectionSet(std::vector<float> data, std::size_t views, std::size_t rows, std::size_t cols,
+                             ParallelGeometry geom)
+    : m_data(std::move(data)), m_views(views), m_rows(rows), m_cols(cols), m_geom(std::move(geom)) {
+    // Zero centres mean "the detector middle": the common case, and what a user expects.
+    if (m_geom.center_u_px == 0.0) m_geom.center_u_px = 0.5 * static_cast<double>(cols);
+    if (m_geom.center_v_px == 0.0) m_geom.center_v_px = 0.5 * static_cast<double>(rows);
+    validate(m_data, views, rows, cols, m_geom);
+    m_matrices = parallel_view_matrices(m_geom);
+    m_weights = angular_weights(m_geom.angles_rad, m_geom.weighting);
+}
+
+double ProjectionSet::covered_radius_mm() const {
+    // The axis projects to u_axis = c_u + cor; the detector spans [0, U].
+    const double u_axis = m_geom.center_u_px + m_geom.cor_offset_px;
+    const double r_px = std::min(u_axis, static_cast<double>(m_cols) - u_axis);
+    return std::max(0.0, r_px) * m_geom.du_mm;
+}
+
+std::array<double, 2> ProjectionSet::covered_z_mm() const {
+    return {(0.0 - m_geom.center_v_px) * m_geom.dv_mm,
+            (static_cast<double>(m_rows) - m_geom.center_v_px) * m_geom.dv_mm};
+}
+
+}  // namespace d2vr
