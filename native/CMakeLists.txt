@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 # The core library: every .cpp in src/ (one concept per file), no Python, no Blender.
+find_package(nlohmann_json 3 CONFIG REQUIRED)
 file(GLOB D2VR_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 add_library(d2vr_core STATIC ${D2VR_SOURCES})
 target_include_directories(d2vr_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(d2vr_core
   PUBLIC TBB::tbb glm::glm
-  PRIVATE d2vr_warnings PkgConfig::FFTW3F OpenVDB::openvdb OpenImageIO::OpenImageIO hdf5::hdf5)
+  PRIVATE d2vr_warnings PkgConfig::FFTW3F OpenVDB::openvdb OpenImageIO::OpenImageIO hdf5::hdf5 nlohmann_json::nlohmann_json)
 
 add_subdirectory(python)

@@ -12,6 +12,7 @@ PACKAGES=(
   pybind11-dev python3-dev python3-numpy python3-pytest
   python3-h5py python3-skimage python3-matplotlib
   libtbb-dev libfftw3-dev libhdf5-dev
+  nlohmann-json3-dev
   googletest libgtest-dev libbenchmark-dev
   blender xvfb xauth
   invesalius-examples
