@@ -1,0 +1,274 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// The virtual parallel-beam scanner. For view i (angle th), column c and row r the ray passes
+// through the pixel centre (u, v) = (c + 0.5, r + 0.5):
+//     p = t (cos th, sin th, 0) + z (0, 0, 1),  t = (u - c_u - cor) du,  z = (v - c_v) dv,
+//     d = (-sin th, cos th, 0),
+// which is exactly the preimage of (u, v) under u = (x cos th + y sin th)/du + c_u + cor,
+// v = z/dv + c_v (the view matrices of geometry.hpp). The rays are computed in double from the
+// geometry and then checked against the ProjectionSet's own float matrices, so the scanner and
+// every sampler agree on the convention (an InternalError says they do not).
+#include <d2vr/error.hpp>
+#include <d2vr/scanner.hpp>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <limits>
+#include <mutex>
+#include <random>
+#include <utility>
+
+namespace d2vr {
+
+namespace {
+
+using Vec3 = std::array<double, 3>;
+
+void validate_options(const char* where, const ScanOptions& o) {
+    if (o.rows < 1) throw_error<InvalidArgument>(where, ": options.rows must be >= 1; expected >= 1, got ", o.rows);
+    if (o.cols < 1) throw_error<InvalidArgument>(where, ": options.cols must be >= 1; expected >= 1, got ", o.cols);
+    if (!std::isfinite(o.noise_photons) || o.noise_photons < 0.0) {
+        throw_error<InvalidArgument>(where, ": options.noise_photons must be finite and >= 0; expected >= 0, got ",
+                                     o.noise_photons);
+    }
+    if (!std::isfinite(o.voxel_step) || !(o.voxel_step > 0.0)) {
+        throw_error<InvalidArgument>(where, ": options.voxel_step must be positive; expected > 0, got ", o.voxel_step);
+    }
+}
+
+/// Cheap up-front checks (the ProjectionSet validates fully afterwards) so that a bad geometry
+/// fails before the work, and resolution of the "0 = detector centre" defaults.
+ParallelGeometry resolve_geometry(const char* where, const ParallelGeometry& g, const ScanOptions& o) {
+    if (g.angles_rad.empty()) {
+        throw_error<GeometryError>(where, ": geometry.angles_rad is empty; expected at least one view, got 0");
+    }
+    for (std::size_t i = 0; i < g.angles_rad.size(); ++i) {
+        if (!std::isfinite(g.angles_rad[i])) {
+            throw_error<GeometryError>(where, ": geometry.angles_rad[", i, "] is not finite; expected finite, got ",
+                                       g.angles_rad[i]);
+        }
+    }
+    if (!std::isfinite(g.du_mm) || !(g.du_mm > 0.0)) {
+        throw_error<GeometryError>(where, ": geometry.du_mm must be positive; expected > 0, got ", g.du_mm);
+    }
+    if (!std::isfinite(g.dv_mm) || !(g.dv_mm > 0.0)) {
+        throw_error<GeometryError>(where, ": geometry.dv_mm must be positive; expected > 0, got ", g.dv_mm);
+    }
+    if (!std::isfinite(g.cor_offset_px) || !std::isfinite(g.center_u_px) || !std::isfinite(g.center_v_px)) {
+        throw_error<GeometryError>(where, ": geometry centre/cor_offset must be finite; got center_u_px = ",
+                                   g.center_u_px, ", center_v_px = ", g.center_v_px,
+                                   ", cor_offset_px = ", g.cor_offset_px);
+    }
+    ParallelGeometry r = g;
+    if (r.center_u_px == 0.0) r.center_u_px = 0.5 * static_cast<double>(o.cols);
+    if (r.center_v_px == 0.0) r.center_v_px = 0.5 * static_cast<double>(o.rows);
+    return r;
+}
+
+/// The ray through pixel centre (col + 0.5, row + 0.5) of a view with angle th.
+struct RayModel {
+    const ParallelGeometry& g;
+    void ray(double th, std::size_t col, std::size_t row, Vec3& o, Vec3& d) const {
+        const double c = std::cos(th), s = std::sin(th);
+        const double t = (static_cast<double>(col) + 0.5 - g.center_u_px - g.cor_offset_px) * g.du_mm;
+        const double z = (static_cast<double>(row) + 0.5 - g.center_v_px) * g.dv_mm;
+        o = {t * c, t * s, z};
+        d = {-s, c, 0.0};
+    }
+};
+
+/// Confirms that the rays project onto their pixel centres under the ProjectionSet's matrices
+/// (float, so the tolerance is float rounding of the matrix entries times the magnitudes).
+void check_against_matrices(const ProjectionSet& set, const RayModel& model) {
+    const auto& mats = set.matrices();
+    const auto& g = set.geometry();
+    const std::size_t cols = set.cols(), rows = set.rows();
+    for (std::size_t i = 0; i < set.views(); ++i) {
+        const ViewMatrix& m = mats[i];
+        for (std::size_t col : {std::size_t{0}, cols - 1}) {
+            for (std::size_t row : {std::size_t{0}, rows - 1}) {
+                Vec3 o, d;
+                model.ray(g.angles_rad[i], col, row, o, d);
+                for (double s : {0.0, 7.0 * std::max(g.du_mm, g.dv_mm)}) {
+                    const Vec3 p{o[0] + s * d[0], o[1] + s * d[1], o[2] + s * d[2]};
+                    const double w = m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11];
+                    const double u = (m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3]) / w;
+                    const double v = (m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7]) / w;
+                    const double mag = std::abs(p[0]) + std::abs(p[1]) + std::abs(p[2]);
+                    // float entries carry 2^-24 relative error: |du| <~ 1e-6 (|p|/pitch + |c|).
+                    const double tol = 1e-5 * (1.0 + mag / std::min(g.du_mm, g.dv_mm) +
+                                               static_cast<double>(cols + rows) + std::abs(g.cor_offset_px));
+                    const double u_want = static_cast<double>(col) + 0.5, v_want = static_cast<double>(row) + 0.5;
+                    if (!(std::abs(u - u_want) <= tol && std::abs(v - v_want) <= tol)) {
+                        throw_error<InternalError>("scan: the scanner's rays disagree with the view matrices at view ", i,
+                                                   ", column ", col, ", row ", row, "; expected (u, v) = (", u_want, ", ",
+                                                   v_want, "), got (", u, ", ", v, ")");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Runs line(o, d) for every pixel of every view on TBB, with progress and cancellation.
+template <class LineFn>
+std::vector<float> scan_pixels(const ParallelGeometry& g, const ScanOptions& opt, const ProgressCallback& progress,
+                               LineFn&& line) {
+    const std::size_t views = g.angles_rad.size();
+    const std::size_t n_rows_total = views * opt.rows;
+    check_allocation("scan", static_cast<double>(n_rows_total) * static_cast<double>(opt.cols) * sizeof(float));
+    std::vector<float> data(n_rows_total * opt.cols);
+    const RayModel model{g};
+
+    std::atomic<bool> cancelled{false};
+    std::atomic<std::size_t> done{0};
+    std::mutex progress_mutex;
+    // Report about every 1 % of the detector rows (at least every row for tiny scans).
+    const std::size_t report_every = std::max<std::size_t>(1, n_rows_total / 100);
+    if (progress && !progress(0.0)) throw_error<Cancelled>("scan: cancelled by the progress callback");
+
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n_rows_total, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t vr = r.begin(); vr != r.end(); ++vr) {
+            if (cancelled.load(std::memory_order_relaxed)) return;
+            const std::size_t view = vr / opt.rows, row = vr % opt.rows;
+            float* out = data.data() + vr * opt.cols;
+            for (std::size_t col = 0; col < opt.cols; ++col) {
+                Vec3 o, d;
+                model.ray(g.angles_rad[view], col, row, o, d);
+                out[col] = static_cast<float>(line(o, d));
+            }
+            const std::size_t n = done.fetch_add(1, std::memory_order_relaxed) + 1;
+            if (progress && (n % report_every == 0 || n == n_rows_total)) {
+                std::lock_guard<std::mutex> lock(progress_mutex);
+                if (!progress(static_cast<double>(n) / static_cast<double>(n_rows_total))) {
+                    cancelled.store(true, std::memory_order_relaxed);
+                }
+            }
+        }
+    });
+    if (cancelled.load()) throw_error<Cancelled>("scan: cancelled by the progress callback");
+    return data;
+}
+
+ProjectionSet finish(std::vector<float> data, const ParallelGeometry& g, const ScanOptions& opt) {
+    if (opt.noise_photons > 0.0) add_poisson_noise(data, opt.noise_photons, opt.seed);
+    ProjectionSet set(std::move(data), g.angles_rad.size(), opt.rows, opt.cols, g);
+    check_against_matrices(set, RayModel{set.geometry()});
+    return set;
+}
+
+}  // namespace
+
+ProjectionSet scan(const AnalyticField& field, const ParallelGeometry& geometry, const ScanOptions& options,
+                   const ProgressCallback& progress) {
+    validate_options("scan", options);
+    const ParallelGeometry g = resolve_geometry("scan", geometry, options);
+    auto data = scan_pixels(g, options, progress,
+                            [&](const Vec3& o, const Vec3& d) { return field.line_integral(o, d); });
+    return finish(std::move(data), g, options);
+}
+
+ProjectionSet scan(const GridField& volume, const ParallelGeometry& geometry, const ScanOptions& options,
+                   const ProgressCallback& progress) {
+    validate_options("scan", options);
+    const ParallelGeometry g = resolve_geometry("scan", geometry, options);
+    const Aabb box = volume.bounds();
+    const auto voxel = volume.voxel_mm();
+    const double step = options.voxel_step * std::min({voxel[0], voxel[1], voxel[2]});
+    // Clip slightly inside the box (1e-9 of its size, far below float precision) and clamp the
+    // float sample points into it, so every sample is inside the grid's domain (NaN outside).
+    Aabb inner = box;
+    for (int k = 0; k < 3; ++k) {
+        const double eps = 1e-9 * std::max(box.hi[k] - box.lo[k], 1e-300);
+        inner.lo[k] += eps;
+        inner.hi[k] -= eps;
+    }
+    auto to_float_inside = [&](double x, int axis) {
+        float f = static_cast<float>(x);
+        while (static_cast<double>(f) < box.lo[axis]) f = std::nextafter(f, std::numeric_limits<float>::infinity());
+        while (static_cast<double>(f) > box.hi[axis]) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+        return f;
+    };
+    auto line = [&](const Vec3& o, const Vec3& d) -> double {
+        double t0 = -std::numeric_limits<double>::infinity(), t1 = std::numeric_limits<double>::infinity();
+        if (!clip_ray_to_box(inner, o, d, t0, t1) || !(t1 > t0)) return 0.0;
+        // Trapezoid rule with n equal steps no longer than `step` (|d| = 1, so t is arc length).
+        const double len = t1 - t0;
+        const std::size_t n = std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(len / step)));
+        const double h = len / static_cast<double>(n);
+        thread_local std::vector<float> pts, vals;
+        pts.resize(3 * (n + 1));
+        vals.resize(n + 1);
+        for (std::size_t k = 0; k <= n; ++k) {
+            const double t = t0 + h * static_cast<double>(k);
+            for (int a = 0; a < 3; ++a) pts[3 * k + a] = to_float_inside(o[a] + t * d[a], a);
+        }
+        volume.values(pts.data(), n + 1, vals.data());
+        double sum = 0.0;
+        for (std::size_t k = 0; k <= n; ++k) {
+            const double v = std::isnan(vals[k]) ? 0.0 : static_cast<double>(vals[k]);
+            sum += (k == 0 || k == n) ? 0.5 * v : v;
+        }
+        return sum * h;
+    };
+    auto data = scan_pixels(g, options, progress, line);
+    return finish(std::move(data), g, options);
+}
+
+ParallelGeometry uniform_geometry(std::size_t views, std::size_t rows, std::size_t cols, double radius_mm,
+                                  double z_lo_mm, double z_hi_mm, double span_rad) {
+    if (views < 1) throw_error<InvalidArgument>("uniform_geometry: views must be >= 1; expected >= 1, got ", views);
+    if (rows < 1) throw_error<InvalidArgument>("uniform_geometry: rows must be >= 1; expected >= 1, got ", rows);
+    if (cols < 1) throw_error<InvalidArgument>("uniform_geometry: cols must be >= 1; expected >= 1, got ", cols);
+    if (!std::isfinite(radius_mm) || !(radius_mm > 0.0)) {
+        throw_error<InvalidArgument>("uniform_geometry: radius_mm must be positive; expected > 0, got ", radius_mm);
+    }
+    if (!std::isfinite(z_lo_mm) || !std::isfinite(z_hi_mm) || !(z_hi_mm > z_lo_mm)) {
+        throw_error<InvalidArgument>("uniform_geometry: z range must be finite with z_lo_mm < z_hi_mm; got [", z_lo_mm,
+                                     ", ", z_hi_mm, "]");
+    }
+    if (!std::isfinite(span_rad) || !(span_rad > 0.0)) {
+        throw_error<InvalidArgument>("uniform_geometry: span_rad must be positive; expected > 0, got ", span_rad);
+    }
+    ParallelGeometry g;
+    g.angles_rad.resize(views);
+    for (std::size_t k = 0; k < views; ++k) {
+        g.angles_rad[k] = static_cast<double>(k) * span_rad / static_cast<double>(views);
+    }
+    g.du_mm = 2.0 * radius_mm / static_cast<double>(cols);
+    g.dv_mm = (z_hi_mm - z_lo_mm) / static_cast<double>(rows);
+    g.cor_offset_px = 0.0;
+    g.center_u_px = 0.5 * static_cast<double>(cols);  // u = 0 at t = -radius
+    g.center_v_px = -z_lo_mm / g.dv_mm;                // v = 0 at z = z_lo
+    // 0 means "detector centre" in ParallelGeometry; a range starting at z = 0 needs a centre of
+    // exactly 0, so store the smallest positive double instead (a z shift of ~1e-308 dv).
+    if (g.center_v_px == 0.0) g.center_v_px = std::numeric_limits<double>::min();
+    g.weighting = AngularWeighting::automatic;
+    return g;
+}
+
+void add_poisson_noise(std::vector<float>& line_integrals, double photons, std::uint64_t seed) {
+    if (!std::isfinite(photons) || photons < 0.0) {
+        throw_error<InvalidArgument>("add_poisson_noise: photons must be finite and >= 0; expected >= 0, got ", photons);
+    }
+    if (photons == 0.0) return;  // noiseless, as ScanOptions::noise_photons = 0
+    // Sequential with one generator so that a seed gives the same noise on any thread count.
+    std::mt19937_64 rng(seed);
+    for (float& p : line_integrals) {
+        if (!std::isfinite(p)) continue;
+        const double mean = photons * std::exp(-static_cast<double>(p));
+        double counts = 0.0;
+        if (mean > 0.0) {
+            std::poisson_distribution<long long> dist(mean);
+            counts = static_cast<double>(dist(rng));
+        }
+        // Zero counts would give an infinite line integral; the floor of half a photon keeps the
+        // result finite (-log(0.5 / N0)) and is the usual convention for photon-starved pixels.
+        p = static_cast<float>(-std::log(std::max(counts, 0.5) / photons));
+    }
+}
+
+}  // namespace d2vr
