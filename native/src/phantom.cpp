@@ -247,28 +247,60 @@ double MarschnerLobb::line_integral(const std::array<double, 3>& o, const std::a
         s1 = std::min(s1, z1);
     }
     if (!(s1 > s0)) return 0.0;
-    // The integrand is analytic on the clipped chord, so Gauss-Kronrod converges quickly; a
-    // 1e-11 request on the 7-point error estimate keeps the K15 result well inside 1e-6 relative.
-    // The radial phase 2 pi f cos(pi r/2) changes by at most pi^2 f per unit length (one period
-    // per 2/(pi f) ~ 0.1 for f = 6); pre-splitting the chord into panels of <= 1/(f + 1) keeps
-    // every starting panel within ~1.5 periods, so no ripple can hide between the first nodes.
-    // The integrand is >= 0, so relative accuracy per panel gives it for the sum.
-    auto g = [&](double s) {
-        const double x = O[0] + s * u[0], y = O[1] + s * u[1], z = O[2] + s * u[2];
-        const double r2 = std::min(x * x + y * y, 1.0);  // endpoints sit on the surface
-        const double r = std::sqrt(r2);
-        const double zc = std::clamp(z, -1.0, 1.0);
-        const double rho_r = std::cos(2.0 * kPi * m_fm * std::cos(kPi * r / 2.0));
-        return (1.0 - std::sin(kPi * zc / 2.0) + m_alpha * (1.0 + rho_r)) / (2.0 * (1.0 + m_alpha));
-    };
+    // rho = (z-part + alpha (1 + rho_r(r))) / (2 (1 + alpha)) separates along the line:
+    //  - the z-part 1 - sin(pi Z/2), Z = Oz + s uz, integrates in closed form over [s0, s1]:
+    //    L (1 - sin(pi Zm/2) sinc(pi uz L/4)), Zm the mid height (the product form stays exact
+    //    as uz -> 0, where the difference of cosines would cancel);
+    //  - the radial part depends on the distance w from the point of closest approach to the
+    //    axis, r^2 = rc^2 + a w^2 (a = ux^2 + uy^2), so it is integrated in w on each side of
+    //    that point; the scanner's horizontal rays are symmetric and need one side only.
     const double len = s1 - s0;
-    const auto panels = static_cast<int>(std::ceil(len * (m_fm + 1.0)));
-    double sum = 0.0;
-    for (int k = 0; k < panels; ++k) {
-        const double a0 = s0 + len * k / panels, a1 = k + 1 == panels ? s1 : s0 + len * (k + 1) / panels;
-        sum += integrate_adaptive(g, a0, a1, 1e-11, 40);
+    const double zm = O[2] + 0.5 * (s0 + s1) * u[2];
+    const double xz = kPi * u[2] * len / 4.0;
+    const double sinc = std::abs(xz) < 1e-8 ? 1.0 : std::sin(xz) / xz;
+    const double z_part = len * (1.0 - std::sin(kPi * zm / 2.0) * sinc);
+
+    double radial = 0.0;  // integral of 1 + rho_r over the chord
+    if (a < 1e-300) {
+        const double r0 = std::sqrt(std::min(O[0] * O[0] + O[1] * O[1], 1.0));
+        radial = len * (1.0 + std::cos(2.0 * kPi * m_fm * std::cos(kPi * r0 / 2.0)));
+    } else {
+        const double sc = -b / a;  // closest approach to the axis
+        const double pcx = O[0] + sc * u[0], pcy = O[1] + sc * u[1];
+        const double rc2 = std::min(pcx * pcx + pcy * pcy, 1.0);
+        auto g = [&](double w) {
+            const double r = std::sqrt(std::min(rc2 + a * w * w, 1.0));  // ends sit on the wall
+            return 1.0 + std::cos(2.0 * kPi * m_fm * std::cos(kPi * r / 2.0));
+        };
+        // The integrand is analytic in w and >= 0, so Gauss-Kronrod converges quickly and
+        // relative accuracy per panel gives it for the sum. The radial phase 2 pi f cos(pi r/2)
+        // changes by at most pi^2 f / 2 per unit length (one period per ~0.2 for f = 6):
+        // pre-splitting into panels of <= 1/(f + 1) keeps each starting panel within about one
+        // period, so no ripple can hide between the first nodes. The requested 1e-10 applies to
+        // the 7-point error estimate |K15 - G7|; the K15 value returned is far more accurate
+        // (measured ~1e-15 relative), comfortably inside the promised 1e-6.
+        auto side = [&](double w_lo, double w_hi) {
+            const double span = w_hi - w_lo;
+            if (!(span > 0.0)) return 0.0;
+            const int panels = std::max(1, static_cast<int>(std::ceil(span * (m_fm + 1.0))));
+            double sum = 0.0;
+            for (int k = 0; k < panels; ++k) {
+                const double p0 = w_lo + span * k / panels, p1 = k + 1 == panels ? w_hi : w_lo + span * (k + 1) / panels;
+                sum += integrate_adaptive(g, p0, p1, 1e-10, 40);
+            }
+            return sum;
+        };
+        const double w0 = s0 - sc, w1 = s1 - sc;  // w0 < w1
+        if (w0 >= 0.0 || w1 <= 0.0) {
+            // The chord lies on one side (cut by the slab); g is even in w.
+            radial = w0 >= 0.0 ? side(w0, w1) : side(-w1, -w0);
+        } else if (std::abs(w1 + w0) <= 1e-14 * len) {
+            radial = 2.0 * side(0.0, w1);  // symmetric: horizontal rays
+        } else {
+            radial = side(0.0, -w0) + side(0.0, w1);
+        }
     }
-    return m_scale * sum;
+    return m_scale * (z_part + m_alpha * radial) / (2.0 * (1.0 + m_alpha));
 }
 
 Aabb MarschnerLobb::bounds() const {

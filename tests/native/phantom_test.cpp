@@ -179,6 +179,10 @@ TEST(MarschnerLobb, LineIntegralMatchesClosedFormsWithoutRadialOscillation) {
     const double r0 = 0.37, rho_r = std::cos(2 * kPi * 6 * std::cos(kPi * r0 / 2));
     const double expect_v = (2 + 2 * a * (1 + rho_r)) / (2 * (1 + a));
     EXPECT_NEAR(ml.line_integral({0, r0, 7.0}, {0, 0, -3.0}), expect_v, 1e-10 * expect_v);
+    // Nearly horizontal lines take the closed-form z-part's small-slope branch: continuous.
+    const double h0 = ml.line_integral({0.2, -3, 0.5}, {0, 1, 0});
+    EXPECT_NEAR(ml.line_integral({0.2, -3, 0.5}, {0, 1, 1e-12}), h0, 1e-9 * h0);
+    EXPECT_NEAR(ml.line_integral({0.2, -3, 0.5}, {0, 1, 1e-6}), h0, 1e-5 * h0);
     // Lines that miss the support.
     EXPECT_EQ(ml.line_integral({0, 1.1, 0}, {0, 0, 1}), 0.0);
     EXPECT_EQ(ml.line_integral({0, 0, 1.2}, {1, 0, 0}), 0.0);
