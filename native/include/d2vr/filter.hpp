@@ -50,6 +50,8 @@ std::vector<double> ramp_response(std::size_t n_fft, const FilterOptions& option
 std::size_t filter_fft_size(std::size_t cols);
 
 /// Filters every row of every view (TBB over rows, FFTW plans made once per size and reused).
+/// Rows are zero-padded to n_fft = filter_fft_size(cols + apron) >= 2 (cols + apron), so every
+/// stored column, aprons included, equals the linear convolution with the untruncated kernel.
 FilteredProjections filter_projections(const ProjectionSet& set, const FilterOptions& options);
 
 }  // namespace d2vr
