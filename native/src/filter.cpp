@@ -255,6 +255,7 @@ FilteredProjections filter_projections(const ProjectionSet& set, const FilterOpt
         gain[k] = static_cast<float>(response[k] / double(n));
         dgain[k] = static_cast<float>(2.0 * k_pi * double(k) / double(n));
     }
+    // (FFTW's c2r ignores that imaginary part anyway; zeroing it states the intent.)
     if (n % 2 == 0) dgain[n / 2] = 0.0f;
 
     const bool derivative = options.derivative_u;
