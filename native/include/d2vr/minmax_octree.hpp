@@ -1,0 +1,142 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// Min-max octree (the seed's §3.3): a complete octree over a field's bounding box whose every node
+// holds a conservative [lo, hi] of the field over the node's closed box. Leaves are computed from
+// the data, inner nodes by propagating the children's bounds upwards (tighter than recomputing).
+//  - ProjectionField (Eq. 4-5): for view i, project the leaf's 8 corners with M_i, widen the
+//    footprint by the interpolation kernel's support, and take min/max of the stored table over
+//    it (per-view 2-D range min/max: a row-reduced 1-D sparse table per z-slab when v depends on z
+//    only, as in parallel beam; a per-row sparse table otherwise). Bounds are sum_i w_i min_i and
+//    sum_i w_i max_i (w_i > 0), widened for kernels with negative lobes (see minmax_octree.cpp).
+//  - GridField: min/max over the voxels the interpolation touches for points in the leaf.
+// Empty nodes (no point of the node inside the field's domain) have lo = +inf, hi = -inf.
+// Level 0 is the root; level `depth` holds (2^depth)^3 leaves, indexed (z * n + y) * n + x.
+#include <d2vr/field.hpp>
+#include <d2vr/progress.hpp>
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace d2vr {
+
+class ProjectionField;
+class GridField;
+
+/// A conservative min-max octree over a field.
+class MinMaxOctree {
+public:
+    /// Largest supported depth (2^10 leaves per axis would already need 8 GB).
+    static constexpr int kMaxDepth = 9;
+
+    /// From leaf bounds given by the caller (n^3 each, n = 2^depth, [z][y][x]); inner nodes are
+    /// propagated. For tests and for fields this file does not know.
+    MinMaxOctree(const Aabb& box, int depth, std::vector<float> leaf_lo, std::vector<float> leaf_hi);
+
+    /// Whether `build` knows how to bound this field (ProjectionField, GridField).
+    static bool supports(const Field& field);
+    /// Builds the octree of a supported field; depth 0 picks one (leaves of about `leaf_texels`
+    /// detector pixels or voxels). Throws InvalidArgument for other fields (e.g. analytic ones).
+    static MinMaxOctree build(const Field& field, int depth = 0, const ProgressCallback& progress = {});
+    static MinMaxOctree build(const ProjectionField& field, int depth = 0, const ProgressCallback& progress = {});
+    static MinMaxOctree build(const GridField& field, int depth = 0, const ProgressCallback& progress = {});
+    /// The depth `build` picks for a field: leaves about `leaf_texels` pixels/voxels wide.
+    static int automatic_depth(const Field& field, double leaf_texels = 4.0);
+
+    int depth() const { return m_depth; }
+    const Aabb& box() const { return m_box; }
+    /// Nodes per axis at a level: 2^level.
+    std::size_t cells_per_axis(int level) const { return std::size_t(1) << level; }
+    /// Bounds of node (ix, iy, iz) at `level`.
+    float lo(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
+        return m_lo[level][index(level, ix, iy, iz)];
+    }
+    float hi(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
+        return m_hi[level][index(level, ix, iy, iz)];
+    }
+    const std::vector<float>& level_lo(int level) const { return m_lo[level]; }
+    const std::vector<float>& level_hi(int level) const { return m_hi[level]; }
+    /// The world box of node (ix, iy, iz) at `level`.
+    Aabb cell_box(int level, std::size_t ix, std::size_t iy, std::size_t iz) const;
+    /// Seconds spent building (0 when built from leaves).
+    double build_seconds() const { return m_build_seconds; }
+    /// Total nodes over all levels.
+    std::size_t node_count() const;
+    /// Bytes held.
+    std::size_t memory_bytes() const { return 2 * sizeof(float) * node_count(); }
+
+    std::size_t index(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
+        const std::size_t n = std::size_t(1) << level;
+        return (iz * n + iy) * n + ix;
+    }
+
+private:
+    MinMaxOctree() = default;
+    void propagate();
+
+    Aabb m_box;
+    int m_depth = 0;
+    std::vector<std::vector<float>> m_lo, m_hi;  // per level
+    double m_build_seconds = 0.0;
+};
+
+/// Front-to-back walk of a ray through an octree: yields either a node the caller culls (whole
+/// subtree skipped) or a visible leaf, each with its ray interval [t0, t1]. The intervals of the
+/// yielded nodes partition the ray's interval inside the octree box exactly, in order.
+class OctreeRayWalker {
+public:
+    struct Node {
+        double t0 = 0, t1 = 0;
+        float lo = 0, hi = 0;
+        int level = 0;
+        bool culled = false;
+    };
+
+    OctreeRayWalker() = default;
+    /// Starts a walk of o + t d over [t_min, t_max] ∩ the octree box; false if they do not meet.
+    bool start(const MinMaxOctree& tree, const std::array<double, 3>& o, const std::array<double, 3>& d,
+               double t_min, double t_max);
+    /// The next node; `cull(lo, hi)` says whether a node with those bounds may be skipped.
+    /// Returns false when the ray has left the box. `visited` counts the nodes examined.
+    template <class Cull>
+    bool next(Cull&& cull, Node& out, std::uint64_t& visited);
+    /// The ray interval inside the box (valid after a successful start).
+    double t_enter() const { return m_t_enter; }
+    double t_exit() const { return m_t_exit; }
+
+private:
+    struct Entry {
+        double t0, t1;
+        std::uint32_t ix, iy, iz;
+        int level;
+    };
+    static constexpr int kStack = 4 * MinMaxOctree::kMaxDepth + 4;  // a line meets <= 4 octants
+    void push_children(const Entry& e);
+
+    const MinMaxOctree* m_tree = nullptr;
+    std::array<double, 3> m_o{}, m_d{}, m_inv{};
+    std::array<double, 3> m_origin{}, m_extent{};
+    double m_t_enter = 0, m_t_exit = 0;
+    Entry m_stack[kStack];
+    int m_top = 0;
+};
+
+template <class Cull>
+bool OctreeRayWalker::next(Cull&& cull, Node& out, std::uint64_t& visited) {
+    while (m_top > 0) {
+        const Entry e = m_stack[--m_top];
+        ++visited;
+        const std::size_t k = m_tree->index(e.level, e.ix, e.iy, e.iz);
+        const float lo = m_tree->level_lo(e.level)[k], hi = m_tree->level_hi(e.level)[k];
+        const bool culled = cull(lo, hi);
+        if (culled || e.level == m_tree->depth()) {
+            out = Node{e.t0, e.t1, lo, hi, e.level, culled};
+            return true;
+        }
+        push_children(e);
+    }
+    return false;
+}
+
+}  // namespace d2vr

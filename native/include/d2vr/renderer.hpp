@@ -1,0 +1,112 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// One ray caster for every Field (D2VR, grid, analytic): isosurface, DVR, MIP and the line integral
+// (DRR). Rays march on a fixed grid t_k = t_near + k dt from where they enter the field's domain,
+// so culling never moves a sample and images with and without the octree are equal. Tiles run on
+// TBB; the progress callback and the cancel flag are checked per tile; exceptions propagate.
+// Output: premultiplied (associated) RGBA float, rows top-down. Modes:
+//  - isosurface: the first k where f_k - iso and f_{k+1} - iso have opposite signs (>= 0 counts as
+//    above), refined by the Illinois (safeguarded regula falsi) method until the bracket is within
+//    refine_tolerance * dt; Blinn-Phong with the field's gradient as normal, two-sided (the normal
+//    is flipped to face the viewer), headlight by default. Unshaded: flat surface colour.
+//  - dvr: emission-absorption front to back, alpha_k = 1 - exp(-sigma(f_k) dt), C += T alpha c,
+//    T *= 1 - alpha; rays stop once 1 - T >= early_termination (exact results below it).
+//  - mip: the largest finite sample; drr: the trapezoid integral of f over the samples inside the
+//    domain (mm x field unit). For both, rgb = the value (mapped through value_window if set), alpha
+//    = 1 where the ray met the domain.
+// Demand-driven: gradients (and ProjectionField's derivative projections) only when shading, the
+// octree only when the mode can cull (iso, dvr, mip) and the field supports it, and RenderStats
+// lists what was skipped and why.
+#include <d2vr/camera.hpp>
+#include <d2vr/field.hpp>
+#include <d2vr/minmax_octree.hpp>
+#include <d2vr/progress.hpp>
+#include <d2vr/render_stats.hpp>
+#include <d2vr/transfer_function.hpp>
+
+#include <array>
+#include <atomic>
+#include <cstddef>
+#include <limits>
+#include <string>
+#include <vector>
+
+namespace d2vr {
+
+/// What a render shows.
+enum class RenderMode { isosurface, dvr, mip, drr };
+/// Parses "iso"/"isosurface", "dvr", "mip", "drr"/"line-integral"; lists them on error.
+RenderMode parse_render_mode(const std::string& name);
+std::string to_string(RenderMode m);
+
+/// Blinn-Phong parameters. The light is a direction in camera space (x right, y up, z towards
+/// the viewer); the default (0, 0, 1) is a headlight.
+struct Shading {
+    float ambient = 0.15f, diffuse = 0.75f, specular = 0.25f, shininess = 32.0f;
+    std::array<float, 3> light_camera{0.0f, 0.0f, 1.0f};
+};
+
+/// When the octree is used.
+enum class CullingPolicy {
+    automatic,  ///< when the mode can cull and the field supports an octree
+    off,        ///< never
+    on,         ///< always; InvalidArgument if the field cannot give one
+};
+CullingPolicy parse_culling_policy(const std::string& name);
+std::string to_string(CullingPolicy c);
+
+/// Everything a render needs besides the field and the camera.
+struct RenderSettings {
+    RenderMode mode = RenderMode::isosurface;
+    /// Ray step in mm; 0 picks half the field's texel size (detector pixel or voxel) or, for fields
+    /// without one, 1/256 of the box diagonal.
+    double step_mm = 0.0;
+
+    // isosurface
+    double iso_value = 0.5;
+    double refine_tolerance = 1e-4;  ///< bracket width to stop at, as a fraction of the step
+    int refine_max_iterations = 40;
+    bool shade = true;               ///< Blinn-Phong (needs gradients); false: flat colour
+    std::array<float, 3> surface_color{0.9f, 0.9f, 0.9f};
+    Shading shading;
+
+    // dvr
+    TransferFunction transfer;
+    bool dvr_shade = false;          ///< scale sample colour by Blinn-Phong (needs gradients)
+    double early_termination = 0.995;  ///< stop when accumulated opacity reaches this (<= 1)
+
+    // mip, drr
+    std::array<double, 2> value_window{0.0, 0.0};  ///< rgb = (v - lo) / (hi - lo) if lo < hi, else v
+
+    // acceleration
+    CullingPolicy culling = CullingPolicy::automatic;
+    int octree_depth = 0;            ///< 0: MinMaxOctree::automatic_depth
+    std::size_t tile_size = 16;      ///< pixels per tile side
+    std::size_t samples_per_batch = 32;  ///< largest per-ray request of one wavefront round
+
+    std::array<float, 4> background{0.0f, 0.0f, 0.0f, 0.0f};  ///< composited under (premultiplied)
+
+    /// Throws InvalidArgument naming the first bad setting.
+    void validate() const;
+};
+
+/// A float RGBA image, rows top-down, premultiplied alpha; optional per-pixel depth.
+struct RenderImage {
+    std::size_t width = 0, height = 0;
+    std::vector<float> rgba;   ///< height * width * 4
+    /// Isosurface: distance (mm) along the ray to the hit, +inf where none; empty otherwise.
+    std::vector<float> depth;
+};
+
+/// Renders `field` through `camera`. `octree` (optional) is reused instead of building one (it must
+/// be the octree of this field). `progress` gets the fraction of tiles done (return false to
+/// cancel); `cancel` is polled once per tile. Throws Cancelled on cancellation; any exception of
+/// the field or the callback propagates. `stats` (optional) is filled.
+RenderImage render(const Field& field, const Camera& camera, const RenderSettings& settings,
+                   RenderStats* stats = nullptr, const ProgressCallback& progress = {},
+                   const std::atomic<bool>* cancel = nullptr, const MinMaxOctree* octree = nullptr);
+
+/// The step render() uses for step_mm = 0 (half a texel, or 1/256 of the box diagonal).
+double default_step_mm(const Field& field);
+
+}  // namespace d2vr

@@ -1,0 +1,86 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// A 1-D RGBA transfer function for emission-absorption volume rendering: a LUT of N entries spread
+// uniformly over the value window [vmin, vmax] (entry k at vmin + k (vmax - vmin) / (N - 1)),
+// linearly interpolated, clamped to the end entries outside the window; NaN maps to nothing.
+// Colour is emitted colour (linear, in [0, 1]). The alpha channel is stored as an extinction
+// coefficient sigma (1/mm) so that a step ds has opacity alpha = 1 - exp(-sigma ds) exactly (very
+// dense media stay exact: sigma = inf gives alpha = 1, never NaN). A LUT may be given either as
+//   - extinction (sigma, 1/mm) directly, or
+//   - opacity per reference step ds_ref: sigma = -ln(1 - a) / ds_ref (a = 1 -> sigma = +inf),
+// which is the usual "opacity correction": a sample at step ds then has 1 - (1 - a)^(ds / ds_ref).
+#include <array>
+#include <cstddef>
+#include <string>
+#include <vector>
+
+namespace d2vr {
+
+/// How the A channel of a LUT given to TransferFunction is to be read.
+enum class OpacityUnit {
+    extinction,        ///< sigma in 1/mm
+    opacity_per_step,  ///< opacity in [0, 1] of a slab of thickness reference_step_mm
+};
+OpacityUnit parse_opacity_unit(const std::string& name);
+std::string to_string(OpacityUnit u);
+
+/// One control point of a piecewise-linear transfer function.
+struct TransferPoint {
+    double value = 0;                  ///< field value
+    std::array<float, 4> rgba{0, 0, 0, 0};  ///< colour and A (in the function's opacity unit)
+};
+
+/// The RGBA transfer function.
+class TransferFunction {
+public:
+    /// Largest finite extinction kept (1/mm); larger values and +inf are clamped to it, which still
+    /// gives alpha = 1 exactly for any step above 1e-20 mm and never overflows in interpolation.
+    static constexpr float kMaxSigma = 1e30f;
+
+    /// A grey ramp: colour = opacity rising linearly over [vmin, vmax], 256 entries, extinction
+    /// from 0 to `max_sigma` per mm.
+    TransferFunction(double vmin = 0.0, double vmax = 1.0, double max_sigma = 10.0);
+    /// From a LUT of N >= 2 RGBA entries (N x 4 floats) over [vmin, vmax].
+    TransferFunction(std::vector<std::array<float, 4>> lut, double vmin, double vmax,
+                     OpacityUnit unit = OpacityUnit::extinction, double reference_step_mm = 1.0);
+    /// Samples piecewise-linear control points (sorted by value, >= 1) into an N-entry LUT over
+    /// [first value, last value] (or the given window if vmin < vmax).
+    static TransferFunction from_points(const std::vector<TransferPoint>& points, std::size_t n = 256,
+                                        OpacityUnit unit = OpacityUnit::extinction,
+                                        double reference_step_mm = 1.0, double vmin = 0.0,
+                                        double vmax = 0.0);
+
+    /// Colour and extinction at field value v: rgb in out[0..2], sigma (1/mm) in out[3].
+    /// NaN gives all zeros.
+    void lookup(float v, float* out) const {
+        if (!(v == v)) { out[0] = out[1] = out[2] = out[3] = 0.0f; return; }
+        float s = (v - m_vmin_f) * m_inv_width;
+        s = s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
+        std::size_t k = static_cast<std::size_t>(s);
+        if (k >= m_n - 1) k = m_n - 2;
+        const float f = s - float(k);
+        const float* a = &m_table[4 * k];
+        for (int c = 0; c < 4; ++c) out[c] = a[c] + f * (a[4 + c] - a[c]);
+    }
+    /// Opacity of a step of ds mm at value v: 1 - exp(-sigma(v) ds).
+    float alpha(float v, float ds_mm) const;
+    /// Largest extinction over all values in [lo, hi] (0 means a cell in that range is invisible).
+    /// Exact for the piecewise-linear LUT (max over the entries the range touches), O(1).
+    float max_sigma(float lo, float hi) const;
+
+    std::size_t size() const { return m_n; }
+    double vmin() const { return m_vmin; }
+    double vmax() const { return m_vmax; }
+    /// The LUT as rgb + sigma (1/mm), N x 4 floats.
+    const std::vector<float>& table() const { return m_table; }
+
+private:
+    void finish();
+    std::size_t m_n = 0;
+    double m_vmin = 0, m_vmax = 1;
+    float m_vmin_f = 0, m_inv_width = 1, m_last = 1;
+    std::vector<float> m_table;             // N x 4: r, g, b, sigma
+    std::vector<std::vector<float>> m_sparse;  // range-max table of sigma: level l covers 2^l entries
+};
+
+}  // namespace d2vr

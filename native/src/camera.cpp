@@ -1,0 +1,237 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Blender-compatible cameras. The view plane is Blender's (BKE_camera_params_compute_viewplane):
+//   fit      = AUTO ? (W >= H ? HORIZONTAL : VERTICAL) : the chosen fit
+//   viewfac  = fit == HORIZONTAL ? W : H                       (pixels of the fitted dimension)
+//   sensor   = sensor_fit == VERTICAL ? sensor_height : sensor_width   (AUTO uses the width!)
+//   pixsize  = (perspective ? sensor / lens : ortho_scale) / viewfac    (per unit depth for persp.)
+//   shift    = (shift_x, shift_y) * viewfac pixels
+// A view-plane point of image pixel position (px from the left, py from the BOTTOM) is
+//   X = (px - W/2 + shift_px_x) * pixsize,  Y = (py - H/2 + shift_px_y) * pixsize;
+// perspective rays go from the camera through (X, Y, -1) in camera space, orthographic rays start
+// at (X, Y, 0) and go along -Z. Our image rows run top-down: py = H - y.
+#include <d2vr/camera.hpp>
+#include <d2vr/error.hpp>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+
+namespace d2vr {
+
+namespace {
+
+using Vec3 = std::array<double, 3>;
+
+Vec3 sub(const Vec3& a, const Vec3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+Vec3 cross(const Vec3& a, const Vec3& b) {
+    return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+double norm(const Vec3& a) { return std::sqrt(dot(a, a)); }
+Vec3 scaled(const Vec3& a, double s) { return {a[0] * s, a[1] * s, a[2] * s}; }
+
+std::string lower(std::string s) {
+    std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    return s;
+}
+
+// Normalised local axis `c` (0 = X, 1 = Y, 2 = Z) of the camera -> world matrix (a column).
+Vec3 axis(const Camera& cam, int c) {
+    const auto& m = cam.matrix_world;
+    Vec3 a{m[0 * 4 + c], m[1 * 4 + c], m[2 * 4 + c]};
+    const double n = norm(a);
+    return n > 0 ? scaled(a, 1.0 / n) : a;
+}
+
+}  // namespace
+
+CameraType parse_camera_type(const std::string& name) {
+    const std::string s = lower(name);
+    if (s == "perspective" || s == "persp") return CameraType::perspective;
+    if (s == "orthographic" || s == "ortho") return CameraType::orthographic;
+    throw_error<InvalidArgument>("Camera.type: unknown camera type; expected one of perspective, "
+                                 "orthographic, got '", name, "'");
+}
+
+std::string to_string(CameraType t) {
+    return t == CameraType::perspective ? "perspective" : "orthographic";
+}
+
+SensorFit parse_sensor_fit(const std::string& name) {
+    const std::string s = lower(name);
+    if (s == "auto" || s == "automatic") return SensorFit::automatic;
+    if (s == "horizontal") return SensorFit::horizontal;
+    if (s == "vertical") return SensorFit::vertical;
+    throw_error<InvalidArgument>("Camera.sensor_fit: unknown sensor fit; expected one of auto, "
+                                 "horizontal, vertical, got '", name, "'");
+}
+
+std::string to_string(SensorFit f) {
+    switch (f) {
+        case SensorFit::automatic: return "auto";
+        case SensorFit::horizontal: return "horizontal";
+        case SensorFit::vertical: return "vertical";
+    }
+    return "auto";
+}
+
+void Camera::validate() const {
+    if (resolution_x == 0 || resolution_y == 0 || resolution_x > 65536 || resolution_y > 65536)
+        throw_error<InvalidArgument>("Camera.validate: resolution out of range; expected 1..65536 "
+                                     "pixels each, got ", resolution_x, " x ", resolution_y);
+    if (type == CameraType::perspective) {
+        if (!(lens_mm > 0) || !std::isfinite(lens_mm))
+            throw_error<InvalidArgument>("Camera.validate: lens_mm must be positive and finite; got ", lens_mm);
+        const double sensor = sensor_fit == SensorFit::vertical ? sensor_height_mm : sensor_width_mm;
+        if (!(sensor > 0) || !std::isfinite(sensor))
+            throw_error<InvalidArgument>("Camera.validate: sensor size must be positive and finite; got ",
+                                         sensor, " mm (", sensor_fit == SensorFit::vertical ? "height" : "width", ")");
+    } else if (!(ortho_scale > 0) || !std::isfinite(ortho_scale)) {
+        throw_error<InvalidArgument>("Camera.validate: ortho_scale must be positive and finite; got ", ortho_scale);
+    }
+    if (!std::isfinite(shift_x) || !std::isfinite(shift_y))
+        throw_error<InvalidArgument>("Camera.validate: shift must be finite; got (", shift_x, ", ", shift_y, ")");
+    if (!(clip_start_mm >= 0) || !(clip_end_mm > clip_start_mm))
+        throw_error<InvalidArgument>("Camera.validate: clip range invalid; expected 0 <= clip_start < "
+                                     "clip_end, got [", clip_start_mm, ", ", clip_end_mm, "]");
+    for (double v : matrix_world)
+        if (!std::isfinite(v))
+            throw_error<InvalidArgument>("Camera.validate: matrix_world has a non-finite entry; got ", v);
+    const Vec3 x = axis(*this, 0), y = axis(*this, 1), z = axis(*this, 2);
+    const double det = dot(cross(x, y), z);
+    if (!(std::abs(det) > 0.5))
+        throw_error<InvalidArgument>("Camera.validate: matrix_world rotation is degenerate; expected "
+                                     "independent axes, got normalised-axes determinant ", det);
+}
+
+Camera::ViewPlane Camera::view_plane() const {
+    const double w = double(resolution_x), h = double(resolution_y);
+    SensorFit fit = sensor_fit;
+    if (fit == SensorFit::automatic) fit = w >= h ? SensorFit::horizontal : SensorFit::vertical;
+    const double viewfac = fit == SensorFit::horizontal ? w : h;
+    const double sensor = sensor_fit == SensorFit::vertical ? sensor_height_mm : sensor_width_mm;
+    ViewPlane vp;
+    vp.pixel_size = (type == CameraType::perspective ? sensor / lens_mm : ortho_scale) / viewfac;
+    vp.shift_px_x = shift_x * viewfac;
+    vp.shift_px_y = shift_y * viewfac;
+    return vp;
+}
+
+std::array<double, 3> Camera::location() const {
+    return {matrix_world[3], matrix_world[7], matrix_world[11]};
+}
+
+std::array<double, 3> Camera::forward() const { return scaled(axis(*this, 2), -1.0); }
+
+Ray Camera::ray_at(double x_px, double y_px) const {
+    const ViewPlane vp = view_plane();
+    const double w = double(resolution_x), h = double(resolution_y);
+    const double X = (x_px - 0.5 * w + vp.shift_px_x) * vp.pixel_size;
+    const double Y = ((h - y_px) - 0.5 * h + vp.shift_px_y) * vp.pixel_size;
+    const Vec3 ax = axis(*this, 0), ay = axis(*this, 1), az = axis(*this, 2);
+    const Vec3 loc = location();
+    Ray r;
+    if (type == CameraType::perspective) {
+        // Direction (X, Y, -1) in camera space; depth along -Z is 1 per unit of that vector.
+        Vec3 d{ax[0] * X + ay[0] * Y - az[0], ax[1] * X + ay[1] * Y - az[1], ax[2] * X + ay[2] * Y - az[2]};
+        const double n = norm(d);
+        r.o = loc;
+        r.d = scaled(d, 1.0 / n);
+        // depth = t / n  ->  t = depth * n
+        r.t_min = clip_start_mm * n;
+        r.t_max = clip_end_mm * n;
+    } else {
+        r.o = {loc[0] + ax[0] * X + ay[0] * Y, loc[1] + ax[1] * X + ay[1] * Y, loc[2] + ax[2] * X + ay[2] * Y};
+        r.d = scaled(az, -1.0);
+        r.t_min = clip_start_mm;
+        r.t_max = clip_end_mm;
+    }
+    return r;
+}
+
+ImagePoint Camera::project(const std::array<double, 3>& p_world) const {
+    const ViewPlane vp = view_plane();
+    const double w = double(resolution_x), h = double(resolution_y);
+    const Vec3 rel = sub(p_world, location());
+    const double xc = dot(rel, axis(*this, 0)), yc = dot(rel, axis(*this, 1)), zc = dot(rel, axis(*this, 2));
+    ImagePoint ip;
+    ip.depth_mm = -zc;
+    ip.in_front = ip.depth_mm > 0;
+    double X = xc, Y = yc;
+    if (type == CameraType::perspective) {
+        if (!ip.in_front) return ip;
+        X = xc / ip.depth_mm;
+        Y = yc / ip.depth_mm;
+    }
+    ip.x = X / vp.pixel_size + 0.5 * w - vp.shift_px_x;
+    const double py = Y / vp.pixel_size + 0.5 * h - vp.shift_px_y;  // from the bottom
+    ip.y = h - py;
+    return ip;
+}
+
+Camera Camera::look_at(const std::array<double, 3>& eye, const std::array<double, 3>& target,
+                       const std::array<double, 3>& up, CameraType type) {
+    Vec3 back = sub(eye, target);  // local +Z points away from the target
+    const double nb = norm(back);
+    if (!(nb > 0))
+        throw_error<InvalidArgument>("Camera.look_at: eye and target coincide; expected distinct points, "
+                                     "got distance ", nb);
+    back = scaled(back, 1.0 / nb);
+    Vec3 x = cross(up, back);
+    double nx = norm(x);
+    if (nx < 1e-9) {  // looking along `up`: pick any perpendicular
+        x = cross(std::abs(back[0]) < 0.9 ? Vec3{1, 0, 0} : Vec3{0, 1, 0}, back);
+        nx = norm(x);
+    }
+    x = scaled(x, 1.0 / nx);
+    const Vec3 y = cross(back, x);
+    Camera c;
+    c.type = type;
+    c.matrix_world = {x[0], y[0], back[0], eye[0],  //
+                      x[1], y[1], back[1], eye[1],  //
+                      x[2], y[2], back[2], eye[2],  //
+                      0, 0, 0, 1};
+    return c;
+}
+
+Camera Camera::frame_box(const Aabb& box, double azimuth_rad, double elevation_rad,
+                         std::size_t resolution_x, std::size_t resolution_y, CameraType type,
+                         double lens_mm, double margin) {
+    if (!(margin >= 1.0))
+        throw_error<InvalidArgument>("Camera.frame_box: margin must be >= 1; got ", margin);
+    const auto sz = box.size();
+    const Vec3 centre{0.5 * (box.lo[0] + box.hi[0]), 0.5 * (box.lo[1] + box.hi[1]), 0.5 * (box.lo[2] + box.hi[2])};
+    const double radius = 0.5 * std::sqrt(sz[0] * sz[0] + sz[1] * sz[1] + sz[2] * sz[2]);
+    if (!(radius > 0))
+        throw_error<InvalidArgument>("Camera.frame_box: box is empty; expected a positive size, got radius ", radius);
+    const Vec3 dir{std::cos(elevation_rad) * std::cos(azimuth_rad), std::cos(elevation_rad) * std::sin(azimuth_rad),
+                   std::sin(elevation_rad)};
+    const double w = double(resolution_x), h = double(resolution_y);
+    const double aspect_small = std::min(w, h) / std::max(w, h);  // smaller / fitted dimension
+    Camera c;
+    if (type == CameraType::perspective) {
+        // AUTO fit: the larger dimension spans the 36 mm sensor width; the smaller one spans
+        // 36 * aspect_small. The bounding sphere fits when its tangent cone's half-angle is within
+        // the smaller half field of view: distance = R / sin(half_fov).
+        const double half_fov = std::atan(0.5 * 36.0 * aspect_small / lens_mm);
+        const double dist = margin * radius / std::sin(half_fov);
+        c = look_at({centre[0] + dist * dir[0], centre[1] + dist * dir[1], centre[2] + dist * dir[2]}, centre,
+                    {0, 0, 1}, type);
+        c.lens_mm = lens_mm;
+        c.clip_start_mm = std::max(1e-3, 0.01 * (dist - radius));
+        c.clip_end_mm = dist + 2 * radius;
+    } else {
+        const double dist = 2.0 * radius + 1.0;
+        c = look_at({centre[0] + dist * dir[0], centre[1] + dist * dir[1], centre[2] + dist * dir[2]}, centre,
+                    {0, 0, 1}, type);
+        c.ortho_scale = 2.0 * margin * radius / aspect_small;
+        c.clip_start_mm = 0.0;
+        c.clip_end_mm = dist + 2 * radius;
+    }
+    c.resolution_x = resolution_x;
+    c.resolution_y = resolution_y;
+    c.validate();
+    return c;
+}
+
+}  // namespace d2vr

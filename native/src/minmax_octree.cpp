@@ -1,0 +1,508 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Min-max octree construction and the front-to-back ray walk.
+//
+// Why the bounds are conservative. A D2VR value is f(x) = sum_i w_i q_i(x) with q_i(x) the
+// interpolated value of view i's table at (u_i(x), v_i(x)). For x in a leaf C, (u_i, v_i) lies in
+// the projection of C, i.e. inside the rectangle spanned by the projected corners (u and v are
+// affine), and q_i reads only the table entries of the kernel taps of that rectangle. Let m_i, M_i
+// be the min and max of those entries. With tap weights a_j b_k (tensor product, sum = 1):
+//   - nearest, linear, B-spline (coefficients): a_j b_k >= 0, so q_i in [m_i, M_i] (convex hull).
+//     For B-splines the table holds coefficients, not values; the hull of the coefficients still
+//     bounds the value since the weights are non-negative and sum to 1.
+//   - Catmull-Rom has negative lobes: per axis a_0 = -f(1-f)^2/2 <= 0, a_3 = -f^2(1-f)/2 <= 0,
+//     a_1, a_2 >= 0, and sum_j |a_j| = 1 + f(1-f) <= 5/4. In 2-D S = sum |a_j b_k| <= 25/16. Split
+//     the weights into positive part P and negative part N (P + N = 1, P - N = S): then
+//     q = sum a_j b_k Q_jk >= P m + N M = m - |N| (M - m) with |N| = (S - 1)/2 <= 9/32, and
+//     symmetrically q <= M + 9/32 (M - m). (3-D grids: S <= 125/64, |N| <= 61/128.)
+// Then f(C) is within [sum_i w_i lo_i, sum_i w_i hi_i] (w_i > 0; the seed's Eq. 4-5). Points
+// outside some view's detector are outside the domain (NaN), so the rectangle is first clipped to
+// the detector [0, U] x [0, V]; a leaf that some view cannot see at all is empty.
+// Rounding: the leaf box is widened by a relative 1e-5 of its size (a float sample point may sit
+// a few ulps outside the box it was assigned to), the footprint by 1e-3 pixel, and the sum by a
+// relative 1e-5 of sum_i w_i max|Q| (the sampler's float interpolation and 32-view float blocks
+// err by < ~2e-6 of that, see projection_field.cpp).
+#include <d2vr/error.hpp>
+#include <d2vr/grid_field.hpp>
+#include <d2vr/minmax_octree.hpp>
+#include <d2vr/projection_field.hpp>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+namespace d2vr {
+
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr double kBoxWiden = 1e-5;    // of the leaf size
+constexpr double kPixelWiden = 1e-3;  // detector pixels
+constexpr double kSumMargin = 1e-5;   // of sum_i w_i max|Q_i|
+
+// Rounds a double bound outwards to float.
+float down(double x) {
+    float f = float(x);
+    if (double(f) > x) f = std::nextafter(f, -kInf);
+    return f;
+}
+float up(double x) {
+    float f = float(x);
+    if (double(f) < x) f = std::nextafter(f, kInf);
+    return f;
+}
+
+// Negative-lobe widening factor |N| of a kernel in `dims` dimensions (see the file comment).
+double lobe_factor(Interpolation interp, int dims) {
+    if (interp != Interpolation::catmull_rom) return 0.0;
+    const double s = std::pow(1.25, dims);
+    return 0.5 * (s - 1.0);
+}
+
+// Min and max over [a, b] of an array through a sparse table: t[l][i] = op over i .. i + 2^l - 1.
+struct SparseMinMax {
+    std::vector<std::vector<float>> mn, mx;
+    void build(const float* lo, const float* hi, std::size_t n) {
+        mn.assign(1, std::vector<float>(lo, lo + n));
+        mx.assign(1, std::vector<float>(hi, hi + n));
+        for (std::size_t span = 1; 2 * span <= n; span *= 2) {
+            const auto& pm = mn.back();
+            const auto& pM = mx.back();
+            std::vector<float> a(n - 2 * span + 1), b(n - 2 * span + 1);
+            for (std::size_t i = 0; i < a.size(); ++i) {
+                a[i] = std::min(pm[i], pm[i + span]);
+                b[i] = std::max(pM[i], pM[i + span]);
+            }
+            mn.push_back(std::move(a));
+            mx.push_back(std::move(b));
+        }
+    }
+    void query(std::size_t a, std::size_t b, float& lo, float& hi) const {
+        const std::size_t len = b - a + 1;
+        std::size_t l = 0;
+        while ((std::size_t(2) << l) <= len) ++l;
+        const std::size_t b2 = b + 1 - (std::size_t(1) << l);
+        lo = std::min(mn[l][a], mn[l][b2]);
+        hi = std::max(mx[l][a], mx[l][b2]);
+    }
+};
+
+// Index range [first, last] of the table entries the kernel reads for index-space positions in
+// [s_lo, s_hi] (s = u - 0.5 + apron), with the sampler's clamp of the base to [0, max_base].
+void tap_range(double s_lo, double s_hi, Interpolation interp, long max_base, long& first, long& last) {
+    const int taps = kernel_taps(interp), off = kernel_first_offset(interp);
+    if (interp == Interpolation::nearest) s_lo += 0.5, s_hi += 0.5;
+    const long b0 = std::clamp(long(std::floor(s_lo)) + off, 0L, max_base);
+    const long b1 = std::clamp(long(std::floor(s_hi)) + off, 0L, max_base);
+    first = b0;
+    last = b1 + taps - 1;
+}
+
+double texel_of(const Field& field) {
+    if (const auto* pf = dynamic_cast<const ProjectionField*>(&field)) {
+        const ViewMatrix& m = pf->matrices().front();
+        const double gu = std::sqrt(double(m[0]) * m[0] + double(m[1]) * m[1] + double(m[2]) * m[2]);
+        const double gv = std::sqrt(double(m[4]) * m[4] + double(m[5]) * m[5] + double(m[6]) * m[6]);
+        return std::min(gu > 0 ? 1.0 / gu : 1e300, gv > 0 ? 1.0 / gv : 1e300);
+    }
+    if (const auto* gf = dynamic_cast<const GridField*>(&field)) {
+        const auto v = gf->voxel_mm();
+        return std::min({v[0], v[1], v[2]});
+    }
+    return 0.0;
+}
+
+void check_depth(const char* where, int depth) {
+    if (depth < 0 || depth > MinMaxOctree::kMaxDepth)
+        throw_error<InvalidArgument>(where, ": depth out of range; expected 0..", MinMaxOctree::kMaxDepth,
+                                     " (0 = automatic), got ", depth);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+
+MinMaxOctree::MinMaxOctree(const Aabb& box, int depth, std::vector<float> leaf_lo, std::vector<float> leaf_hi) {
+    check_depth("MinMaxOctree", depth);
+    const std::size_t n = std::size_t(1) << depth, cells = n * n * n;
+    if (leaf_lo.size() != cells || leaf_hi.size() != cells)
+        throw_error<ShapeError>("MinMaxOctree: leaf bounds have ", leaf_lo.size(), " and ", leaf_hi.size(),
+                                " values; expected (2^depth)^3 = ", cells, " each");
+    for (int a = 0; a < 3; ++a)
+        if (!(box.hi[a] > box.lo[a]))
+            throw_error<GeometryError>("MinMaxOctree: box axis ", a, " is [", box.lo[a], ", ", box.hi[a],
+                                       "]; expected lo < hi");
+    m_box = box;
+    m_depth = depth;
+    m_lo.resize(depth + 1);
+    m_hi.resize(depth + 1);
+    m_lo[depth] = std::move(leaf_lo);
+    m_hi[depth] = std::move(leaf_hi);
+    propagate();
+}
+
+void MinMaxOctree::propagate() {
+    for (int level = m_depth - 1; level >= 0; --level) {
+        const std::size_t n = std::size_t(1) << level, c = 2 * n;
+        m_lo[level].assign(n * n * n, kInf);
+        m_hi[level].assign(n * n * n, -kInf);
+        const auto& clo = m_lo[level + 1];
+        const auto& chi = m_hi[level + 1];
+        for (std::size_t z = 0; z < c; ++z)
+            for (std::size_t y = 0; y < c; ++y)
+                for (std::size_t x = 0; x < c; ++x) {
+                    const std::size_t p = ((z / 2) * n + y / 2) * n + x / 2, q = (z * c + y) * c + x;
+                    m_lo[level][p] = std::min(m_lo[level][p], clo[q]);
+                    m_hi[level][p] = std::max(m_hi[level][p], chi[q]);
+                }
+    }
+}
+
+std::size_t MinMaxOctree::node_count() const {
+    std::size_t s = 0;
+    for (const auto& l : m_lo) s += l.size();
+    return s;
+}
+
+Aabb MinMaxOctree::cell_box(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
+    const double n = double(std::size_t(1) << level);
+    const std::size_t idx[3] = {ix, iy, iz};
+    Aabb b;
+    for (int a = 0; a < 3; ++a) {
+        const double h = (m_box.hi[a] - m_box.lo[a]) / n;
+        b.lo[a] = m_box.lo[a] + double(idx[a]) * h;
+        b.hi[a] = idx[a] + 1 == std::size_t(n) ? m_box.hi[a] : m_box.lo[a] + double(idx[a] + 1) * h;
+    }
+    return b;
+}
+
+bool MinMaxOctree::supports(const Field& field) {
+    return dynamic_cast<const ProjectionField*>(&field) || dynamic_cast<const GridField*>(&field);
+}
+
+int MinMaxOctree::automatic_depth(const Field& field, double leaf_texels) {
+    const double texel = texel_of(field);
+    if (!(texel > 0) || !std::isfinite(texel)) return 5;
+    const auto s = field.bounds().size();
+    const double extent = std::max({s[0], s[1], s[2]});
+    const double cells = extent / (leaf_texels * texel);
+    const int d = int(std::ceil(std::log2(std::max(cells, 2.0))));
+    return std::clamp(d, 1, 7);
+}
+
+MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCallback& progress) {
+    if (const auto* pf = dynamic_cast<const ProjectionField*>(&field)) return build(*pf, depth, progress);
+    if (const auto* gf = dynamic_cast<const GridField*>(&field)) return build(*gf, depth, progress);
+    throw_error<InvalidArgument>("MinMaxOctree.build: field '", field.name(),
+                                 "' has no min-max bounds; expected a ProjectionField or GridField (analytic "
+                                 "fields render without culling)");
+}
+
+MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const ProgressCallback& progress) {
+    const auto t_start = std::chrono::steady_clock::now();
+    check_depth("MinMaxOctree.build", depth);
+    if (depth == 0) depth = automatic_depth(field);
+    const std::size_t n = std::size_t(1) << depth, cells = n * n * n;
+    check_allocation("MinMaxOctree.build", double(cells) * (3 * sizeof(double) + 1 + 2 * 1.15 * sizeof(float)));
+    const Aabb box = field.bounds();
+    double h[3], widen[3];
+    for (int a = 0; a < 3; ++a) {
+        h[a] = (box.hi[a] - box.lo[a]) / double(n);
+        widen[a] = kBoxWiden * h[a] + 4.0 * std::numeric_limits<float>::epsilon() *
+                                          std::max(std::abs(box.lo[a]), std::abs(box.hi[a]));
+    }
+    const Interpolation interp = field.options().interpolation;
+    const int taps = kernel_taps(interp);
+    const double lobe = lobe_factor(interp, 2);
+    const double cols = double(field.cols()), rows = double(field.rows());
+    std::vector<double> acc_lo(cells, 0.0), acc_hi(cells, 0.0), acc_mag(cells, 0.0);
+    std::vector<unsigned char> empty(cells, 0);
+    // Leaf box edge coordinate e (0..n) along axis a, widened outwards on both ends.
+    auto edge = [&](int a, std::size_t e) { return box.lo[a] + double(e) * h[a]; };
+
+    const std::size_t views = field.views();
+    for (std::size_t i = 0; i < views; ++i) {
+        const ViewMatrix& m = field.matrices()[i];
+        const double w = field.weights()[i];
+        const ViewTable tab = field.view_table(i);
+        const long max_base_u = long(tab.pitch) - taps, max_base_v = long(tab.rows_padded) - taps;
+        const double au = double(tab.apron_u), av = double(tab.apron_v);
+        // Range of an affine detector coordinate c = r . x + r3 over a box.
+        auto range = [&](const float* r, const double lo[3], const double hi[3], double& cmin, double& cmax) {
+            cmin = cmax = r[3];
+            for (int a = 0; a < 3; ++a) {
+                const double p = r[a] * lo[a], q = r[a] * hi[a];
+                cmin += std::min(p, q);
+                cmax += std::max(p, q);
+            }
+        };
+        // Accumulates the bounds of one leaf given the table's min/max over its taps.
+        auto accumulate = [&](std::size_t leaf, float mn, float mx) {
+            const double lo = double(mn) - lobe * (double(mx) - double(mn));
+            const double hi = double(mx) + lobe * (double(mx) - double(mn));
+            acc_lo[leaf] += w * lo;
+            acc_hi[leaf] += w * hi;
+            acc_mag[leaf] += w * std::max(std::abs(lo), std::abs(hi));
+        };
+        const bool v_from_z = m[4] == 0.0f && m[5] == 0.0f;  // parallel beam: v depends on z only
+        if (v_from_z) {
+            tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
+                const double zlo = edge(2, iz) - widen[2], zhi = edge(2, iz + 1) + widen[2];
+                double vlo = double(m[6]) * zlo + m[7], vhi = double(m[6]) * zhi + m[7];
+                if (vlo > vhi) std::swap(vlo, vhi);
+                vlo = std::max(vlo - kPixelWiden, 0.0);
+                vhi = std::min(vhi + kPixelWiden, rows);
+                const std::size_t slab0 = iz * n * n;
+                if (vlo > vhi) {
+                    for (std::size_t q = 0; q < n * n; ++q) empty[slab0 + q] = 1;
+                    return;
+                }
+                long r0, r1;
+                tap_range(vlo - 0.5 + av, vhi - 0.5 + av, interp, max_base_v, r0, r1);
+                // Column-wise min/max over the slab's rows, then a 1-D sparse table over columns.
+                std::vector<float> cmin(tab.pitch, kInf), cmax(tab.pitch, -kInf);
+                for (long r = r0; r <= r1; ++r) {
+                    const float* row = tab.q + std::size_t(r) * tab.pitch;
+                    for (std::size_t c = 0; c < tab.pitch; ++c) {
+                        cmin[c] = std::min(cmin[c], row[c]);
+                        cmax[c] = std::max(cmax[c], row[c]);
+                    }
+                }
+                SparseMinMax sp;
+                sp.build(cmin.data(), cmax.data(), tab.pitch);
+                for (std::size_t iy = 0; iy < n; ++iy)
+                    for (std::size_t ix = 0; ix < n; ++ix) {
+                        const std::size_t leaf = slab0 + iy * n + ix;
+                        if (empty[leaf]) continue;
+                        const double lo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], zlo};
+                        const double hi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1], zhi};
+                        double ulo, uhi;
+                        range(&m[0], lo, hi, ulo, uhi);
+                        ulo = std::max(ulo - kPixelWiden, 0.0);
+                        uhi = std::min(uhi + kPixelWiden, cols);
+                        if (ulo > uhi) {
+                            empty[leaf] = 1;
+                            continue;
+                        }
+                        long c0, c1;
+                        tap_range(ulo - 0.5 + au, uhi - 0.5 + au, interp, max_base_u, c0, c1);
+                        float mn, mx;
+                        sp.query(std::size_t(c0), std::size_t(c1), mn, mx);
+                        accumulate(leaf, mn, mx);
+                    }
+            });
+        } else {
+            // General affine view: per-row sparse tables, footprint rows looped.
+            std::vector<SparseMinMax> rowsp(tab.rows_padded);
+            tbb::parallel_for(std::size_t(0), tab.rows_padded, [&](std::size_t r) {
+                const float* row = tab.q + r * tab.pitch;
+                rowsp[r].build(row, row, tab.pitch);
+            });
+            tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
+                for (std::size_t iy = 0; iy < n; ++iy)
+                    for (std::size_t ix = 0; ix < n; ++ix) {
+                        const std::size_t leaf = (iz * n + iy) * n + ix;
+                        if (empty[leaf]) continue;
+                        const double lo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], edge(2, iz) - widen[2]};
+                        const double hi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1],
+                                              edge(2, iz + 1) + widen[2]};
+                        double ulo, uhi, vlo, vhi;
+                        range(&m[0], lo, hi, ulo, uhi);
+                        range(&m[4], lo, hi, vlo, vhi);
+                        ulo = std::max(ulo - kPixelWiden, 0.0);
+                        uhi = std::min(uhi + kPixelWiden, cols);
+                        vlo = std::max(vlo - kPixelWiden, 0.0);
+                        vhi = std::min(vhi + kPixelWiden, rows);
+                        if (ulo > uhi || vlo > vhi) {
+                            empty[leaf] = 1;
+                            continue;
+                        }
+                        long c0, c1, r0, r1;
+                        tap_range(ulo - 0.5 + au, uhi - 0.5 + au, interp, max_base_u, c0, c1);
+                        tap_range(vlo - 0.5 + av, vhi - 0.5 + av, interp, max_base_v, r0, r1);
+                        float mn = kInf, mx = -kInf;
+                        for (long r = r0; r <= r1; ++r) {
+                            float a, b;
+                            rowsp[std::size_t(r)].query(std::size_t(c0), std::size_t(c1), a, b);
+                            mn = std::min(mn, a);
+                            mx = std::max(mx, b);
+                        }
+                        accumulate(leaf, mn, mx);
+                    }
+            });
+        }
+        if (progress && !progress(0.95 * double(i + 1) / double(views)))
+            throw_error<Cancelled>("MinMaxOctree.build: cancelled after view ", i + 1, " of ", views);
+    }
+    std::vector<float> lo(cells), hi(cells);
+    tbb::parallel_for(std::size_t(0), cells, [&](std::size_t q) {
+        if (empty[q]) {
+            lo[q] = kInf;
+            hi[q] = -kInf;
+            return;
+        }
+        const double margin = kSumMargin * acc_mag[q] + 1e-30;
+        lo[q] = down(acc_lo[q] - margin);
+        hi[q] = up(acc_hi[q] + margin);
+    });
+    MinMaxOctree t(box, depth, std::move(lo), std::move(hi));
+    t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    if (progress) progress(1.0);
+    return t;
+}
+
+namespace {
+// The B-spline coefficients GridField samples (the same separable prefilter, in the same order).
+std::vector<float> grid_bspline_coefficients(const std::vector<float>& v, const std::array<std::size_t, 3>& n) {
+    std::vector<float> c(v);
+    const std::size_t nx = n[0], ny = n[1], nz = n[2];
+    tbb::parallel_for(std::size_t(0), nz, [&](std::size_t z) {
+        for (std::size_t y = 0; y < ny; ++y) bspline_prefilter(c.data() + (z * ny + y) * nx, nx, 1);
+        for (std::size_t x = 0; x < nx; ++x) bspline_prefilter(c.data() + z * ny * nx + x, ny, nx);
+    });
+    tbb::parallel_for(std::size_t(0), ny, [&](std::size_t y) {
+        for (std::size_t x = 0; x < nx; ++x) bspline_prefilter(c.data() + y * nx + x, nz, nx * ny);
+    });
+    return c;
+}
+}  // namespace
+
+MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const ProgressCallback& progress) {
+    const auto t_start = std::chrono::steady_clock::now();
+    check_depth("MinMaxOctree.build", depth);
+    if (depth == 0) depth = automatic_depth(field);
+    const std::size_t n = std::size_t(1) << depth, cells = n * n * n;
+    check_allocation("MinMaxOctree.build", double(cells) * 2 * 1.15 * sizeof(float));
+    const Aabb box = field.bounds();
+    const auto size = field.size_xyz();
+    const auto vox = field.voxel_mm();
+    const Interpolation interp = field.interpolation();
+    const int taps = kernel_taps(interp), off = kernel_first_offset(interp);
+    const double lobe = lobe_factor(interp, 3);
+    std::vector<float> coeff;
+    if (interp == Interpolation::bspline) coeff = grid_bspline_coefficients(field.data(), size);
+    const float* data = interp == Interpolation::bspline ? coeff.data() : field.data().data();
+    double h[3], widen[3];
+    for (int a = 0; a < 3; ++a) {
+        h[a] = (box.hi[a] - box.lo[a]) / double(n);
+        widen[a] = kBoxWiden * h[a] + 4.0 * std::numeric_limits<float>::epsilon() *
+                                          std::max(std::abs(box.lo[a]), std::abs(box.hi[a]));
+    }
+    // Voxel index range [first, last] per axis touched by points of [c_lo, c_hi] (GridField clamps
+    // every tap index into [0, n - 1]).
+    auto voxels = [&](int a, double c_lo, double c_hi, long& first, long& last) {
+        c_lo = std::max(c_lo, box.lo[a]);
+        c_hi = std::min(c_hi, box.hi[a]);
+        double s_lo = (c_lo - box.lo[a]) / vox[a] - 0.5, s_hi = (c_hi - box.lo[a]) / vox[a] - 0.5;
+        if (interp == Interpolation::nearest) s_lo += 0.5, s_hi += 0.5;
+        // a hair for the float -> double rounding of the sample position
+        s_lo -= 1e-6;
+        s_hi += 1e-6;
+        const long top = long(size[a]) - 1;
+        first = std::clamp(long(std::floor(s_lo)) + off, 0L, top);
+        last = std::clamp(long(std::floor(s_hi)) + off + taps - 1, 0L, top);
+    };
+    std::vector<float> lo(cells), hi(cells);
+    std::atomic<std::size_t> slabs_done{0};
+    tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
+        long z0, z1;
+        voxels(2, box.lo[2] + double(iz) * h[2] - widen[2], box.lo[2] + double(iz + 1) * h[2] + widen[2], z0, z1);
+        for (std::size_t iy = 0; iy < n; ++iy) {
+            long y0, y1;
+            voxels(1, box.lo[1] + double(iy) * h[1] - widen[1], box.lo[1] + double(iy + 1) * h[1] + widen[1], y0, y1);
+            for (std::size_t ix = 0; ix < n; ++ix) {
+                long x0, x1;
+                voxels(0, box.lo[0] + double(ix) * h[0] - widen[0], box.lo[0] + double(ix + 1) * h[0] + widen[0],
+                       x0, x1);
+                float mn = kInf, mx = -kInf;
+                for (long z = z0; z <= z1; ++z)
+                    for (long y = y0; y <= y1; ++y) {
+                        const float* row = data + (std::size_t(z) * size[1] + std::size_t(y)) * size[0];
+                        for (long x = x0; x <= x1; ++x) {
+                            mn = std::min(mn, row[x]);
+                            mx = std::max(mx, row[x]);
+                        }
+                    }
+                const double l = double(mn) - lobe * (double(mx) - double(mn));
+                const double u = double(mx) + lobe * (double(mx) - double(mn));
+                const double margin = kSumMargin * std::max(std::abs(l), std::abs(u)) + 1e-30;
+                const std::size_t leaf = (iz * n + iy) * n + ix;
+                lo[leaf] = down(l - margin);
+                hi[leaf] = up(u + margin);
+            }
+        }
+        slabs_done.fetch_add(1);
+    });
+    if (progress && !progress(0.95))
+        throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
+    MinMaxOctree t(box, depth, std::move(lo), std::move(hi));
+    t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    if (progress) progress(1.0);
+    return t;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Ray walk. For a node with ray interval [t0, t1] and centre planes c, the ray crosses the plane
+// of axis a at tm_a = (c_a - o_a) / d_a. The child containing the ray at t0 has bit a set iff the
+// ray is on the upper side there: for d_a > 0 iff t0 >= tm_a, for d_a < 0 iff t0 < tm_a, for
+// d_a = 0 iff o_a >= c_a. Each crossing tm_a in (t0, t1), taken in order, flips bit a; the child
+// intervals so partition [t0, t1] exactly (at most 4 children).
+
+bool OctreeRayWalker::start(const MinMaxOctree& tree, const std::array<double, 3>& o,
+                            const std::array<double, 3>& d, double t_min, double t_max) {
+    m_tree = &tree;
+    m_o = o;
+    m_d = d;
+    m_top = 0;
+    const Aabb& b = tree.box();
+    for (int a = 0; a < 3; ++a) {
+        m_inv[a] = d[a] != 0.0 ? 1.0 / d[a] : 0.0;
+        m_origin[a] = b.lo[a];
+        m_extent[a] = b.hi[a] - b.lo[a];
+    }
+    double t0 = t_min, t1 = t_max;
+    if (!clip_ray_to_box(b, o, d, t0, t1)) return false;
+    m_t_enter = t0;
+    m_t_exit = t1;
+    m_stack[m_top++] = Entry{t0, t1, 0, 0, 0, 0};
+    return true;
+}
+
+void OctreeRayWalker::push_children(const Entry& e) {
+    const double scale = 1.0 / double(std::size_t(1) << e.level);
+    const std::uint32_t idx[3] = {e.ix, e.iy, e.iz};
+    double tm[3];
+    int bits[3];
+    for (int a = 0; a < 3; ++a) {
+        const double h = m_extent[a] * scale;
+        const double c = m_origin[a] + (double(idx[a]) + 0.5) * h;
+        if (m_d[a] == 0.0) {
+            tm[a] = std::numeric_limits<double>::infinity();
+            bits[a] = m_o[a] >= c ? 1 : 0;
+        } else {
+            tm[a] = (c - m_o[a]) * m_inv[a];
+            bits[a] = m_d[a] > 0 ? (e.t0 >= tm[a] ? 1 : 0) : (e.t0 < tm[a] ? 1 : 0);
+        }
+    }
+    // Crossings inside (t0, t1), sorted.
+    int order[3], nc = 0;
+    for (int a = 0; a < 3; ++a)
+        if (tm[a] > e.t0 && tm[a] < e.t1) order[nc++] = a;
+    for (int i = 1; i < nc; ++i)  // insertion sort of <= 3 entries
+        for (int j = i; j > 0 && tm[order[j]] < tm[order[j - 1]]; --j) std::swap(order[j], order[j - 1]);
+    Entry kids[4];
+    double ts = e.t0;
+    for (int s = 0; s <= nc; ++s) {
+        const double te = s < nc ? tm[order[s]] : e.t1;
+        kids[s] = Entry{ts, te, 2 * e.ix + std::uint32_t(bits[0]), 2 * e.iy + std::uint32_t(bits[1]),
+                        2 * e.iz + std::uint32_t(bits[2]), e.level + 1};
+        if (s < nc) bits[order[s]] ^= 1;
+        ts = te;
+    }
+    for (int s = nc; s >= 0; --s) m_stack[m_top++] = kids[s];
+}
+
+}  // namespace d2vr

@@ -1,0 +1,164 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Transfer function LUT: construction, opacity-unit conversion and the O(1) range maximum of the
+// extinction that DVR culling asks for (a sparse table over the LUT entries).
+#include <d2vr/error.hpp>
+#include <d2vr/transfer_function.hpp>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+
+namespace d2vr {
+
+OpacityUnit parse_opacity_unit(const std::string& name) {
+    std::string s = name;
+    std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+    if (s == "extinction" || s == "sigma") return OpacityUnit::extinction;
+    if (s == "opacity_per_step" || s == "opacity-per-step" || s == "opacity") return OpacityUnit::opacity_per_step;
+    throw_error<InvalidArgument>("TransferFunction: unknown opacity unit; expected one of extinction, "
+                                 "opacity_per_step, got '", name, "'");
+}
+
+std::string to_string(OpacityUnit u) {
+    return u == OpacityUnit::extinction ? "extinction" : "opacity_per_step";
+}
+
+namespace {
+
+void check_window(const char* where, double vmin, double vmax) {
+    if (!std::isfinite(vmin) || !std::isfinite(vmax) || !(vmax > vmin))
+        throw_error<InvalidArgument>(where, ": value window invalid; expected finite vmin < vmax, got [",
+                                     vmin, ", ", vmax, "]");
+}
+
+// Converts the A channel to extinction (1/mm), validating each entry.
+float to_sigma(const char* where, std::size_t k, float a, OpacityUnit unit, double ds_ref) {
+    if (unit == OpacityUnit::extinction) {
+        if (!(a >= 0.0f))
+            throw_error<InvalidArgument>(where, ": entry ", k, " extinction must be >= 0; got ", a);
+        return std::min(a, TransferFunction::kMaxSigma);
+    }
+    if (!(a >= 0.0f && a <= 1.0f))
+        throw_error<InvalidArgument>(where, ": entry ", k, " opacity must be in [0, 1]; got ", a);
+    if (a >= 1.0f) return TransferFunction::kMaxSigma;
+    const double sigma = -std::log1p(-double(a)) / ds_ref;
+    return float(std::min(sigma, double(TransferFunction::kMaxSigma)));
+}
+
+}  // namespace
+
+TransferFunction::TransferFunction(double vmin, double vmax, double max_sigma) {
+    check_window("TransferFunction", vmin, vmax);
+    if (!(max_sigma >= 0))
+        throw_error<InvalidArgument>("TransferFunction: max_sigma must be >= 0; got ", max_sigma);
+    m_n = 256;
+    m_vmin = vmin;
+    m_vmax = vmax;
+    m_table.resize(4 * m_n);
+    for (std::size_t k = 0; k < m_n; ++k) {
+        const float r = float(double(k) / double(m_n - 1));
+        m_table[4 * k + 0] = m_table[4 * k + 1] = m_table[4 * k + 2] = r;
+        m_table[4 * k + 3] = std::min(float(r * max_sigma), kMaxSigma);
+    }
+    finish();
+}
+
+TransferFunction::TransferFunction(std::vector<std::array<float, 4>> lut, double vmin, double vmax,
+                                   OpacityUnit unit, double reference_step_mm) {
+    const char* where = "TransferFunction";
+    check_window(where, vmin, vmax);
+    if (lut.size() < 2)
+        throw_error<InvalidArgument>(where, ": LUT too short; expected >= 2 entries, got ", lut.size());
+    if (unit == OpacityUnit::opacity_per_step && !(reference_step_mm > 0) )
+        throw_error<InvalidArgument>(where, ": reference_step_mm must be positive; got ", reference_step_mm);
+    m_n = lut.size();
+    m_vmin = vmin;
+    m_vmax = vmax;
+    m_table.resize(4 * m_n);
+    for (std::size_t k = 0; k < m_n; ++k) {
+        for (int c = 0; c < 3; ++c) {
+            if (!std::isfinite(lut[k][c]))
+                throw_error<InvalidArgument>(where, ": entry ", k, " colour must be finite; got ", lut[k][c]);
+            m_table[4 * k + c] = lut[k][c];
+        }
+        m_table[4 * k + 3] = to_sigma(where, k, lut[k][3], unit, reference_step_mm);
+    }
+    finish();
+}
+
+TransferFunction TransferFunction::from_points(const std::vector<TransferPoint>& points, std::size_t n,
+                                               OpacityUnit unit, double reference_step_mm, double vmin,
+                                               double vmax) {
+    const char* where = "TransferFunction.from_points";
+    if (points.empty())
+        throw_error<InvalidArgument>(where, ": points empty; expected >= 1 control point, got 0");
+    if (n < 2 || n > (1u << 20))
+        throw_error<InvalidArgument>(where, ": n out of range; expected 2..1048576, got ", n);
+    for (std::size_t k = 0; k < points.size(); ++k) {
+        if (!std::isfinite(points[k].value))
+            throw_error<InvalidArgument>(where, ": point ", k, " value must be finite; got ", points[k].value);
+        if (k > 0 && !(points[k].value >= points[k - 1].value))
+            throw_error<InvalidArgument>(where, ": points must be sorted by value; point ", k, " has ",
+                                         points[k].value, " after ", points[k - 1].value);
+    }
+    if (!(vmin < vmax)) {
+        vmin = points.front().value;
+        vmax = points.back().value;
+        if (!(vmin < vmax)) vmax = vmin + 1.0;
+    }
+    std::vector<std::array<float, 4>> lut(n);
+    for (std::size_t k = 0; k < n; ++k) {
+        const double v = vmin + (vmax - vmin) * double(k) / double(n - 1);
+        auto it = std::upper_bound(points.begin(), points.end(), v,
+                                   [](double x, const TransferPoint& p) { return x < p.value; });
+        if (it == points.begin()) { lut[k] = points.front().rgba; continue; }
+        if (it == points.end()) { lut[k] = points.back().rgba; continue; }
+        const TransferPoint& a = *(it - 1);
+        const TransferPoint& b = *it;
+        const double f = b.value > a.value ? (v - a.value) / (b.value - a.value) : 1.0;
+        for (int c = 0; c < 4; ++c) lut[k][c] = float(a.rgba[c] + f * (b.rgba[c] - a.rgba[c]));
+    }
+    return TransferFunction(std::move(lut), vmin, vmax, unit, reference_step_mm);
+}
+
+void TransferFunction::finish() {
+    m_vmin_f = float(m_vmin);
+    m_inv_width = float(double(m_n - 1) / (m_vmax - m_vmin));
+    m_last = float(m_n - 1);
+    // Sparse table: m_sparse[l][i] = max sigma over entries i .. i + 2^l - 1.
+    m_sparse.clear();
+    std::vector<float> level(m_n);
+    for (std::size_t k = 0; k < m_n; ++k) level[k] = m_table[4 * k + 3];
+    m_sparse.push_back(level);
+    for (std::size_t span = 1; 2 * span <= m_n; span *= 2) {
+        const std::vector<float>& prev = m_sparse.back();
+        std::vector<float> next(m_n - 2 * span + 1);
+        for (std::size_t i = 0; i < next.size(); ++i) next[i] = std::max(prev[i], prev[i + span]);
+        m_sparse.push_back(std::move(next));
+    }
+}
+
+float TransferFunction::alpha(float v, float ds_mm) const {
+    float e[4];
+    lookup(v, e);
+    return 1.0f - std::exp(-e[3] * ds_mm);
+}
+
+float TransferFunction::max_sigma(float lo, float hi) const {
+    if (!(lo <= hi)) return 0.0f;  // empty range (or NaN): no value, nothing visible
+    // The same float arithmetic as lookup(), which is monotone in v, so every v in [lo, hi] uses
+    // entries k, k + 1 with k between the k's of lo and hi.
+    auto index = [&](float v) {
+        float s = (v - m_vmin_f) * m_inv_width;
+        s = s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
+        std::size_t k = static_cast<std::size_t>(s);
+        return std::min(k, m_n - 2);
+    };
+    const std::size_t a = index(lo), b = index(hi) + 1;
+    const std::size_t len = b - a + 1;
+    std::size_t l = 0;
+    while ((std::size_t(2) << l) <= len) ++l;
+    return std::max(m_sparse[l][a], m_sparse[l][b + 1 - (std::size_t(1) << l)]);
+}
+
+}  // namespace d2vr

@@ -1,0 +1,178 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Camera: points land on the pixels Blender's conventions put them (hand-computed from
+// BKE_camera_params_compute_viewplane), rays and projection are inverse, look_at and frame_box.
+#include <d2vr/camera.hpp>
+#include <d2vr/error.hpp>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+using namespace d2vr;
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+// Projection is a handful of double operations on numbers ~1e2: 1e-9 px is far above rounding.
+constexpr double kPx = 1e-9;
+}  // namespace
+
+TEST(Camera, PerspectiveAutoFitHorizontal) {
+    // Identity matrix: camera at the origin looking down -Z. 200 x 100, lens 50, sensor 36 (AUTO ->
+    // horizontal since 200 >= 100): pixel size at unit depth 36 / 50 / 200 = 0.0036.
+    Camera c;
+    c.resolution_x = 200;
+    c.resolution_y = 100;
+    // (0.36, 0.18, -5): X = 0.072 -> 20 px right of centre; Y = 0.036 -> 10 px above centre.
+    const ImagePoint p = c.project({0.36, 0.18, -5.0});
+    EXPECT_TRUE(p.in_front);
+    EXPECT_NEAR(p.x, 120.0, kPx);
+    EXPECT_NEAR(p.y, 40.0, kPx);
+    EXPECT_NEAR(p.depth_mm, 5.0, kPx);
+    // Behind the camera.
+    EXPECT_FALSE(c.project({0, 0, 1}).in_front);
+}
+
+TEST(Camera, PerspectivePortraitAutoUsesSensorWidthForHeight) {
+    // 100 x 200, AUTO -> vertical fit, but Blender still uses sensor_width (36) for it:
+    // pixel size 36 / 50 / 200 = 0.0036 per unit depth.
+    Camera c;
+    c.resolution_x = 100;
+    c.resolution_y = 200;
+    const ImagePoint p = c.project({0.36, 0.18, -5.0});
+    EXPECT_NEAR(p.x, 50.0 + 20.0, kPx);
+    EXPECT_NEAR(p.y, 100.0 - 10.0, kPx);
+}
+
+TEST(Camera, PerspectiveVerticalFitUsesSensorHeight) {
+    // VERTICAL: viewfac = H = 100, sensor_height 24: pixel size 24 / 50 / 100 = 0.0048.
+    Camera c;
+    c.resolution_x = 200;
+    c.resolution_y = 100;
+    c.sensor_fit = SensorFit::vertical;
+    const ImagePoint p = c.project({0.48, -0.24, -5.0});  // X = 0.096 -> 20 px, Y = -0.048 -> -10 px
+    EXPECT_NEAR(p.x, 120.0, kPx);
+    EXPECT_NEAR(p.y, 60.0, kPx);
+}
+
+TEST(Camera, ShiftIsFractionOfFittedDimension) {
+    // shift_x = 0.1 of the fitted 200 px = 20 px: the view moves right, so the axis point lands
+    // 20 px left of centre; shift_y = -0.05 -> 10 px down, the point lands 10 px higher.
+    Camera c;
+    c.resolution_x = 200;
+    c.resolution_y = 100;
+    c.shift_x = 0.1;
+    c.shift_y = -0.05;
+    const ImagePoint p = c.project({0, 0, -3.0});
+    EXPECT_NEAR(p.x, 80.0, kPx);
+    EXPECT_NEAR(p.y, 40.0, kPx);
+}
+
+TEST(Camera, OrthographicScaleSpansFittedDimension) {
+    // ortho_scale 4 over 200 px: 0.02 mm per pixel, independent of depth.
+    Camera c;
+    c.type = CameraType::orthographic;
+    c.ortho_scale = 4.0;
+    c.resolution_x = 200;
+    c.resolution_y = 100;
+    for (double z : {-1.0, -30.0}) {
+        const ImagePoint p = c.project({1.0, 0.5, z});
+        EXPECT_NEAR(p.x, 150.0, kPx);
+        EXPECT_NEAR(p.y, 25.0, kPx);
+    }
+    // Orthographic rays are parallel, along -Z, from the camera plane.
+    const Ray r = c.ray(0, 0);
+    EXPECT_NEAR(r.d[2], -1.0, 1e-15);
+    EXPECT_NEAR(r.o[0], (0.5 - 100.0) * 0.02, 1e-12);
+    EXPECT_NEAR(r.o[1], (50.0 - 0.5) * 0.02, 1e-12);
+}
+
+TEST(Camera, BlenderMatrixWorldRotation) {
+    // Blender rotation_euler (90 deg, 0, 0) at location (0, -10, 0): local -Z -> world +Y,
+    // local +Y -> world +Z. matrix_world = [[1,0,0,0],[0,0,-1,-10],[0,1,0,0],[0,0,0,1]].
+    Camera c;
+    c.matrix_world = {1, 0, 0, 0, 0, 0, -1, -10, 0, 1, 0, 0, 0, 0, 0, 1};
+    c.resolution_x = 200;
+    c.resolution_y = 100;
+    // World (0.72, 10, 0.36): depth 20, X = 0.036 -> 10 px right, Y = 0.018 -> 5 px up.
+    const ImagePoint p = c.project({0.72, 10.0, 0.36});
+    EXPECT_NEAR(p.depth_mm, 20.0, kPx);
+    EXPECT_NEAR(p.x, 110.0, kPx);
+    EXPECT_NEAR(p.y, 45.0, kPx);
+    // Object scale in matrix_world does not change the projection (Blender normalises).
+    Camera s = c;
+    for (int r = 0; r < 3; ++r)
+        for (int k = 0; k < 3; ++k) s.matrix_world[4 * r + k] *= 3.0;
+    const ImagePoint q = s.project({0.72, 10.0, 0.36});
+    EXPECT_NEAR(q.x, 110.0, kPx);
+    EXPECT_NEAR(q.y, 45.0, kPx);
+}
+
+TEST(Camera, RayThroughPixelCentreProjectsBack) {
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<double> U(-1, 1);
+    for (CameraType type : {CameraType::perspective, CameraType::orthographic}) {
+        Camera c = Camera::look_at({3, -4, 2}, {0.1, 0.2, -0.3}, {0, 0, 1}, type);
+        c.resolution_x = 64;
+        c.resolution_y = 48;
+        c.shift_x = 0.07;
+        c.shift_y = -0.03;
+        c.ortho_scale = 3.0;
+        for (int trial = 0; trial < 50; ++trial) {
+            const std::size_t i = std::size_t((U(rng) + 1) * 31.9), j = std::size_t((U(rng) + 1) * 23.9);
+            const Ray r = c.ray(i, j);
+            const double t = 2.0 + 3.0 * (U(rng) + 1);
+            const ImagePoint p = c.project({r.o[0] + t * r.d[0], r.o[1] + t * r.d[1], r.o[2] + t * r.d[2]});
+            EXPECT_NEAR(p.x, double(i) + 0.5, 1e-9);
+            EXPECT_NEAR(p.y, double(j) + 0.5, 1e-9);
+        }
+    }
+}
+
+TEST(Camera, LookAtCentresTargetAndKeepsUpUp) {
+    Camera c = Camera::look_at({5, 0, 0}, {0, 0, 0}, {0, 0, 1});
+    c.resolution_x = 101;
+    c.resolution_y = 101;
+    const ImagePoint centre = c.project({0, 0, 0});
+    EXPECT_NEAR(centre.x, 50.5, 1e-9);
+    EXPECT_NEAR(centre.y, 50.5, 1e-9);
+    EXPECT_LT(c.project({0, 0, 0.5}).y, 50.5);  // world up is image up (smaller y)
+    // Looking down -x from +x: world +y is on the image's right.
+    EXPECT_GT(c.project({0, 0.5, 0}).x, 50.5);
+    EXPECT_NEAR(c.forward()[0], -1.0, 1e-12);
+    // Looking straight down the up vector still gives a valid camera.
+    EXPECT_NO_THROW(Camera::look_at({0, 0, 5}, {0, 0, 0}, {0, 0, 1}).validate());
+}
+
+TEST(Camera, FrameBoxSeesTheWholeBox) {
+    const Aabb box{{-1, -1, -1}, {1, 1, 1}};
+    for (CameraType type : {CameraType::perspective, CameraType::orthographic}) {
+        const Camera c = Camera::frame_box(box, 0.4, 0.3, 80, 60, type);
+        for (int corner = 0; corner < 8; ++corner) {
+            const ImagePoint p = c.project({corner & 1 ? 1.0 : -1.0, corner & 2 ? 1.0 : -1.0, corner & 4 ? 1.0 : -1.0});
+            EXPECT_TRUE(p.in_front);
+            EXPECT_GT(p.x, 0.0);
+            EXPECT_LT(p.x, 80.0);
+            EXPECT_GT(p.y, 0.0);
+            EXPECT_LT(p.y, 60.0);
+            EXPECT_GT(p.depth_mm, c.clip_start_mm);
+            EXPECT_LT(p.depth_mm, c.clip_end_mm);
+        }
+    }
+}
+
+TEST(Camera, ValidateNamesTheBadParameter) {
+    Camera c;
+    c.lens_mm = 0;
+    try {
+        c.validate();
+        FAIL() << "no throw";
+    } catch (const InvalidArgument& e) {
+        EXPECT_NE(std::string(e.what()).find("lens_mm"), std::string::npos);
+    }
+    c = Camera{};
+    c.resolution_x = 0;
+    EXPECT_THROW(c.validate(), InvalidArgument);
+    EXPECT_THROW(parse_camera_type("fisheye"), InvalidArgument);
+    EXPECT_EQ(parse_sensor_fit("VERTICAL"), SensorFit::vertical);
+}

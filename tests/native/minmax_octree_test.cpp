@@ -1,0 +1,331 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Min-max octree: bounds hold at random points of random cells for every field and kernel, empty
+// cells really are outside the domain, propagation, the ray walk partitions rays exactly, and
+// rendering random scenes with and without culling gives the same images.
+#include <d2vr/error.hpp>
+#include <d2vr/grid_field.hpp>
+#include <d2vr/minmax_octree.hpp>
+#include <d2vr/phantom.hpp>
+#include <d2vr/projection_field.hpp>
+#include <d2vr/renderer.hpp>
+#include <d2vr/scanner.hpp>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+#include <random>
+
+using namespace d2vr;
+
+namespace {
+
+const Interpolation kKernels[] = {Interpolation::nearest, Interpolation::linear, Interpolation::catmull_rom,
+                                  Interpolation::bspline};
+
+// Small scans of the three phantom families, made once.
+const ProjectionSet& scan_of(int which) {
+    static std::unique_ptr<ProjectionSet> sets[3];
+    if (!sets[which]) {
+        ScanOptions so;
+        so.rows = 20;
+        so.cols = 24;
+        const ParallelGeometry g = uniform_geometry(24, 20, 24, 1.0, -1.0, 1.0);
+        if (which == 0) {
+            sets[0] = std::make_unique<ProjectionSet>(scan(MarschnerLobb(), g, so));
+        } else if (which == 1) {
+            sets[1] = std::make_unique<ProjectionSet>(scan(EllipsoidPhantom::shepp_logan(), g, so));
+        } else {
+            const GaussianPhantom gp({Gaussian{{0.3, 0.1, 0.2}, 0.2, 1.0}, Gaussian{{-0.2, -0.3, -0.1}, 0.25, 0.6},
+                                      Gaussian{{0.0, 0.4, -0.4}, 0.15, 0.8}},
+                                     Aabb{{-1, -1, -1}, {1, 1, 1}});
+            sets[2] = std::make_unique<ProjectionSet>(scan(gp, g, so));
+        }
+    }
+    return *sets[which];
+}
+
+ProjectionField d2vr_field(int phantom, Interpolation interp) {
+    ProjectionFieldOptions o;
+    o.interpolation = interp;
+    return ProjectionField(scan_of(phantom), o);
+}
+
+// f = a . x + b on a box, NaN outside: exact leaf bounds come from the corners, so the octree is as
+// tight as it can be and culled cells sit right next to the surface (the hardest case for the
+// isosurface's crossing test across culled runs).
+class RampField final : public Field {
+public:
+    RampField(std::array<double, 3> a, double b, Aabb box) : m_a(a), m_b(b), m_box(box) {}
+    void values(const float* p, std::size_t n, float* out) const override {
+        for (std::size_t k = 0; k < n; ++k)
+            out[k] = m_box.contains(p[3 * k], p[3 * k + 1], p[3 * k + 2])
+                         ? float(m_a[0] * p[3 * k] + m_a[1] * p[3 * k + 1] + m_a[2] * p[3 * k + 2] + m_b)
+                         : kNaN;
+    }
+    void gradients(const float*, std::size_t n, float* out) const override {
+        for (std::size_t k = 0; k < n; ++k)
+            for (int a = 0; a < 3; ++a) out[3 * k + a] = float(m_a[a]);
+    }
+    Aabb bounds() const override { return m_box; }
+    std::string name() const override { return "ramp"; }
+    MinMaxOctree exact_octree(int depth) const {
+        const std::size_t n = std::size_t(1) << depth;
+        std::vector<float> lo(n * n * n), hi(n * n * n);
+        MinMaxOctree probe(m_box, depth, lo, hi);
+        for (std::size_t z = 0; z < n; ++z)
+            for (std::size_t y = 0; y < n; ++y)
+                for (std::size_t x = 0; x < n; ++x) {
+                    const Aabb c = probe.cell_box(depth, x, y, z);
+                    double l = m_b, h = m_b;
+                    for (int a = 0; a < 3; ++a) {
+                        l += std::min(m_a[a] * c.lo[a], m_a[a] * c.hi[a]);
+                        h += std::max(m_a[a] * c.lo[a], m_a[a] * c.hi[a]);
+                    }
+                    // a float ulp of slack: samples are float points and float values
+                    lo[(z * n + y) * n + x] = float(l) - 1e-6f;
+                    hi[(z * n + y) * n + x] = float(h) + 1e-6f;
+                }
+        return MinMaxOctree(m_box, depth, lo, hi);
+    }
+
+private:
+    std::array<double, 3> m_a;
+    double m_b;
+    Aabb m_box;
+};
+
+// Checks random points (and the corners) of random nodes against their bounds.
+void check_bounds(const Field& field, const MinMaxOctree& tree, std::uint32_t seed, const std::string& what) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> U(0, 1);
+    std::size_t finite = 0, empty_nodes = 0;
+    for (int trial = 0; trial < 300; ++trial) {
+        const int level = trial < 200 ? tree.depth() : int(rng() % std::uint32_t(tree.depth() + 1));
+        const std::size_t n = tree.cells_per_axis(level);
+        const std::size_t ix = rng() % n, iy = rng() % n, iz = rng() % n;
+        const Aabb b = tree.cell_box(level, ix, iy, iz);
+        const float lo = tree.lo(level, ix, iy, iz), hi = tree.hi(level, ix, iy, iz);
+        std::vector<float> p;
+        for (int k = 0; k < 40; ++k)
+            for (int a = 0; a < 3; ++a) {
+                const double f = k < 8 ? double((k >> a) & 1) : U(rng);
+                p.push_back(float(b.lo[a] + f * (b.hi[a] - b.lo[a])));
+            }
+        std::vector<float> v(40);
+        field.values(p.data(), 40, v.data());
+        if (!(lo <= hi)) ++empty_nodes;
+        for (int k = 0; k < 40; ++k) {
+            if (std::isnan(v[k])) continue;
+            ++finite;
+            ASSERT_FALSE(!(lo <= hi)) << what << ": empty node has a finite value " << v[k];
+            ASSERT_GE(v[k], lo) << what << " level " << level << " node " << ix << "," << iy << "," << iz;
+            ASSERT_LE(v[k], hi) << what << " level " << level << " node " << ix << "," << iy << "," << iz;
+        }
+    }
+    EXPECT_GT(finite, 3000u) << what;
+    (void)empty_nodes;
+}
+
+}  // namespace
+
+TEST(MinMaxOctree, ProjectionFieldBoundsAreConservativeForEveryKernel) {
+    for (int ph = 0; ph < 3; ++ph)
+        for (Interpolation k : kKernels) {
+            const ProjectionField f = d2vr_field(ph, k);
+            const MinMaxOctree t = MinMaxOctree::build(f, 4);
+            check_bounds(f, t, 100 + std::uint32_t(ph) * 7 + std::uint32_t(k), "d2vr " + to_string(k) + " phantom " + std::to_string(ph));
+        }
+}
+
+TEST(MinMaxOctree, GridFieldBoundsAreConservativeForEveryKernel) {
+    const ProjectionField src = d2vr_field(1, Interpolation::linear);  // Shepp-Logan: sharp edges
+    const GridField base = GridField::reconstruct(src, {16, 16, 16}, src.bounds());
+    for (Interpolation k : kKernels) {
+        const GridField g = base.with_interpolation(k);
+        const MinMaxOctree t = MinMaxOctree::build(g, 3);
+        check_bounds(g, t, 300 + std::uint32_t(k), "grid " + to_string(k));
+    }
+}
+
+TEST(MinMaxOctree, CatmullRomNeedsItsLobeWidening) {
+    // The hull of the taps is not a bound for Catmull-Rom: next to a spike [0, 0, 1, 0, 0] the
+    // cubic dips below 0 (by w_3 = -1/16 at f = 1/2), so a plain min/max octree would be wrong.
+    // The widened bound of minmax_octree.cpp must still hold in every leaf.
+    const GridField g(std::vector<float>{0, 0, 1, 0, 0}, {5, 1, 1}, Aabb{{0, 0, 0}, {5, 1, 1}},
+                      Interpolation::catmull_rom);
+    std::vector<float> p, v(1001);
+    for (int k = 0; k <= 1000; ++k) p.insert(p.end(), {5.0f * float(k) / 1000.0f, 0.5f, 0.5f});
+    g.values(p.data(), 1001, v.data());
+    const MinMaxOctree t = MinMaxOctree::build(g, 2);
+    float vmin = 1;
+    for (int k = 0; k <= 1000; ++k) {
+        vmin = std::min(vmin, v[k]);
+        const std::size_t ix = std::min<std::size_t>(3, std::size_t(p[3 * k] / 1.25f));
+        EXPECT_GE(v[k], t.lo(2, ix, 1, 1));
+        EXPECT_LE(v[k], t.hi(2, ix, 1, 1));
+    }
+    EXPECT_LT(vmin, -0.05f);  // the overshoot exists
+}
+
+TEST(MinMaxOctree, PropagatesChildBoundsUpwards) {
+    const ProjectionField f = d2vr_field(2, Interpolation::linear);
+    const MinMaxOctree t = MinMaxOctree::build(f, 3);
+    for (int level = 0; level < t.depth(); ++level) {
+        const std::size_t n = t.cells_per_axis(level);
+        for (std::size_t z = 0; z < n; ++z)
+            for (std::size_t y = 0; y < n; ++y)
+                for (std::size_t x = 0; x < n; ++x) {
+                    float lo = INFINITY, hi = -INFINITY;
+                    for (int c = 0; c < 8; ++c) {
+                        lo = std::min(lo, t.lo(level + 1, 2 * x + (c & 1), 2 * y + (c >> 1 & 1), 2 * z + (c >> 2)));
+                        hi = std::max(hi, t.hi(level + 1, 2 * x + (c & 1), 2 * y + (c >> 1 & 1), 2 * z + (c >> 2)));
+                    }
+                    ASSERT_EQ(t.lo(level, x, y, z), lo);
+                    ASSERT_EQ(t.hi(level, x, y, z), hi);
+                }
+    }
+    // Corners of the box lie outside the reconstruction cylinder: those leaves are empty.
+    EXPECT_FALSE(t.lo(3, 0, 0, 4) <= t.hi(3, 0, 0, 4));
+    // The whole field's range is in the root, and it is finite.
+    EXPECT_TRUE(std::isfinite(t.lo(0, 0, 0, 0)) && std::isfinite(t.hi(0, 0, 0, 0)));
+}
+
+TEST(MinMaxOctree, AnalyticFieldsHaveNoOctree) {
+    EXPECT_FALSE(MinMaxOctree::supports(MarschnerLobb()));
+    EXPECT_THROW(MinMaxOctree::build(MarschnerLobb()), InvalidArgument);
+    EXPECT_THROW(MinMaxOctree(Aabb{{0, 0, 0}, {1, 1, 1}}, 1, std::vector<float>(7), std::vector<float>(8)),
+                 ShapeError);
+}
+
+TEST(MinMaxOctree, RayWalkPartitionsTheRay) {
+    std::vector<float> lo(512), hi(512);
+    std::mt19937 rng(9);
+    for (std::size_t k = 0; k < 512; ++k) lo[k] = float(rng() % 100), hi[k] = lo[k] + float(rng() % 50);
+    const MinMaxOctree t(Aabb{{-1, -2, -1}, {1, 2, 3}}, 3, lo, hi);
+    std::uniform_real_distribution<double> U(-1, 1);
+    for (int trial = 0; trial < 200; ++trial) {
+        std::array<double, 3> o{4 * U(rng), 6 * U(rng), 1 + 4 * U(rng)}, d{U(rng), U(rng), U(rng)};
+        if (trial % 5 == 0) d[trial % 3] = 0.0;  // axis-parallel components
+        if (trial % 7 == 0) o = {0.0, 0.0, 1.0}, d = {1.0, 0.0, 0.0};  // along the centre planes
+        const double dn = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        if (dn == 0) continue;
+        for (double& x : d) x /= dn;
+        OctreeRayWalker w;
+        if (!w.start(t, o, d, -100, 100)) continue;
+        const float cut = float(rng() % 120);
+        double t_prev = w.t_enter();
+        std::uint64_t visited = 0;
+        OctreeRayWalker::Node node;
+        int count = 0;
+        while (w.next([cut](float l, float h) { return h < cut || l > cut + 20; }, node, visited)) {
+            ASSERT_EQ(node.t0, t_prev);
+            ASSERT_GE(node.t1, node.t0);
+            t_prev = node.t1;
+            ++count;
+            if (!node.culled) {
+                EXPECT_EQ(node.level, t.depth());
+            }
+            // The interval's midpoint lies in the node's box.
+            const double tm = 0.5 * (node.t0 + node.t1);
+            const std::array<double, 3> p{o[0] + tm * d[0], o[1] + tm * d[1], o[2] + tm * d[2]};
+            const Aabb box = t.box();
+            const double s = double(std::size_t(1) << node.level);
+            for (int a = 0; a < 3; ++a) {
+                const double h = (box.hi[a] - box.lo[a]) / s;
+                const double cell = std::floor((p[a] - box.lo[a]) / h);
+                EXPECT_GE(cell, -1e-9);
+                EXPECT_LT(cell, s);
+            }
+        }
+        EXPECT_EQ(t_prev, w.t_exit());
+        EXPECT_GT(count, 0);
+    }
+}
+
+TEST(MinMaxOctree, CullingDoesNotChangeImages) {
+    // Random scenes: phantom, field (D2VR with each kernel, or a grid), mode, iso value or transfer
+    // function with transparent ranges, camera. Culling must not change a single pixel: samples sit
+    // on the same t grid in both renders and are the same float points, so the images are equal
+    // to float precision (in practice bit for bit).
+    std::mt19937 rng(2024);
+    std::uniform_real_distribution<double> U(0, 1);
+    std::uint64_t culled_total = 0, skipped_total = 0;
+    for (int scene = 0; scene < 18; ++scene) {
+        const int ph = scene % 3;
+        const Interpolation k = kKernels[(scene / 3) % 4];
+        const ProjectionField pf = d2vr_field(ph, k);
+        std::unique_ptr<GridField> grid;
+        const bool use_grid = scene % 4 == 3;
+        if (use_grid) grid = std::make_unique<GridField>(GridField::reconstruct(pf, {14, 14, 14}, pf.bounds(), k));
+        const Field& field = use_grid ? static_cast<const Field&>(*grid) : static_cast<const Field&>(pf);
+        const MinMaxOctree tree = MinMaxOctree::build(field, 2 + scene % 3);
+        const float vlo = tree.lo(0, 0, 0, 0), vhi = tree.hi(0, 0, 0, 0);
+        RenderSettings s;
+        s.mode = scene % 3 == 0 ? RenderMode::isosurface : scene % 3 == 1 ? RenderMode::dvr : RenderMode::mip;
+        if (scene % 5 == 4) s.mode = RenderMode::isosurface;
+        s.iso_value = vlo + (0.3 + 0.4 * U(rng)) * (vhi - vlo);
+        s.step_mm = 0.03 + 0.04 * U(rng);
+        s.dvr_shade = scene % 2 == 0;
+        s.samples_per_batch = 8 << (scene % 3);
+        std::vector<std::array<float, 4>> lut(32);
+        for (auto& e : lut) {
+            const bool clear = U(rng) < 0.5;
+            e = {float(U(rng)), float(U(rng)), float(U(rng)), clear ? 0.0f : float(20 * U(rng))};
+        }
+        s.transfer = TransferFunction(lut, vlo, vhi);
+        s.early_termination = 0.9 + 0.099 * U(rng);
+        const Camera cam = Camera::frame_box(field.bounds(), 6.28 * U(rng), 1.2 * (U(rng) - 0.5), 20, 18,
+                                             scene % 2 ? CameraType::orthographic : CameraType::perspective);
+        s.culling = CullingPolicy::off;
+        RenderStats plain_st, cull_st;
+        const RenderImage plain = render(field, cam, s, &plain_st);
+        s.culling = CullingPolicy::on;
+        const RenderImage culled = render(field, cam, s, &cull_st, {}, nullptr, &tree);
+        ASSERT_EQ(plain.rgba.size(), culled.rgba.size());
+        float worst = 0;
+        for (std::size_t q = 0; q < plain.rgba.size(); ++q) worst = std::max(worst, std::abs(plain.rgba[q] - culled.rgba[q]));
+        EXPECT_LE(worst, 1e-6f) << "scene " << scene << " " << field.name() << " " << to_string(s.mode);
+        EXPECT_EQ(plain_st.octree_depth, 0);
+        EXPECT_EQ(cull_st.octree_depth, tree.depth());
+        EXPECT_LE(cull_st.samples, plain_st.samples + 2 * cull_st.cells_culled);
+        culled_total += cull_st.cells_culled;
+        skipped_total += cull_st.samples_skipped;
+    }
+    EXPECT_GT(culled_total, 100u);  // the scenes did exercise culling
+    EXPECT_GT(skipped_total, 1000u);
+}
+
+TEST(MinMaxOctree, CullingWithTightBoundsDoesNotChangeImages) {
+    // With exact bounds, the cells on both sides of the iso surface's cell are culled, so the
+    // first crossing often lies between a visible sample and the first sample of a culled run:
+    // only the run-boundary samples make the culled render find it.
+    std::mt19937 rng(77);
+    std::uniform_real_distribution<double> U(0, 1);
+    std::uint64_t culled = 0;
+    for (int scene = 0; scene < 12; ++scene) {
+        const RampField f({U(rng) - 0.5, U(rng) - 0.5, 2 * U(rng) - 1}, 0.1 * U(rng), Aabb{{-1, -1, -1}, {1, 1, 1}});
+        const MinMaxOctree tree = f.exact_octree(4);
+        RenderSettings s;
+        s.mode = scene % 3 == 2 ? RenderMode::mip : RenderMode::isosurface;
+        if (scene % 4 == 1) {
+            s.mode = RenderMode::dvr;
+            s.transfer = TransferFunction({{{1, 0, 0, 0}}, {{1, 1, 0, 5}}, {{0, 0, 1, 0}}, {{0, 0, 0, 0}}}, -0.5, 0.5);
+        }
+        s.iso_value = tree.lo(0, 0, 0, 0) + (0.2 + 0.6 * U(rng)) * (tree.hi(0, 0, 0, 0) - tree.lo(0, 0, 0, 0));
+        s.step_mm = 0.05 + 0.1 * U(rng);  // up to the leaf size (0.125)
+        const Camera cam = Camera::frame_box(f.bounds(), 6.28 * U(rng), U(rng) - 0.5, 24, 24,
+                                             scene % 2 ? CameraType::orthographic : CameraType::perspective);
+        s.culling = CullingPolicy::off;
+        RenderStats a, b;
+        const RenderImage plain = render(f, cam, s, &a);
+        s.culling = CullingPolicy::on;
+        const RenderImage cut = render(f, cam, s, &b, {}, nullptr, &tree);
+        float worst = 0;
+        for (std::size_t q = 0; q < plain.rgba.size(); ++q) worst = std::max(worst, std::abs(plain.rgba[q] - cut.rgba[q]));
+        EXPECT_EQ(worst, 0.0f) << "scene " << scene << " " << to_string(s.mode);
+        if (s.mode == RenderMode::isosurface) EXPECT_EQ(a.iso_hits, b.iso_hits) << "scene " << scene;
+        culled += b.cells_culled;
+    }
+    EXPECT_GT(culled, 1000u);
+}

@@ -1,0 +1,116 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Transfer function: LUT interpolation and clamping, opacity units, step-size independence of the
+// exponential opacity model, stiff media, and the exact range maximum used for DVR culling.
+#include <d2vr/error.hpp>
+#include <d2vr/transfer_function.hpp>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+using namespace d2vr;
+
+TEST(TransferFunction, LookupInterpolatesAndClamps) {
+    // 3 entries over [0, 2]: entries at 0, 1, 2.
+    TransferFunction tf({{{0, 0, 0, 0}}, {{1, 0.5f, 0, 2}}, {{1, 1, 1, 4}}}, 0.0, 2.0);
+    float e[4];
+    tf.lookup(0.5f, e);
+    EXPECT_FLOAT_EQ(e[0], 0.5f);
+    EXPECT_FLOAT_EQ(e[1], 0.25f);
+    EXPECT_FLOAT_EQ(e[3], 1.0f);
+    tf.lookup(1.5f, e);
+    EXPECT_FLOAT_EQ(e[1], 0.75f);
+    EXPECT_FLOAT_EQ(e[3], 3.0f);
+    tf.lookup(-7.0f, e);  // below the window: first entry
+    EXPECT_EQ(e[3], 0.0f);
+    tf.lookup(9.0f, e);  // above: last entry
+    EXPECT_FLOAT_EQ(e[3], 4.0f);
+    tf.lookup(std::nanf(""), e);  // outside the domain: nothing
+    EXPECT_EQ(e[0], 0.0f);
+    EXPECT_EQ(e[3], 0.0f);
+}
+
+TEST(TransferFunction, OpacityPerStepConvertsToExtinction) {
+    // a = 0.5 per 1 mm -> sigma = ln 2; a step of 1 mm has alpha 0.5, of 0.5 mm 1 - sqrt(0.5).
+    TransferFunction tf({{{1, 1, 1, 0.5f}}, {{1, 1, 1, 0.5f}}}, 0.0, 1.0, OpacityUnit::opacity_per_step, 1.0);
+    EXPECT_NEAR(tf.alpha(0.3f, 1.0f), 0.5f, 1e-6f);
+    EXPECT_NEAR(tf.alpha(0.3f, 0.5f), 1.0f - std::sqrt(0.5f), 1e-6f);
+}
+
+TEST(TransferFunction, OneStepEqualsTwoHalfStepsComposited) {
+    // alpha(ds) = 1 - exp(-sigma ds): transmittance multiplies, so one step of dt and two of dt/2
+    // composite to the same colour and opacity (exactly in real arithmetic; float rounding of a
+    // few operations on numbers <= 1 gives < 1e-6).
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<float> U(0, 1);
+    TransferFunction tf(0.0, 1.0, 25.0);
+    for (int trial = 0; trial < 100; ++trial) {
+        const float v = U(rng), dt = 0.01f + 0.2f * U(rng);
+        float e[4];
+        tf.lookup(v, e);
+        const float a1 = tf.alpha(v, dt);
+        const float c1 = a1 * e[0];
+        const float a2 = tf.alpha(v, 0.5f * dt);
+        const float c2 = a2 * e[0] + (1 - a2) * a2 * e[0];
+        const float t2 = (1 - a2) * (1 - a2);
+        EXPECT_NEAR(1 - t2, a1, 1e-6f);
+        EXPECT_NEAR(c2, c1, 1e-6f);
+    }
+}
+
+TEST(TransferFunction, StiffMediumIsOpaqueWithoutNaN) {
+    // Opacity 1 per step means sigma = inf, stored as kMaxSigma: alpha = 1 exactly, and the
+    // interpolation towards a zero entry never makes inf * 0.
+    TransferFunction tf({{{0, 0, 0, 0}}, {{1, 1, 1, 1}}}, 0.0, 1.0, OpacityUnit::opacity_per_step, 0.1);
+    for (float v : {1.0f, 0.5f, 1e-6f, 2.0f}) {
+        const float a = tf.alpha(v, 1e-3f);
+        EXPECT_FALSE(std::isnan(a));
+        EXPECT_EQ(a, 1.0f) << v;
+    }
+    EXPECT_EQ(tf.alpha(0.0f, 1e-3f), 0.0f);
+    TransferFunction ext({{{1, 1, 1, 1e38f}}, {{1, 1, 1, INFINITY}}}, 0.0, 1.0, OpacityUnit::extinction);
+    EXPECT_EQ(ext.alpha(0.5f, 1e-3f), 1.0f);
+}
+
+TEST(TransferFunction, MaxSigmaIsExactOverRanges) {
+    // A LUT with zeros and bumps; for random ranges, max_sigma must be >= every looked-up value in
+    // the range (dense sampling), and 0 exactly when all of them are 0.
+    std::vector<std::array<float, 4>> lut(64, {0, 0, 0, 0});
+    for (int k : {10, 11, 30, 50, 51, 52}) lut[k][3] = float(k);
+    TransferFunction tf(lut, -1.0, 3.0);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<float> U(-1.5f, 3.5f);
+    for (int trial = 0; trial < 300; ++trial) {
+        float a = U(rng), b = U(rng);
+        if (a > b) std::swap(a, b);
+        const float m = tf.max_sigma(a, b);
+        float seen = 0;
+        for (int s = 0; s <= 2000; ++s) {
+            float e[4];
+            tf.lookup(a + (b - a) * float(s) / 2000.0f, e);
+            seen = std::max(seen, e[3]);
+            ASSERT_LE(e[3], m * (1 + 1e-6f)) << a << " " << b;
+        }
+        if (m == 0.0f) {
+            EXPECT_EQ(seen, 0.0f);
+        }
+    }
+    EXPECT_EQ(tf.max_sigma(1.0f, 0.0f), 0.0f);  // empty range
+    EXPECT_GT(tf.max_sigma(-INFINITY, INFINITY), 0.0f);
+}
+
+TEST(TransferFunction, FromPointsAndErrors) {
+    const auto tf = TransferFunction::from_points({{0.2, {0, 0, 0, 0}}, {0.6, {1, 0, 0, 8}}}, 5);
+    EXPECT_DOUBLE_EQ(tf.vmin(), 0.2);
+    EXPECT_DOUBLE_EQ(tf.vmax(), 0.6);
+    float e[4];
+    tf.lookup(0.4f, e);
+    EXPECT_NEAR(e[3], 4.0f, 1e-5f);
+    EXPECT_THROW(TransferFunction({{{0, 0, 0, 0}}}, 0.0, 1.0), InvalidArgument);
+    EXPECT_THROW(TransferFunction(1.0, 0.0), InvalidArgument);
+    EXPECT_THROW(TransferFunction({{{0, 0, 0, -1}}, {{0, 0, 0, 0}}}, 0.0, 1.0), InvalidArgument);
+    EXPECT_THROW(TransferFunction({{{0, 0, 0, 1.5f}}, {{0, 0, 0, 0}}}, 0.0, 1.0, OpacityUnit::opacity_per_step),
+                 InvalidArgument);
+    EXPECT_THROW(parse_opacity_unit("alpha?"), InvalidArgument);
+}
