@@ -32,7 +32,10 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(GTest REQUIRED)
 
 add_library(d2vr_warnings INTERFACE)
-target_compile_options(d2vr_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -fopenmp-simd)
+target_compile_options(d2vr_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow)
+# Vectorisation of the gather loops: `omp simd` hints, and no FP trap semantics (GCC will not
+# vectorise floor() + float->int conversions otherwise). Results are unchanged (no fast-math).
+target_compile_options(d2vr_warnings INTERFACE -fopenmp-simd -fno-trapping-math -fno-math-errno)
 if(D2VR_NATIVE_ARCH)
   target_compile_options(d2vr_warnings INTERFACE -march=native)
 endif()

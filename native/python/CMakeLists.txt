@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 # d2vr._native: thin pybind11 binding, one bind_<area>.cpp per header area.
 file(GLOB D2VR_BIND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-pybind11_add_module(_native MODULE ${D2VR_BIND_SOURCES})
+pybind11_add_module(_native MODULE NO_EXTRAS ${D2VR_BIND_SOURCES})  # no LTO: links in seconds
 target_link_libraries(_native PRIVATE d2vr_core d2vr_warnings)
 # The importable package lives in the build tree: build/python/d2vr/{__init__.py,...,_native*.so}.
 set(D2VR_PY_OUT ${PROJECT_BINARY_DIR}/python/d2vr)

@@ -7,6 +7,7 @@
 #include <pybind11/stl.h>
 
 #include <d2vr/error.hpp>
+#include <d2vr/progress.hpp>
 
 #include <string>
 
@@ -25,11 +26,17 @@ inline std::size_t check_points(const char* where, const FloatArray& p) {
     return static_cast<std::size_t>(p.shape(0));
 }
 
+/// Wraps an optional Python callable f(fraction) -> bool|None as a ProgressCallback that may be
+/// called with the GIL released (it takes the GIL itself); None -> no callback. A callable that
+/// returns False cancels; one that raises propagates its exception.
+ProgressCallback make_progress(py::object f);
+
 void bind_errors(py::module_& m);
 void bind_geometry(py::module_& m);
 void bind_filter(py::module_& m);
 void bind_fields(py::module_& m);
 void bind_phantoms(py::module_& m);
+void bind_field_error(py::module_& m);  // needs AnalyticField: called by bind_phantoms
 void bind_render(py::module_& m);
 void bind_io(py::module_& m);
 

@@ -52,8 +52,19 @@ float sample_grid(const float* data, const std::array<std::size_t, 3>& n, const 
         if constexpr (I == Interpolation::nearest) sa += 0.5;
         const double f0 = std::floor(sa);
         detail::kernel_weights<I>(static_cast<float>(sa - f0), w[a], nullptr);
-        for (int t = 0; t < T; ++t)
-            idx[a][t] = std::clamp<long>(static_cast<long>(f0) + first + t, 0, static_cast<long>(n[a]) - 1);
+        const long last = static_cast<long>(n[a]) - 1;
+        for (int t = 0; t < T; ++t) {
+            long i = static_cast<long>(f0) + first + t;
+            // B-spline coefficients were prefiltered with mirror boundaries: index them the same
+            // way (-1 -> 1, n -> n - 2); the other kernels clamp to the edge voxel.
+            if constexpr (I == Interpolation::bspline) {
+                if (last > 0) {
+                    if (i < 0) i = -i;
+                    if (i > last) i = 2 * last - i;
+                }
+            }
+            idx[a][t] = std::clamp<long>(i, 0, last);
+        }
     }
     float acc = 0.0f;
     for (int k = 0; k < T; ++k) {

@@ -97,52 +97,55 @@ void accumulate_chunk(const Geometry1& g, const std::vector<ViewMatrix>& mats, c
     }
     const std::size_t views = mats.size();
     for (std::size_t i = 0; i < views; ++i) {
-        const ViewMatrix& m = mats[i];
+        // Hoisted into locals: the vectoriser will not gather through references into `mats`.
+        const float m0 = mats[i][0], m1 = mats[i][1], m2 = mats[i][2], m3 = mats[i][3];
+        const float m4 = mats[i][4], m5 = mats[i][5], m6 = mats[i][6], m7 = mats[i][7];
         const float w = weights[i];
-        const float* q = g.q + i * g.view_stride;
-        const float* dq = Mode == 1 && g.dq ? g.dq + i * g.view_stride : nullptr;
-        const float pitch = static_cast<float>(g.pitch);
-        (void)pitch;
-#pragma omp simd
+        const float* __restrict q = g.q + i * g.view_stride;
+        const float* __restrict dq = Mode == 1 && g.dq ? g.dq + i * g.view_stride : q;
+        const int pitch = static_cast<int>(g.pitch);
+        const float cols = g.cols, rows = g.rows, au = g.apron_u, av = g.apron_v;
+        const int max_bu = g.max_base_u, max_bv = g.max_base_v;
+        // No `omp simd` here: GCC then privatises the tap-weight arrays to memory and gives up.
         for (std::size_t k = 0; k < n; ++k) {
-            const float u = m[0] * px[k] + m[1] * py[k] + m[2] * pz[k] + m[3];
-            const float v = m[4] * px[k] + m[5] * py[k] + m[6] * pz[k] + m[7];
-            const bool inside = (u >= 0.0f) & (u <= g.cols) & (v >= 0.0f) & (v <= g.rows);
-            miss[k] += inside ? 0 : 1;
+            const float u = m0 * px[k] + m1 * py[k] + m2 * pz[k] + m3;
+            const float v = m4 * px[k] + m5 * py[k] + m6 * pz[k] + m7;
+            miss[k] += static_cast<int>(u < 0.0f) | static_cast<int>(u > cols) | static_cast<int>(v < 0.0f) |
+                       static_cast<int>(v > rows);
             // Index space: stored sample j sits at s = j; a pixel centre u = c + 0.5 is s = c + apron.
-            float su = u - 0.5f + g.apron_u, sv = v - 0.5f + g.apron_v;
+            float su = u - 0.5f + au, sv = v - 0.5f + av;
             if constexpr (I == Interpolation::nearest) su += 0.5f, sv += 0.5f;
             const float fu0 = std::floor(su), fv0 = std::floor(sv);
             const float fu = su - fu0, fv = sv - fv0;
-            const int bu = std::clamp(static_cast<int>(fu0) + first, 0, g.max_base_u);
-            const int bv = std::clamp(static_cast<int>(fv0) + first, 0, g.max_base_v);
+            const int bu = std::min(std::max(static_cast<int>(fu0) + first, 0), max_bu);
+            const int bv = std::min(std::max(static_cast<int>(fv0) + first, 0), max_bv);
             float wu[T], wv[T], dwv[T];
             detail::kernel_weights<I>(fu, wu, nullptr);
             detail::kernel_weights<I>(fv, wv, Mode == 1 ? dwv : nullptr);
-            const std::size_t base = static_cast<std::size_t>(bv) * g.pitch + static_cast<std::size_t>(bu);
+            const int base = bv * pitch + bu;
             if constexpr (Mode == 0) {
                 float val = 0.0f;
                 for (int a = 0; a < T; ++a) {
-                    const float* row = q + base + static_cast<std::size_t>(a) * g.pitch;
                     float r = 0.0f;
-                    for (int b = 0; b < T; ++b) r += wu[b] * row[b];
+                    for (int b = 0; b < T; ++b) r += wu[b] * q[base + a * pitch + b];
                     val += wv[a] * r;
                 }
                 acc[0][k] += w * val;
             } else {
                 float qu = 0.0f, qv = 0.0f;
                 for (int a = 0; a < T; ++a) {
-                    const float* row = q + base + static_cast<std::size_t>(a) * g.pitch;
-                    const float* drow = dq + base + static_cast<std::size_t>(a) * g.pitch;
                     float r = 0.0f, dr = 0.0f;
-                    for (int b = 0; b < T; ++b) r += wu[b] * row[b], dr += wu[b] * drow[b];
+                    for (int b = 0; b < T; ++b) {
+                        r += wu[b] * q[base + a * pitch + b];
+                        dr += wu[b] * dq[base + a * pitch + b];
+                    }
                     qv += dwv[a] * r;
                     qu += wv[a] * dr;
                 }
                 // grad f += w (dQ/du grad u + dQ/dv grad v); grad u, grad v are the matrix rows.
-                acc[0][k] += w * (qu * m[0] + qv * m[4]);
-                acc[1][k] += w * (qu * m[1] + qv * m[5]);
-                acc[2][k] += w * (qu * m[2] + qv * m[6]);
+                acc[0][k] += w * (qu * m0 + qv * m4);
+                acc[1][k] += w * (qu * m1 + qv * m5);
+                acc[2][k] += w * (qu * m2 + qv * m6);
             }
         }
         if ((i + 1) % kViewBlock == 0 || i + 1 == views) {

@@ -66,9 +66,9 @@ void validate(const std::vector<float>& data, std::size_t views, std::size_t row
 ProjectionSet::ProjectionSet(std::vector<float> data, std::size_t views, std::size_t rows, std::size_t cols,
                              ParallelGeometry geom)
     : m_data(std::move(data)), m_views(views), m_rows(rows), m_cols(cols), m_geom(std::move(geom)) {
-    // Zero centres mean "the detector middle": the common case, and what a user expects.
-    if (m_geom.center_u_px == 0.0) m_geom.center_u_px = 0.5 * static_cast<double>(cols);
-    if (m_geom.center_v_px == 0.0) m_geom.center_v_px = 0.5 * static_cast<double>(rows);
+    // Unset (NaN) centres mean "the detector middle": the common case, and what a user expects.
+    if (std::isnan(m_geom.center_u_px)) m_geom.center_u_px = 0.5 * static_cast<double>(cols);
+    if (std::isnan(m_geom.center_v_px)) m_geom.center_v_px = 0.5 * static_cast<double>(rows);
     validate(m_data, views, rows, cols, m_geom);
     m_matrices = parallel_view_matrices(m_geom);
     m_weights = angular_weights(m_geom.angles_rad, m_geom.weighting);

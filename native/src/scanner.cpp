@@ -57,14 +57,15 @@ ParallelGeometry resolve_geometry(const char* where, const ParallelGeometry& g, 
     if (!std::isfinite(g.dv_mm) || !(g.dv_mm > 0.0)) {
         throw_error<GeometryError>(where, ": geometry.dv_mm must be positive; expected > 0, got ", g.dv_mm);
     }
-    if (!std::isfinite(g.cor_offset_px) || !std::isfinite(g.center_u_px) || !std::isfinite(g.center_v_px)) {
+    // NaN centres are the documented "detector middle" default; infinities are errors.
+    if (!std::isfinite(g.cor_offset_px) || std::isinf(g.center_u_px) || std::isinf(g.center_v_px)) {
         throw_error<GeometryError>(where, ": geometry centre/cor_offset must be finite; got center_u_px = ",
                                    g.center_u_px, ", center_v_px = ", g.center_v_px,
                                    ", cor_offset_px = ", g.cor_offset_px);
     }
     ParallelGeometry r = g;
-    if (r.center_u_px == 0.0) r.center_u_px = 0.5 * static_cast<double>(o.cols);
-    if (r.center_v_px == 0.0) r.center_v_px = 0.5 * static_cast<double>(o.rows);
+    if (std::isnan(r.center_u_px)) r.center_u_px = 0.5 * static_cast<double>(o.cols);
+    if (std::isnan(r.center_v_px)) r.center_v_px = 0.5 * static_cast<double>(o.rows);
     return r;
 }
 
@@ -243,9 +244,6 @@ ParallelGeometry uniform_geometry(std::size_t views, std::size_t rows, std::size
     g.cor_offset_px = 0.0;
     g.center_u_px = 0.5 * static_cast<double>(cols);  // u = 0 at t = -radius
     g.center_v_px = -z_lo_mm / g.dv_mm;                // v = 0 at z = z_lo
-    // 0 means "detector centre" in ParallelGeometry; a range starting at z = 0 needs a centre of
-    // exactly 0, so store the smallest positive double instead (a z shift of ~1e-308 dv).
-    if (g.center_v_px == 0.0) g.center_v_px = std::numeric_limits<double>::min();
     g.weighting = AngularWeighting::automatic;
     return g;
 }

@@ -7,6 +7,7 @@
 // One representation for every beam type, so the CPU sampler and the GLSL shader share it.
 #include <array>
 #include <cstddef>
+#include <limits>
 #include <vector>
 
 namespace d2vr {
@@ -27,8 +28,10 @@ struct ParallelGeometry {
     double du_mm = 1.0;              ///< detector column pitch
     double dv_mm = 1.0;              ///< detector row pitch
     double cor_offset_px = 0.0;      ///< centre of rotation minus detector centre, in columns
-    double center_u_px = 0.0;        ///< detector u of the axis before the offset; default U/2
-    double center_v_px = 0.0;        ///< detector v of z = 0; default V/2
+    /// Detector u of the axis before the offset; NaN (default) means the detector middle U/2.
+    double center_u_px = std::numeric_limits<double>::quiet_NaN();
+    /// Detector v of z = 0; NaN (default) means the detector middle V/2.
+    double center_v_px = std::numeric_limits<double>::quiet_NaN();
     AngularWeighting weighting = AngularWeighting::automatic;
 };
 
