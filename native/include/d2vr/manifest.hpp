@@ -1,0 +1,116 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// The projection-set manifest (docs/manifest.md): a versioned JSON file that says where a scan's
+// images are, how to turn them into line integrals, and its geometry. Parsing validates every
+// key (unknown keys are refused with the list of accepted ones) and resolves relative paths
+// against the manifest's folder; it reads no image data (only an angle text file, if named).
+// Column conventions: a centre of rotation is a 0-based column index of the raw detector with
+// pixel centres at integers (index c sits at detector u = c + 0.5), before any crop or bin.
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace d2vr {
+
+/// The only manifest version this build reads and writes.
+inline constexpr int kManifestVersion = 1;
+
+/// Element type of raw binary frames.
+enum class RawDtype { uint8, int8, uint16, int16, uint32, int32, float32, float64 };
+/// Parses "uint8" ... "float64" (also "u1", "<u2" numpy style); lists the accepted names on error.
+RawDtype parse_raw_dtype(const std::string& name);
+std::string to_string(RawDtype t);
+/// Bytes per element.
+std::size_t raw_dtype_size(RawDtype t);
+
+/// Layout of a raw binary stack: `header_bytes`, then frames x rows x cols elements, C order.
+struct RawLayout {
+    RawDtype dtype = RawDtype::float32;
+    bool big_endian = false;
+    std::uint64_t header_bytes = 0;
+    std::array<std::size_t, 3> shape{0, 0, 0};  ///< frames, rows, cols
+};
+
+/// Where a stack of frames (projections, flats or darks) lives.
+struct FrameSource {
+    enum class Kind {
+        none,            ///< absent (dark: zero; flat: not allowed for the counts model)
+        files,           ///< one 2-D image per frame (TIFF/PNG/EXR/... through OpenImageIO)
+        multipage_tiff,  ///< one file, one page (subimage) per frame
+        raw,             ///< one raw binary file (RawLayout)
+        hdf5,            ///< a 3-D dataset [frame][row][col] (or 2-D: one frame) of an HDF5 file
+        value,           ///< a constant (flat/dark only)
+    };
+    Kind kind = Kind::none;
+    std::vector<std::filesystem::path> files;  ///< files: one per frame; other kinds: files[0]
+    std::filesystem::path directory;           ///< files: the folder a pattern was matched in ("" if listed)
+    std::string pattern;                       ///< files: the glob pattern ("" if listed)
+    std::string dataset;                       ///< hdf5: dataset path, e.g. /exchange/data
+    RawLayout raw;                             ///< raw
+    double value = 0.0;                        ///< value
+    std::string field;                         ///< manifest field it came from ("images", "intensity.flat")
+};
+
+/// How the counts model turns intensities into line integrals.
+enum class IntensityModel {
+    counts,         ///< p = -log((I - dark) / (flat - dark))
+    line_integral,  ///< the images already hold line integrals (e.g. simulated sets)
+};
+
+/// How several flat (or dark) frames become one.
+enum class FrameCombine { mean, median };
+
+/// The parsed, validated manifest. Paths are absolute (resolved against base_dir).
+struct Manifest {
+    int version = kManifestVersion;
+    std::filesystem::path path;      ///< the manifest file ("" when parsed from text)
+    std::filesystem::path base_dir;  ///< folder relative paths are resolved against
+    std::string description;         ///< free text (optional)
+    std::string beam = "parallel";   ///< only parallel beam is supported in this version
+
+    /// Angles: given here (list, start/step/count or a text file), or read from an HDF5 dataset.
+    std::vector<double> angles_rad;         ///< empty when angles_dataset is used
+    std::string angles_dataset;             ///< HDF5 dataset (in angles_file or the images file)
+    std::filesystem::path angles_file;      ///< text or HDF5 file the angles came from ("" if inline)
+    double angle_unit_to_rad = 1.0;         ///< for a dataset: factor from its unit to radians
+    std::string angles_unit = "deg";        ///< as written ("deg" or "rad")
+
+    std::array<double, 2> pixel_size_mm{1.0, 1.0};   ///< [du (columns), dv (rows)]
+    std::optional<double> center_of_rotation_px;     ///< raw column index; nullopt = estimate
+    std::optional<double> center_row_px;             ///< raw row index of z = 0; nullopt = middle
+
+    FrameSource images;
+    IntensityModel model = IntensityModel::counts;
+    FrameSource flat, dark;
+    FrameCombine combine = FrameCombine::mean;
+
+    std::optional<std::array<std::size_t, 2>> crop_rows;  ///< [first, end) raw rows kept
+    std::optional<std::array<std::size_t, 2>> crop_cols;  ///< [first, end) raw columns kept
+    std::array<std::size_t, 2> bin{1, 1};                 ///< [rows, cols] averaged into one pixel
+};
+
+/// Reads and validates a manifest file. Throws IoError (unreadable) or InvalidArgument naming
+/// the file, the field and the value.
+Manifest read_manifest(const std::filesystem::path& path);
+
+/// Parses manifest text; relative paths resolve against base_dir; `source` names it in messages.
+Manifest parse_manifest(const std::string& json_text, const std::filesystem::path& base_dir,
+                        const std::string& source = "<manifest>");
+
+/// Serializes a manifest (paths written relative to base_dir where they lie below it).
+std::string manifest_to_json(const Manifest& manifest);
+
+/// Checks angles (radians) for a scan: at least one, finite, strictly monotonic (increasing or
+/// decreasing), so no duplicates. `where` and `field` name them in the message.
+void validate_angles(const std::vector<double>& angles_rad, const std::string& where, const std::string& field);
+
+/// The files of a folder that match a glob pattern ('*' and '?'), in natural order (numbers in
+/// names compare by value: p2 < p10). Throws IoError if the folder is missing or nothing matches.
+std::vector<std::filesystem::path> list_frames(const std::filesystem::path& folder, const std::string& pattern,
+                                               const std::string& field);
+
+}  // namespace d2vr

@@ -1,0 +1,532 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Frame stacks from images (OpenImageIO), raw binary and HDF5 (C library), and their writers.
+#include "frame_source.hpp"
+
+#include <d2vr/error.hpp>
+
+#include <OpenImageIO/imageio.h>
+#include <hdf5.h>
+
+#include <algorithm>
+#include <bit>
+#include <cstring>
+#include <fstream>
+#include <limits>
+#include <type_traits>
+
+namespace d2vr::detail {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string quoted(const fs::path& p) { return "'" + p.string() + "'"; }
+
+// ---------------------------------------------------------------- OpenImageIO
+
+std::string oiio_type_name(OIIO::TypeDesc t) {
+    switch (t.basetype) {
+        case OIIO::TypeDesc::UINT8: return "uint8";
+        case OIIO::TypeDesc::INT8: return "int8";
+        case OIIO::TypeDesc::UINT16: return "uint16";
+        case OIIO::TypeDesc::INT16: return "int16";
+        case OIIO::TypeDesc::UINT32: return "uint32";
+        case OIIO::TypeDesc::INT32: return "int32";
+        case OIIO::TypeDesc::HALF: return "float16";
+        case OIIO::TypeDesc::FLOAT: return "float32";
+        case OIIO::TypeDesc::DOUBLE: return "float64";
+        default: return t.c_str();
+    }
+}
+
+bool oiio_type_supported(OIIO::TypeDesc t) {
+    switch (t.basetype) {
+        case OIIO::TypeDesc::UINT8:
+        case OIIO::TypeDesc::INT8:
+        case OIIO::TypeDesc::UINT16:
+        case OIIO::TypeDesc::INT16:
+        case OIIO::TypeDesc::UINT32:
+        case OIIO::TypeDesc::INT32:
+        case OIIO::TypeDesc::HALF:
+        case OIIO::TypeDesc::FLOAT:
+        case OIIO::TypeDesc::DOUBLE: return true;
+        default: return false;
+    }
+}
+
+template <class T>
+bool read_as(OIIO::ImageInput& in, int subimage, OIIO::TypeDesc t, std::size_t n, float* out) {
+    std::vector<T> tmp(n);
+    if (!in.read_image(subimage, 0, 0, 1, t, tmp.data())) return false;
+    std::transform(tmp.begin(), tmp.end(), out, [](T v) { return static_cast<float>(v); });
+    return true;
+}
+
+/// Reads channel 0 of a subimage as float, keeping integer values as they are (no normalising).
+bool read_values(OIIO::ImageInput& in, int subimage, OIIO::TypeDesc format, std::size_t n, float* out) {
+    switch (format.basetype) {
+        case OIIO::TypeDesc::UINT8: return read_as<std::uint8_t>(in, subimage, OIIO::TypeDesc::UINT8, n, out);
+        case OIIO::TypeDesc::INT8: return read_as<std::int8_t>(in, subimage, OIIO::TypeDesc::INT8, n, out);
+        case OIIO::TypeDesc::UINT16: return read_as<std::uint16_t>(in, subimage, OIIO::TypeDesc::UINT16, n, out);
+        case OIIO::TypeDesc::INT16: return read_as<std::int16_t>(in, subimage, OIIO::TypeDesc::INT16, n, out);
+        case OIIO::TypeDesc::UINT32: return read_as<std::uint32_t>(in, subimage, OIIO::TypeDesc::UINT32, n, out);
+        case OIIO::TypeDesc::INT32: return read_as<std::int32_t>(in, subimage, OIIO::TypeDesc::INT32, n, out);
+        default: return in.read_image(subimage, 0, 0, 1, OIIO::TypeDesc::FLOAT, out);
+    }
+}
+
+std::unique_ptr<OIIO::ImageInput> open_image(const fs::path& file, const std::string& where, const std::string& field) {
+    std::error_code ec;
+    if (!fs::exists(file, ec))
+        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " does not exist; expected an image file");
+    auto in = OIIO::ImageInput::open(file.string());
+    if (!in) {
+        std::string err = OIIO::geterror();
+        std::replace(err.begin(), err.end(), '\n', ' ');
+        throw_error<IoError>(where, ": ", field, " file ", quoted(file),
+                             " cannot be read as an image; expected TIFF/PNG/EXR/... readable by OpenImageIO, got: ", err);
+    }
+    return in;
+}
+
+void check_spec(const OIIO::ImageSpec& spec, const std::string& what, const std::string& where, const std::string& field) {
+    if (spec.nchannels != 1)
+        throw_error<ShapeError>(where, ": ", field, " ", what, " has ", spec.nchannels,
+                                " channels; expected 1 (a grey image), got ", spec.nchannels);
+    if (spec.depth > 1)
+        throw_error<ShapeError>(where, ": ", field, " ", what, " is a volume (depth ", spec.depth,
+                                "); expected a 2-D image, got depth ", spec.depth);
+    if (!oiio_type_supported(spec.format))
+        throw_error<InvalidArgument>(where, ": ", field, " ", what, " has pixel type ", spec.format.c_str(),
+                                     "; expected 8/16/32-bit integers or 16/32/64-bit floats");
+    if (spec.width <= 0 || spec.height <= 0)
+        throw_error<ShapeError>(where, ": ", field, " ", what, " is ", spec.width, " x ", spec.height,
+                                " pixels; expected a non-empty image");
+}
+
+/// One image file per frame.
+class ImageFilesReader final : public FrameReader {
+public:
+    ImageFilesReader(const FrameSource& s, std::string where) : m_files(s.files), m_where(std::move(where)), m_field(s.field) {
+        if (m_files.empty()) throw_error<IoError>(m_where, ": ", m_field, " lists no files; expected at least one image");
+        m_formats.reserve(m_files.size());
+        for (std::size_t i = 0; i < m_files.size(); ++i) {
+            auto in = open_image(m_files[i], m_where, m_field);
+            const OIIO::ImageSpec& spec = in->spec();
+            check_spec(spec, quoted(m_files[i]), m_where, m_field);
+            if (i == 0) {
+                m_rows = static_cast<std::size_t>(spec.height);
+                m_cols = static_cast<std::size_t>(spec.width);
+                m_dtype = oiio_type_name(spec.format);
+            } else if (static_cast<std::size_t>(spec.height) != m_rows || static_cast<std::size_t>(spec.width) != m_cols) {
+                throw_error<ShapeError>(m_where, ": ", m_field, " file ", quoted(m_files[i]), " is ", spec.width, " x ",
+                                        spec.height, " pixels (cols x rows); expected ", m_cols, " x ", m_rows,
+                                        " like ", quoted(m_files[0]), ", got ", spec.width, " x ", spec.height);
+            }
+            m_formats.push_back(spec.format);
+            in->close();
+        }
+        m_frames = m_files.size();
+    }
+    void read(std::size_t i, float* out) override {
+        auto in = open_image(m_files[i], m_where, m_field);
+        if (!read_values(*in, 0, m_formats[i], m_rows * m_cols, out)) {
+            std::string err = in->geterror();
+            std::replace(err.begin(), err.end(), '\n', ' ');
+            throw_error<IoError>(m_where, ": ", m_field, " file ", quoted(m_files[i]),
+                                 " could not be read (truncated or corrupt?): ", err);
+        }
+        in->close();
+    }
+    std::string describe(std::size_t i) const override { return quoted(m_files[i]); }
+
+private:
+    std::vector<fs::path> m_files;
+    std::vector<OIIO::TypeDesc> m_formats;
+    std::string m_where, m_field;
+};
+
+/// One file, one subimage (page) per frame.
+class MultipageReader final : public FrameReader {
+public:
+    MultipageReader(const FrameSource& s, std::string where) : m_file(s.files.at(0)), m_where(std::move(where)), m_field(s.field) {
+        m_in = open_image(m_file, m_where, m_field);
+        std::size_t n = 0;
+        while (m_in->seek_subimage(static_cast<int>(n), 0)) {
+            const OIIO::ImageSpec& spec = m_in->spec();
+            const std::string what = quoted(m_file) + " page " + std::to_string(n);
+            check_spec(spec, what, m_where, m_field);
+            if (n == 0) {
+                m_rows = static_cast<std::size_t>(spec.height);
+                m_cols = static_cast<std::size_t>(spec.width);
+                m_dtype = oiio_type_name(spec.format);
+            } else if (static_cast<std::size_t>(spec.height) != m_rows || static_cast<std::size_t>(spec.width) != m_cols) {
+                throw_error<ShapeError>(m_where, ": ", m_field, " ", what, " is ", spec.width, " x ", spec.height,
+                                        " pixels (cols x rows); expected ", m_cols, " x ", m_rows, " like page 0");
+            }
+            m_formats.push_back(spec.format);
+            ++n;
+        }
+        (void)m_in->geterror();  // the failed seek past the last page is expected
+        if (n == 0) throw_error<IoError>(m_where, ": ", m_field, " file ", quoted(m_file), " has no readable page");
+        m_frames = n;
+    }
+    void read(std::size_t i, float* out) override {
+        if (!read_values(*m_in, static_cast<int>(i), m_formats[i], m_rows * m_cols, out)) {
+            std::string err = m_in->geterror();
+            std::replace(err.begin(), err.end(), '\n', ' ');
+            throw_error<IoError>(m_where, ": ", m_field, " ", describe(i), " could not be read: ", err);
+        }
+    }
+    std::string describe(std::size_t i) const override { return quoted(m_file) + " page " + std::to_string(i); }
+
+private:
+    fs::path m_file;
+    std::unique_ptr<OIIO::ImageInput> m_in;
+    std::vector<OIIO::TypeDesc> m_formats;
+    std::string m_where, m_field;
+};
+
+// ---------------------------------------------------------------- raw
+
+template <class T>
+void convert_raw(const unsigned char* bytes, std::size_t n, bool swap, float* out) {
+    for (std::size_t k = 0; k < n; ++k) {
+        unsigned char b[sizeof(T)];
+        std::memcpy(b, bytes + k * sizeof(T), sizeof(T));
+        if (swap) std::reverse(b, b + sizeof(T));
+        T v;
+        std::memcpy(&v, b, sizeof(T));
+        out[k] = static_cast<float>(v);
+    }
+}
+
+class RawReader final : public FrameReader {
+public:
+    RawReader(const FrameSource& s, std::string where) : m_file(s.files.at(0)), m_layout(s.raw), m_where(std::move(where)), m_field(s.field) {
+        std::error_code ec;
+        if (!fs::exists(m_file, ec))
+            throw_error<IoError>(m_where, ": ", m_field, ".file ", quoted(m_file), " does not exist; expected a raw binary file");
+        const std::uintmax_t size = fs::file_size(m_file, ec);
+        if (ec) throw_error<IoError>(m_where, ": ", m_field, ".file ", quoted(m_file), " cannot be read: ", ec.message());
+        m_frames = m_layout.shape[0];
+        m_rows = m_layout.shape[1];
+        m_cols = m_layout.shape[2];
+        m_dtype = to_string(m_layout.dtype);
+        const double expected = static_cast<double>(m_layout.header_bytes) +
+                                static_cast<double>(m_frames) * static_cast<double>(m_rows) *
+                                    static_cast<double>(m_cols) * static_cast<double>(raw_dtype_size(m_layout.dtype));
+        if (static_cast<double>(size) < expected)
+            throw_error<IoError>(m_where, ": ", m_field, ".file ", quoted(m_file), " is truncated: ", size,
+                                 " bytes; expected header_bytes + frames*rows*cols*", raw_dtype_size(m_layout.dtype), " = ",
+                                 m_layout.header_bytes, " + ", m_frames, "*", m_rows, "*", m_cols, "*",
+                                 raw_dtype_size(m_layout.dtype), " = ", static_cast<std::uintmax_t>(expected),
+                                 " bytes (shape, dtype ", m_dtype, ")");
+        if (static_cast<double>(size) > expected)
+            throw_error<IoError>(m_where, ": ", m_field, ".file ", quoted(m_file), " has ", size, " bytes; expected exactly ",
+                                 static_cast<std::uintmax_t>(expected), " for shape [", m_frames, ", ", m_rows, ", ", m_cols,
+                                 "], dtype ", m_dtype, ", header_bytes ", m_layout.header_bytes,
+                                 ". Wrong shape, dtype or header?");
+        m_in.open(m_file, std::ios::binary);
+        if (!m_in) throw_error<IoError>(m_where, ": ", m_field, ".file ", quoted(m_file), " cannot be opened for reading");
+    }
+    void read(std::size_t i, float* out) override {
+        const std::size_t n = m_rows * m_cols, es = raw_dtype_size(m_layout.dtype);
+        std::vector<unsigned char> bytes(n * es);
+        m_in.seekg(static_cast<std::streamoff>(m_layout.header_bytes + i * n * es));
+        m_in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+        if (!m_in) throw_error<IoError>(m_where, ": ", m_field, " ", describe(i), " could not be read (file changed?)");
+        const bool swap = m_layout.big_endian != (std::endian::native == std::endian::big);
+        switch (m_layout.dtype) {
+            case RawDtype::uint8: convert_raw<std::uint8_t>(bytes.data(), n, swap, out); break;
+            case RawDtype::int8: convert_raw<std::int8_t>(bytes.data(), n, swap, out); break;
+            case RawDtype::uint16: convert_raw<std::uint16_t>(bytes.data(), n, swap, out); break;
+            case RawDtype::int16: convert_raw<std::int16_t>(bytes.data(), n, swap, out); break;
+            case RawDtype::uint32: convert_raw<std::uint32_t>(bytes.data(), n, swap, out); break;
+            case RawDtype::int32: convert_raw<std::int32_t>(bytes.data(), n, swap, out); break;
+            case RawDtype::float32: convert_raw<float>(bytes.data(), n, swap, out); break;
+            case RawDtype::float64: convert_raw<double>(bytes.data(), n, swap, out); break;
+        }
+    }
+    std::string describe(std::size_t i) const override { return quoted(m_file) + " frame " + std::to_string(i); }
+
+private:
+    fs::path m_file;
+    RawLayout m_layout;
+    std::ifstream m_in;
+    std::string m_where, m_field;
+};
+
+// ---------------------------------------------------------------- HDF5
+
+/// Silences the HDF5 error stack printer for the scope (D2VR never prints; it throws).
+class H5Quiet {
+public:
+    H5Quiet() {
+        H5Eget_auto2(H5E_DEFAULT, &m_func, &m_data);
+        H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    }
+    ~H5Quiet() { H5Eset_auto2(H5E_DEFAULT, m_func, m_data); }
+    H5Quiet(const H5Quiet&) = delete;
+    H5Quiet& operator=(const H5Quiet&) = delete;
+
+private:
+    H5E_auto2_t m_func = nullptr;
+    void* m_data = nullptr;
+};
+
+/// An HDF5 identifier closed on scope exit.
+class H5Id {
+public:
+    H5Id() = default;
+    H5Id(hid_t id, herr_t (*close)(hid_t)) : m_id(id), m_close(close) {}
+    H5Id(H5Id&& o) noexcept : m_id(o.m_id), m_close(o.m_close) { o.m_id = -1; }
+    H5Id& operator=(H5Id&& o) noexcept {
+        if (this != &o) {
+            reset();
+            m_id = o.m_id;
+            m_close = o.m_close;
+            o.m_id = -1;
+        }
+        return *this;
+    }
+    ~H5Id() { reset(); }
+    hid_t get() const { return m_id; }
+    bool ok() const { return m_id >= 0; }
+    void reset() {
+        if (m_id >= 0 && m_close) m_close(m_id);
+        m_id = -1;
+    }
+
+private:
+    hid_t m_id = -1;
+    herr_t (*m_close)(hid_t) = nullptr;
+};
+
+H5Id open_h5_file(const fs::path& file, const std::string& where, const std::string& field) {
+    std::error_code ec;
+    if (!fs::exists(file, ec))
+        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " does not exist; expected an HDF5 file");
+    if (H5Fis_hdf5(file.string().c_str()) <= 0)
+        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " is not an HDF5 file; expected HDF5 (Data Exchange)");
+    H5Id f(H5Fopen(file.string().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
+    if (!f.ok()) throw_error<IoError>(where, ": ", field, " file ", quoted(file), " cannot be opened by HDF5");
+    return f;
+}
+
+/// Whether each link of an absolute or relative path exists (H5Lexists needs the parents first).
+bool h5_link_exists(hid_t file, const std::string& path) {
+    std::string partial;
+    std::size_t start = path.empty() || path[0] != '/' ? 0 : 1;
+    if (start == 1) partial = "/";
+    while (start <= path.size()) {
+        std::size_t end = path.find('/', start);
+        if (end == std::string::npos) end = path.size();
+        if (end > start) {
+            if (!partial.empty() && partial.back() != '/') partial += '/';
+            partial += path.substr(start, end - start);
+            if (H5Lexists(file, partial.c_str(), H5P_DEFAULT) <= 0) return false;
+        }
+        start = end + 1;
+    }
+    return true;
+}
+
+H5Id open_h5_dataset(hid_t file, const fs::path& name, const std::string& dataset, const std::string& where,
+                     const std::string& field) {
+    if (!h5_link_exists(file, dataset))
+        throw_error<IoError>(where, ": ", field, ".dataset '", dataset, "' is not in ", quoted(name),
+                             "; expected an existing dataset (Data Exchange: /exchange/data, data_white, data_dark, theta)");
+    H5Id d(H5Dopen2(file, dataset.c_str(), H5P_DEFAULT), H5Dclose);
+    if (!d.ok()) throw_error<IoError>(where, ": ", field, ".dataset '", dataset, "' in ", quoted(name), " is not a dataset");
+    return d;
+}
+
+std::string h5_type_name(hid_t type) {
+    const H5T_class_t c = H5Tget_class(type);
+    const std::size_t size = H5Tget_size(type);
+    if (c == H5T_FLOAT) return "float" + std::to_string(8 * size);
+    if (c == H5T_INTEGER) return (H5Tget_sign(type) == H5T_SGN_NONE ? "uint" : "int") + std::to_string(8 * size);
+    return "non-numeric";
+}
+
+class Hdf5Reader final : public FrameReader {
+public:
+    Hdf5Reader(const FrameSource& s, std::string where) : m_file(s.files.at(0)), m_dataset(s.dataset), m_where(std::move(where)), m_field(s.field) {
+        H5Quiet quiet;
+        m_h5 = open_h5_file(m_file, m_where, m_field);
+        m_ds = open_h5_dataset(m_h5.get(), m_file, m_dataset, m_where, m_field);
+        H5Id type(H5Dget_type(m_ds.get()), H5Tclose);
+        const H5T_class_t c = H5Tget_class(type.get());
+        m_dtype = h5_type_name(type.get());
+        if (c != H5T_INTEGER && c != H5T_FLOAT)
+            throw_error<InvalidArgument>(m_where, ": ", m_field, ".dataset '", m_dataset, "' in ", quoted(m_file), " holds ",
+                                         m_dtype, " data; expected integers or floats");
+        H5Id space(H5Dget_space(m_ds.get()), H5Sclose);
+        const int rank = H5Sget_simple_extent_ndims(space.get());
+        if (rank != 2 && rank != 3)
+            throw_error<ShapeError>(m_where, ": ", m_field, ".dataset '", m_dataset, "' in ", quoted(m_file), " has ", rank,
+                                    " dimensions; expected 3 (frames, rows, cols) or 2 (rows, cols)");
+        hsize_t dims[3] = {1, 1, 1};
+        H5Sget_simple_extent_dims(space.get(), rank == 3 ? dims : dims + 1, nullptr);
+        m_rank = rank;
+        m_frames = static_cast<std::size_t>(dims[0]);
+        m_rows = static_cast<std::size_t>(dims[1]);
+        m_cols = static_cast<std::size_t>(dims[2]);
+        if (m_frames == 0 || m_rows == 0 || m_cols == 0)
+            throw_error<ShapeError>(m_where, ": ", m_field, ".dataset '", m_dataset, "' in ", quoted(m_file), " is ", m_frames,
+                                    " x ", m_rows, " x ", m_cols, "; expected a non-empty stack");
+    }
+    void read(std::size_t i, float* out) override {
+        H5Quiet quiet;
+        H5Id fspace(H5Dget_space(m_ds.get()), H5Sclose);
+        hsize_t start[3] = {static_cast<hsize_t>(i), 0, 0};
+        hsize_t count[3] = {1, static_cast<hsize_t>(m_rows), static_cast<hsize_t>(m_cols)};
+        const int off = m_rank == 3 ? 0 : 1;
+        H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start + off, nullptr, count + off, nullptr);
+        H5Id mspace(H5Screate_simple(m_rank, count + off, nullptr), H5Sclose);
+        if (H5Dread(m_ds.get(), H5T_NATIVE_FLOAT, mspace.get(), fspace.get(), H5P_DEFAULT, out) < 0)
+            throw_error<IoError>(m_where, ": ", m_field, " ", describe(i), " could not be read (corrupt file?)");
+    }
+    std::string describe(std::size_t i) const override {
+        return quoted(m_file) + " " + m_dataset + "[" + std::to_string(i) + "]";
+    }
+
+private:
+    fs::path m_file;
+    std::string m_dataset;
+    std::string m_where, m_field;
+    H5Id m_h5, m_ds;
+    int m_rank = 3;
+};
+
+class ValueReader final : public FrameReader {
+public:
+    ValueReader(const FrameSource& s, std::size_t rows, std::size_t cols) : m_value(static_cast<float>(s.value)) {
+        m_frames = 1;
+        m_rows = rows;
+        m_cols = cols;
+        m_dtype = "value";
+    }
+    void read(std::size_t, float* out) override { std::fill(out, out + m_rows * m_cols, m_value); }
+    std::string describe(std::size_t) const override { return "value " + std::to_string(m_value); }
+
+private:
+    float m_value;
+};
+
+}  // namespace
+
+std::unique_ptr<FrameReader> open_frames(const FrameSource& s, const std::string& where, std::size_t rows, std::size_t cols) {
+    switch (s.kind) {
+        case FrameSource::Kind::files: return std::make_unique<ImageFilesReader>(s, where);
+        case FrameSource::Kind::multipage_tiff: return std::make_unique<MultipageReader>(s, where);
+        case FrameSource::Kind::raw: return std::make_unique<RawReader>(s, where);
+        case FrameSource::Kind::hdf5: return std::make_unique<Hdf5Reader>(s, where);
+        case FrameSource::Kind::value: return std::make_unique<ValueReader>(s, rows, cols);
+        case FrameSource::Kind::none: break;
+    }
+    throw_error<InternalError>(where, ": ", s.field, " has no frames to open");
+}
+
+bool hdf5_has_dataset(const fs::path& file, const std::string& dataset) {
+    H5Quiet quiet;
+    std::error_code ec;
+    if (!fs::exists(file, ec) || H5Fis_hdf5(file.string().c_str()) <= 0) return false;
+    H5Id f(H5Fopen(file.string().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
+    return f.ok() && h5_link_exists(f.get(), dataset);
+}
+
+std::vector<double> hdf5_read_vector(const fs::path& file, const std::string& dataset, const std::string& where) {
+    H5Quiet quiet;
+    H5Id f = open_h5_file(file, where, "angles");
+    H5Id d = open_h5_dataset(f.get(), file, dataset, where, "angles");
+    H5Id space(H5Dget_space(d.get()), H5Sclose);
+    const int rank = H5Sget_simple_extent_ndims(space.get());
+    const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+    H5Id type(H5Dget_type(d.get()), H5Tclose);
+    const H5T_class_t c = H5Tget_class(type.get());
+    if (rank != 1 || (c != H5T_INTEGER && c != H5T_FLOAT))
+        throw_error<ShapeError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " is ", h5_type_name(type.get()),
+                                " with ", rank, " dimensions; expected a 1-D numeric dataset (one angle per view)");
+    std::vector<double> out(static_cast<std::size_t>(n));
+    if (n > 0 && H5Dread(d.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
+        throw_error<IoError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " could not be read");
+    return out;
+}
+
+// ---------------------------------------------------------------- writers
+
+void write_float_image(const fs::path& file, const float* data, std::size_t rows, std::size_t cols) {
+    auto out = OIIO::ImageOutput::create(file.string());
+    if (!out) throw_error<IoError>("save_projection_set: no image writer for ", quoted(file), ": ", OIIO::geterror());
+    OIIO::ImageSpec spec(static_cast<int>(cols), static_cast<int>(rows), 1, OIIO::TypeDesc::FLOAT);
+    if (!out->open(file.string(), spec) || !out->write_image(OIIO::TypeDesc::FLOAT, data) || !out->close())
+        throw_error<IoError>("save_projection_set: writing ", quoted(file), " failed: ", out->geterror());
+}
+
+void write_multipage_tiff(const fs::path& file, const float* data, std::size_t frames, std::size_t rows, std::size_t cols) {
+    auto out = OIIO::ImageOutput::create(file.string());
+    if (!out) throw_error<IoError>("save_projection_set: no TIFF writer for ", quoted(file), ": ", OIIO::geterror());
+    OIIO::ImageSpec spec(static_cast<int>(cols), static_cast<int>(rows), 1, OIIO::TypeDesc::FLOAT);
+    std::vector<OIIO::ImageSpec> specs(frames, spec);
+    if (!out->supports("multiimage"))
+        throw_error<IoError>("save_projection_set: ", quoted(file), " is not a multi-image format; expected .tif");
+    bool ok = out->open(file.string(), static_cast<int>(frames), specs.data());
+    for (std::size_t i = 0; ok && i < frames; ++i) {
+        if (i > 0) ok = out->open(file.string(), spec, OIIO::ImageOutput::AppendSubimage);
+        ok = ok && out->write_image(OIIO::TypeDesc::FLOAT, data + i * rows * cols);
+    }
+    ok = out->close() && ok;
+    if (!ok) throw_error<IoError>("save_projection_set: writing ", quoted(file), " failed: ", out->geterror());
+}
+
+void write_raw_float(const fs::path& file, const float* data, std::size_t count) {
+    std::ofstream out(file, std::ios::binary);
+    if constexpr (std::endian::native == std::endian::little) {
+        out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(count * sizeof(float)));
+    } else {
+        for (std::size_t k = 0; k < count; ++k) {
+            unsigned char b[4];
+            std::memcpy(b, data + k, 4);
+            std::reverse(b, b + 4);
+            out.write(reinterpret_cast<const char*>(b), 4);
+        }
+    }
+    out.close();
+    if (!out) throw_error<IoError>("save_projection_set: writing ", quoted(file), " failed (disk full?)");
+}
+
+void write_hdf5_exchange(const fs::path& file, const float* data, std::size_t frames, std::size_t rows, std::size_t cols,
+                         const std::vector<double>& theta_deg, const std::vector<float>& white,
+                         const std::vector<float>& dark) {
+    H5Quiet quiet;
+    const std::string where = "save_projection_set: writing " + quoted(file);
+    H5Id f(H5Fcreate(file.string().c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
+    if (!f.ok()) throw_error<IoError>(where, " failed: HDF5 cannot create the file");
+    H5Id g(H5Gcreate2(f.get(), "/exchange", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose);
+    auto put = [&](const char* name, hid_t mem_type, hid_t file_type, int rank, const hsize_t* dims, const void* buf) {
+        H5Id space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
+        H5Id d(H5Dcreate2(f.get(), name, file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose);
+        if (!d.ok() || H5Dwrite(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0)
+            throw_error<IoError>(where, " failed at dataset ", name);
+    };
+    const hsize_t dims[3] = {frames, rows, cols};
+    put("/exchange/data", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, dims, data);
+    const hsize_t nt = theta_deg.size();
+    put("/exchange/theta", H5T_NATIVE_DOUBLE, H5T_IEEE_F64LE, 1, &nt, theta_deg.data());
+    const hsize_t fd[3] = {1, rows, cols};
+    if (!white.empty()) put("/exchange/data_white", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, fd, white.data());
+    if (!dark.empty()) put("/exchange/data_dark", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, fd, dark.data());
+    // Data Exchange marks its layout with a string dataset /implements = "exchange".
+    H5Id st(H5Tcopy(H5T_C_S1), H5Tclose);
+    const char* impl = "exchange";
+    H5Tset_size(st.get(), std::strlen(impl));
+    H5Id sc(H5Screate(H5S_SCALAR), H5Sclose);
+    H5Id di(H5Dcreate2(f.get(), "/implements", st.get(), sc.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose);
+    if (!di.ok() || H5Dwrite(di.get(), st.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, impl) < 0)
+        throw_error<IoError>(where, " failed at /implements");
+    if (H5Fflush(f.get(), H5F_SCOPE_GLOBAL) < 0) throw_error<IoError>(where, " failed to flush (disk full?)");
+}
+
+}  // namespace d2vr::detail

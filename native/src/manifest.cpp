@@ -1,0 +1,669 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Manifest parsing and writing. Every object is checked against its list of accepted keys, so a
+// typo is an error naming the key instead of a silently ignored setting.
+#include <d2vr/error.hpp>
+#include <d2vr/manifest.hpp>
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <fstream>
+#include <initializer_list>
+#include <sstream>
+
+namespace d2vr {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr const char* kWhere = "load_projection_set";
+
+std::string join(std::initializer_list<const char*> names) {
+    std::string s;
+    for (const char* n : names) {
+        if (!s.empty()) s += ", ";
+        s += n;
+    }
+    return s;
+}
+
+std::string short_dump(const json& v) {
+    std::string s = v.dump();
+    if (s.size() > 60) s = s.substr(0, 57) + "...";
+    return s;
+}
+
+std::string type_name(const json& v) {
+    if (v.is_number()) return "number " + v.dump();
+    if (v.is_string()) return "string " + v.dump();
+    return std::string(v.type_name()) + " " + short_dump(v);
+}
+
+/// Validating reader of one manifest: knows its source for messages.
+class Reader {
+public:
+    Reader(std::string source, fs::path base) : m_source(std::move(source)), m_base(std::move(base)) {}
+
+    template <class... Parts>
+    [[noreturn]] void fail(const std::string& field, Parts&&... parts) const {
+        throw_error<InvalidArgument>(kWhere, ": ", m_source, ": ", field, " ", std::forward<Parts>(parts)...);
+    }
+
+    void check_object(const json& v, const std::string& field) const {
+        if (!v.is_object()) fail(field, "must be an object; expected {...}, got ", type_name(v));
+    }
+
+    /// Refuses keys outside `accepted`, naming the key, the file and the accepted list.
+    void check_keys(const json& obj, const std::string& field, std::initializer_list<const char*> accepted) const {
+        check_object(obj, field);
+        for (const auto& [key, value] : obj.items()) {
+            (void)value;
+            if (std::none_of(accepted.begin(), accepted.end(), [&](const char* a) { return key == a; }))
+                fail(field.empty() ? "(top level)" : field, "has unknown key '", key, "'; expected one of ",
+                     join(accepted));
+        }
+    }
+
+    double number(const json& v, const std::string& field) const {
+        if (!v.is_number()) fail(field, "must be a number; expected a number, got ", type_name(v));
+        const double d = v.get<double>();
+        if (!std::isfinite(d)) fail(field, "is not finite; expected a finite number, got ", d);
+        return d;
+    }
+
+    std::size_t count(const json& v, const std::string& field, std::size_t min = 0) const {
+        if (!v.is_number_integer() || v.get<long long>() < static_cast<long long>(min))
+            fail(field, "must be an integer >= ", min, "; expected an integer >= ", min, ", got ", type_name(v));
+        return v.get<std::size_t>();
+    }
+
+    std::string string(const json& v, const std::string& field) const {
+        if (!v.is_string()) fail(field, "must be a string; expected a string, got ", type_name(v));
+        return v.get<std::string>();
+    }
+
+    std::string choice(const json& v, const std::string& field, std::initializer_list<const char*> names) const {
+        const std::string s = string(v, field);
+        if (std::none_of(names.begin(), names.end(), [&](const char* n) { return s == n; }))
+            fail(field, "is '", s, "'; expected one of ", join(names), ", got '", s, "'");
+        return s;
+    }
+
+    fs::path path(const json& v, const std::string& field) const {
+        const fs::path p = string(v, field);
+        if (p.empty()) fail(field, "is empty; expected a file name");
+        return p.is_absolute() ? p : (m_base / p).lexically_normal();
+    }
+
+    std::array<std::size_t, 2> range(const json& v, const std::string& field) const {
+        if (!v.is_array() || v.size() != 2)
+            fail(field, "must be [first, end]; expected 2 integers, got ", type_name(v));
+        const std::size_t a = count(v[0], field + "[0]"), b = count(v[1], field + "[1]");
+        if (b <= a) fail(field, "is [", a, ", ", b, "]; expected first < end (a half-open range), got ", short_dump(v));
+        return {a, b};
+    }
+
+    const std::string& source() const { return m_source; }
+    const fs::path& base() const { return m_base; }
+
+private:
+    std::string m_source;
+    fs::path m_base;
+};
+
+std::string lower(std::string s) {
+    std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    return s;
+}
+
+/// Reads the numbers of a text file (one or more per line, '#' starts a comment), optionally
+/// only lines [first, last] (1-based, inclusive).
+std::vector<double> read_angle_text(const Reader& r, const fs::path& file, const std::string& field,
+                                    std::optional<std::array<std::size_t, 2>> lines) {
+    std::ifstream in(file);
+    if (!in)
+        throw_error<IoError>(kWhere, ": ", r.source(), ": ", field, ".file '", file.string(),
+                             "' cannot be opened; expected a readable text file of angles");
+    std::vector<double> out;
+    std::string line;
+    std::size_t n = 0;
+    while (std::getline(in, line)) {
+        ++n;
+        if (lines && (n < (*lines)[0] || n > (*lines)[1])) continue;
+        if (auto hash = line.find('#'); hash != std::string::npos) line.resize(hash);
+        std::replace(line.begin(), line.end(), ',', ' ');
+        std::istringstream ls(line);
+        std::string tok;
+        while (ls >> tok) {
+            char* end = nullptr;
+            const double d = std::strtod(tok.c_str(), &end);
+            if (end == tok.c_str() || *end != '\0' || !std::isfinite(d))
+                throw_error<InvalidArgument>(kWhere, ": ", file.string(), ": line ", n, " has '", tok,
+                                             "'; expected a finite number (angle)");
+            out.push_back(d);
+        }
+    }
+    if (lines && n < (*lines)[1])
+        throw_error<InvalidArgument>(kWhere, ": ", r.source(), ": ", field, ".lines is [", (*lines)[0], ", ",
+                                     (*lines)[1], "]; expected lines within the file, got a file of ", n, " lines ('",
+                                     file.string(), "')");
+    return out;
+}
+
+void parse_angles(const Reader& r, const json& a, Manifest& m) {
+    r.check_keys(a, "angles", {"unit", "list", "start", "step", "count", "file", "lines", "dataset"});
+    if (!a.contains("unit")) r.fail("angles", "has no 'unit'; expected \"unit\": \"deg\" or \"rad\"");
+    m.angles_unit = r.choice(a["unit"], "angles.unit", {"deg", "rad"});
+    const double to_rad = m.angles_unit == "deg" ? kPi / 180.0 : 1.0;
+    m.angle_unit_to_rad = to_rad;
+    const bool has_list = a.contains("list"), has_ssc = a.contains("start") || a.contains("step") || a.contains("count");
+    const bool has_file = a.contains("file") && !a.contains("dataset"), has_dataset = a.contains("dataset");
+    const int kinds = int(has_list) + int(has_ssc) + int(has_file) + int(has_dataset);
+    if (kinds != 1)
+        r.fail("angles", "must give exactly one of list, start/step/count, file (text), dataset (HDF5); got ",
+               kinds == 0 ? "none" : "several");
+    if (a.contains("lines") && !has_file) r.fail("angles.lines", "is only meaningful with angles.file (a text file)");
+    std::vector<double> v;
+    if (has_list) {
+        if (!a["list"].is_array()) r.fail("angles.list", "must be an array of numbers; got ", type_name(a["list"]));
+        for (std::size_t i = 0; i < a["list"].size(); ++i)
+            v.push_back(r.number(a["list"][i], "angles.list[" + std::to_string(i) + "]"));
+    } else if (has_ssc) {
+        for (const char* k : {"start", "step", "count"})
+            if (!a.contains(k)) r.fail("angles", "has start/step/count without '", k, "'; expected all three");
+        const double start = r.number(a["start"], "angles.start"), step = r.number(a["step"], "angles.step");
+        const std::size_t n = r.count(a["count"], "angles.count", 1);
+        if (step == 0.0 && n > 1) r.fail("angles.step", "is 0; expected a non-zero step (distinct angles)");
+        for (std::size_t i = 0; i < n; ++i) v.push_back(start + step * static_cast<double>(i));
+    } else if (has_file) {
+        m.angles_file = r.path(a["file"], "angles.file");
+        std::optional<std::array<std::size_t, 2>> lines;
+        if (a.contains("lines")) {
+            const json& l = a["lines"];
+            if (!l.is_array() || l.size() != 2) r.fail("angles.lines", "must be [first, last] (1-based, inclusive); got ", type_name(l));
+            const std::size_t f = r.count(l[0], "angles.lines[0]", 1), e = r.count(l[1], "angles.lines[1]", 1);
+            if (e < f) r.fail("angles.lines", "is [", f, ", ", e, "]; expected first <= last");
+            lines = std::array<std::size_t, 2>{f, e};
+        }
+        v = read_angle_text(r, m.angles_file, "angles", lines);
+        if (v.empty()) r.fail("angles.file", "'", m.angles_file.string(), "' holds no angles; expected one per view");
+    } else {
+        m.angles_dataset = r.string(a["dataset"], "angles.dataset");
+        if (a.contains("file")) m.angles_file = r.path(a["file"], "angles.file");
+        return;
+    }
+    for (double& d : v) d *= to_rad;
+    validate_angles(v, kWhere + std::string(": ") + r.source(), "angles");
+    m.angles_rad = std::move(v);
+}
+
+RawLayout parse_raw(const Reader& r, const json& o, const std::string& field) {
+    RawLayout raw;
+    if (!o.contains("dtype")) r.fail(field, "has no 'dtype'; expected e.g. \"dtype\": \"uint16\"");
+    const std::string dtype = r.string(o["dtype"], field + ".dtype");
+    try {
+        raw.dtype = parse_raw_dtype(dtype);
+    } catch (const InvalidArgument&) {
+        r.fail(field + ".dtype", "is '", dtype, "'; expected one of uint8, int8, uint16, int16, uint32, int32, "
+                                                "float32, float64 (or numpy codes u2, <f4, ...), got '", dtype, "'");
+    }
+    if (o.contains("endian")) raw.big_endian = r.choice(o["endian"], field + ".endian", {"little", "big"}) == "big";
+    if (o.contains("header_bytes")) raw.header_bytes = r.count(o["header_bytes"], field + ".header_bytes");
+    if (!o.contains("shape") || !o["shape"].is_array() || o["shape"].size() != 3)
+        r.fail(field + ".shape", "must be [frames, rows, cols]; got ", o.contains("shape") ? type_name(o["shape"]) : "nothing");
+    for (int i = 0; i < 3; ++i) raw.shape[i] = r.count(o["shape"][i], field + ".shape[" + std::to_string(i) + "]", 1);
+    return raw;
+}
+
+/// The images object, or a flat/dark object (which may also be a value or default to `h5_file`).
+FrameSource parse_frames(const Reader& r, const json& o, const std::string& field, bool is_images,
+                         const fs::path& h5_file) {
+    FrameSource src;
+    src.field = field;
+    if (!is_images) {
+        if (o.is_number()) {
+            src.kind = FrameSource::Kind::value;
+            src.value = r.number(o, field);
+            return src;
+        }
+        if (o.is_string()) {
+            src.kind = FrameSource::Kind::multipage_tiff;  // one image file: all its pages are frames
+            src.files = {r.path(o, field)};
+            return src;
+        }
+        if (o.is_array()) {
+            src.kind = FrameSource::Kind::files;
+            for (std::size_t i = 0; i < o.size(); ++i) src.files.push_back(r.path(o[i], field + "[" + std::to_string(i) + "]"));
+            if (src.files.empty()) r.fail(field, "is an empty list; expected at least one file");
+            return src;
+        }
+    }
+    r.check_keys(o, field, {"format", "file", "files", "directory", "pattern", "dataset", "dtype", "endian", "shape",
+                            "header_bytes", "value"});
+    std::string format;
+    if (o.contains("format")) {
+        format = r.choice(o["format"], field + ".format", {"folder", "multipage-tiff", "raw", "hdf5"});
+    } else if (is_images) {
+        r.fail(field, "has no 'format'; expected one of folder, multipage-tiff, raw, hdf5");
+    } else if (o.contains("value")) {
+        src.kind = FrameSource::Kind::value;
+        src.value = r.number(o["value"], field + ".value");
+        return src;
+    } else if (o.contains("dataset")) {
+        format = "hdf5";
+    } else if (o.contains("dtype")) {
+        format = "raw";
+    } else if (o.contains("files") || o.contains("directory") || o.contains("pattern")) {
+        format = "folder";
+    } else if (o.contains("file")) {
+        format = "multipage-tiff";
+    } else {
+        r.fail(field, "names no frames; expected file, files, directory/pattern, dataset or value");
+    }
+    auto forbid = [&](std::initializer_list<const char*> keys) {
+        for (const char* k : keys)
+            if (o.contains(k)) r.fail(field + "." + k, "does not apply to format ", format);
+    };
+    if (format == "folder") {
+        forbid({"file", "dataset", "dtype", "endian", "shape", "header_bytes", "value"});
+        src.kind = FrameSource::Kind::files;
+        if (o.contains("files")) {
+            if (o.contains("directory") || o.contains("pattern"))
+                r.fail(field, "gives both files and directory/pattern; expected one of them");
+            const json& f = o["files"];
+            if (!f.is_array() || f.empty()) r.fail(field + ".files", "must be a non-empty array of file names; got ", type_name(f));
+            for (std::size_t i = 0; i < f.size(); ++i) src.files.push_back(r.path(f[i], field + ".files[" + std::to_string(i) + "]"));
+        } else {
+            const fs::path dir = o.contains("directory") ? r.path(o["directory"], field + ".directory") : r.base();
+            const std::string pattern = o.contains("pattern") ? r.string(o["pattern"], field + ".pattern") : "*";
+            src.files = list_frames(dir, pattern, r.source() + ": " + field);
+            src.directory = dir;
+            src.pattern = pattern;
+        }
+    } else if (format == "multipage-tiff") {
+        forbid({"files", "directory", "pattern", "dataset", "dtype", "endian", "shape", "header_bytes", "value"});
+        if (!o.contains("file")) r.fail(field, "has no 'file'; expected the multi-page TIFF's name");
+        src.kind = FrameSource::Kind::multipage_tiff;
+        src.files = {r.path(o["file"], field + ".file")};
+    } else if (format == "raw") {
+        forbid({"files", "directory", "pattern", "dataset", "value"});
+        if (!o.contains("file")) r.fail(field, "has no 'file'; expected the raw file's name");
+        src.kind = FrameSource::Kind::raw;
+        src.files = {r.path(o["file"], field + ".file")};
+        src.raw = parse_raw(r, o, field);
+    } else {  // hdf5
+        forbid({"files", "directory", "pattern", "dtype", "endian", "shape", "header_bytes", "value"});
+        src.kind = FrameSource::Kind::hdf5;
+        if (o.contains("file")) {
+            src.files = {r.path(o["file"], field + ".file")};
+        } else if (!h5_file.empty()) {
+            src.files = {h5_file};
+        } else {
+            r.fail(field, "has no 'file'; expected the HDF5 file's name");
+        }
+        src.dataset = o.contains("dataset") ? r.string(o["dataset"], field + ".dataset")
+                                            : (is_images ? std::string("/exchange/data") : std::string());
+        if (src.dataset.empty()) r.fail(field, "has no 'dataset'; expected e.g. \"/exchange/data_white\"");
+    }
+    return src;
+}
+
+bool natural_less(const std::string& a, const std::string& b) {
+    std::size_t i = 0, j = 0;
+    while (i < a.size() && j < b.size()) {
+        if (std::isdigit(static_cast<unsigned char>(a[i])) && std::isdigit(static_cast<unsigned char>(b[j]))) {
+            std::size_t i2 = i, j2 = j;
+            while (i2 < a.size() && std::isdigit(static_cast<unsigned char>(a[i2]))) ++i2;
+            while (j2 < b.size() && std::isdigit(static_cast<unsigned char>(b[j2]))) ++j2;
+            // Compare digit runs by value: strip leading zeros, then length, then digits.
+            std::string da = a.substr(i, i2 - i), db = b.substr(j, j2 - j);
+            da.erase(0, std::min(da.find_first_not_of('0'), da.size()));
+            db.erase(0, std::min(db.find_first_not_of('0'), db.size()));
+            if (da.size() != db.size()) return da.size() < db.size();
+            if (da != db) return da < db;
+            i = i2;
+            j = j2;
+        } else {
+            if (a[i] != b[j]) return a[i] < b[j];
+            ++i;
+            ++j;
+        }
+    }
+    if ((a.size() - i) != (b.size() - j)) return (a.size() - i) < (b.size() - j);
+    return a < b;
+}
+
+bool glob_match(const char* p, const char* s) {
+    // '*' any run, '?' one character; iterative with backtracking to the last '*'.
+    const char *star = nullptr, *mark = nullptr;
+    while (*s) {
+        if (*p == '?' || *p == *s) {
+            ++p;
+            ++s;
+        } else if (*p == '*') {
+            star = p++;
+            mark = s;
+        } else if (star) {
+            p = star + 1;
+            s = ++mark;
+        } else {
+            return false;
+        }
+    }
+    while (*p == '*') ++p;
+    return *p == '\0';
+}
+
+}  // namespace
+
+RawDtype parse_raw_dtype(const std::string& name) {
+    std::string n = lower(name);
+    if (!n.empty() && (n[0] == '<' || n[0] == '>' || n[0] == '=' || n[0] == '|')) n = n.substr(1);
+    static const std::pair<const char*, RawDtype> names[] = {
+        {"uint8", RawDtype::uint8},     {"u1", RawDtype::uint8},     {"int8", RawDtype::int8},
+        {"i1", RawDtype::int8},         {"uint16", RawDtype::uint16}, {"u2", RawDtype::uint16},
+        {"int16", RawDtype::int16},     {"i2", RawDtype::int16},     {"uint32", RawDtype::uint32},
+        {"u4", RawDtype::uint32},       {"int32", RawDtype::int32},  {"i4", RawDtype::int32},
+        {"float32", RawDtype::float32}, {"f4", RawDtype::float32},   {"float64", RawDtype::float64},
+        {"f8", RawDtype::float64}};
+    for (const auto& [s, t] : names)
+        if (n == s) return t;
+    throw_error<InvalidArgument>("raw dtype '", name,
+                                 "' is unknown; expected one of uint8, int8, uint16, int16, uint32, int32, float32, float64");
+}
+
+std::string to_string(RawDtype t) {
+    switch (t) {
+        case RawDtype::uint8: return "uint8";
+        case RawDtype::int8: return "int8";
+        case RawDtype::uint16: return "uint16";
+        case RawDtype::int16: return "int16";
+        case RawDtype::uint32: return "uint32";
+        case RawDtype::int32: return "int32";
+        case RawDtype::float32: return "float32";
+        case RawDtype::float64: return "float64";
+    }
+    return "?";
+}
+
+std::size_t raw_dtype_size(RawDtype t) {
+    switch (t) {
+        case RawDtype::uint8:
+        case RawDtype::int8: return 1;
+        case RawDtype::uint16:
+        case RawDtype::int16: return 2;
+        case RawDtype::uint32:
+        case RawDtype::int32:
+        case RawDtype::float32: return 4;
+        case RawDtype::float64: return 8;
+    }
+    return 0;
+}
+
+void validate_angles(const std::vector<double>& a, const std::string& where, const std::string& field) {
+    if (a.empty()) throw_error<GeometryError>(where, ": ", field, " is empty; expected one angle per view, got 0");
+    for (std::size_t i = 0; i < a.size(); ++i)
+        if (!std::isfinite(a[i]))
+            throw_error<GeometryError>(where, ": ", field, "[", i, "] is ", a[i], "; expected a finite angle");
+    if (a.size() < 2) return;
+    const bool up = a[1] > a[0];
+    for (std::size_t i = 1; i < a.size(); ++i) {
+        if (a[i] == a[i - 1])
+            throw_error<GeometryError>(where, ": ", field, "[", i, "] = ", field, "[", i - 1, "] = ", a[i] * 180.0 / kPi,
+                                       " deg is a duplicate; expected strictly monotonic angles, one per view");
+        if ((a[i] > a[i - 1]) != up)
+            throw_error<GeometryError>(where, ": ", field, "[", i, "] = ", a[i] * 180.0 / kPi, " deg after ",
+                                       a[i - 1] * 180.0 / kPi, " deg is not monotonic; expected strictly ",
+                                       up ? "increasing" : "decreasing", " angles, one per view");
+    }
+}
+
+std::vector<fs::path> list_frames(const fs::path& folder, const std::string& pattern, const std::string& field) {
+    std::error_code ec;
+    if (!fs::is_directory(folder, ec))
+        throw_error<IoError>(kWhere, ": ", field, ".directory '", folder.string(),
+                             "' is not a folder; expected an existing folder of images");
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(folder, ec)) {
+        if (!e.is_regular_file()) continue;
+        const std::string name = e.path().filename().string();
+        if (glob_match(pattern.c_str(), name.c_str()) && name != "manifest.json") names.push_back(name);
+    }
+    if (ec) throw_error<IoError>(kWhere, ": ", field, ".directory '", folder.string(), "' cannot be listed: ", ec.message());
+    if (names.empty())
+        throw_error<IoError>(kWhere, ": ", field, ".pattern '", pattern, "' matches no file in '", folder.string(),
+                             "'; expected at least one image");
+    std::sort(names.begin(), names.end(), natural_less);
+    std::vector<fs::path> out;
+    out.reserve(names.size());
+    for (const auto& n : names) out.push_back(folder / n);
+    return out;
+}
+
+Manifest parse_manifest(const std::string& text, const fs::path& base_dir, const std::string& source) {
+    json root;
+    try {
+        root = json::parse(text);
+    } catch (const json::parse_error& e) {
+        std::string what = e.what();
+        if (auto p = what.find("parse error"); p != std::string::npos) what = what.substr(p);
+        throw_error<InvalidArgument>(kWhere, ": ", source, ": not valid JSON (", what, ")");
+    }
+    const Reader r(source, base_dir);
+    r.check_keys(root, "", {"d2vr_manifest", "description", "metadata", "beam", "angles", "detector", "images",
+                            "intensity", "preprocess"});
+    Manifest m;
+    m.base_dir = base_dir;
+    if (!root.contains("d2vr_manifest"))
+        r.fail("d2vr_manifest", "is missing; expected \"d2vr_manifest\": ", kManifestVersion, " (the format version)");
+    if (!root["d2vr_manifest"].is_number_integer() || root["d2vr_manifest"].get<long long>() != kManifestVersion)
+        r.fail("d2vr_manifest", "(the format version) is ", short_dump(root["d2vr_manifest"]), "; expected ",
+               kManifestVersion, ", got ", short_dump(root["d2vr_manifest"]));
+    m.version = kManifestVersion;
+    if (root.contains("description")) m.description = r.string(root["description"], "description");
+    if (root.contains("metadata")) r.check_object(root["metadata"], "metadata");
+    if (root.contains("beam")) {
+        m.beam = r.string(root["beam"], "beam");
+        if (m.beam != "parallel")
+            r.fail("beam", "is '", m.beam, "'; expected parallel (the only beam this version reads), got '", m.beam, "'");
+    }
+
+    if (!root.contains("images")) r.fail("images", "is missing; expected {\"format\": ..., ...}");
+    m.images = parse_frames(r, root["images"], "images", true, {});
+    const fs::path h5 = m.images.kind == FrameSource::Kind::hdf5 ? m.images.files[0] : fs::path();
+
+    if (!root.contains("angles")) {
+        if (h5.empty()) r.fail("angles", "is missing; expected {\"unit\": \"deg\", \"list\": [...]} or start/step/count");
+        m.angles_dataset = "/exchange/theta";  // Data Exchange: degrees
+        m.angles_unit = "deg";
+        m.angle_unit_to_rad = kPi / 180.0;
+    } else {
+        parse_angles(r, root["angles"], m);
+    }
+    if (!m.angles_dataset.empty() && m.angles_file.empty()) {
+        if (h5.empty()) r.fail("angles.dataset", "needs angles.file (no HDF5 images file to default to)");
+        m.angles_file = h5;
+    }
+
+    if (root.contains("detector")) {
+        const json& d = root["detector"];
+        r.check_keys(d, "detector", {"pixel_size_mm", "center_of_rotation_px", "center_row_px"});
+        if (d.contains("pixel_size_mm")) {
+            const json& p = d["pixel_size_mm"];
+            if (p.is_number()) {
+                m.pixel_size_mm = {r.number(p, "detector.pixel_size_mm"), r.number(p, "detector.pixel_size_mm")};
+            } else if (p.is_array() && p.size() == 2) {
+                m.pixel_size_mm = {r.number(p[0], "detector.pixel_size_mm[0]"), r.number(p[1], "detector.pixel_size_mm[1]")};
+            } else {
+                r.fail("detector.pixel_size_mm", "must be a number or [du, dv]; got ", type_name(p));
+            }
+            for (double v : m.pixel_size_mm)
+                if (!(v > 0.0)) r.fail("detector.pixel_size_mm", "is ", short_dump(p), "; expected sizes > 0 mm");
+        }
+        if (d.contains("center_of_rotation_px")) {
+            const json& c = d["center_of_rotation_px"];
+            if (c.is_string()) {
+                r.choice(c, "detector.center_of_rotation_px", {"estimate"});
+            } else {
+                m.center_of_rotation_px = r.number(c, "detector.center_of_rotation_px");
+            }
+        }
+        if (d.contains("center_row_px")) m.center_row_px = r.number(d["center_row_px"], "detector.center_row_px");
+    }
+
+    if (root.contains("intensity")) {
+        const json& in = root["intensity"];
+        r.check_keys(in, "intensity", {"model", "flat", "dark", "combine"});
+        if (in.contains("model"))
+            m.model = r.choice(in["model"], "intensity.model", {"counts", "line-integral"}) == "counts"
+                          ? IntensityModel::counts
+                          : IntensityModel::line_integral;
+        if (in.contains("combine"))
+            m.combine = r.choice(in["combine"], "intensity.combine", {"mean", "median"}) == "mean" ? FrameCombine::mean
+                                                                                                 : FrameCombine::median;
+        if (in.contains("flat")) m.flat = parse_frames(r, in["flat"], "intensity.flat", false, h5);
+        if (in.contains("dark")) m.dark = parse_frames(r, in["dark"], "intensity.dark", false, h5);
+        if (m.model == IntensityModel::line_integral && (in.contains("flat") || in.contains("dark")))
+            r.fail("intensity", "gives flat/dark with model line-integral; expected model counts, or no flat/dark");
+    } else if (!h5.empty()) {
+        m.model = IntensityModel::counts;  // Data Exchange defaults
+    }
+    if (m.model == IntensityModel::counts && m.flat.kind == FrameSource::Kind::none) {
+        if (h5.empty())
+            r.fail("intensity.flat", "is missing; expected flat-field images (or a value) for model counts, or "
+                                     "\"model\": \"line-integral\"");
+        m.flat.kind = FrameSource::Kind::hdf5;
+        m.flat.files = {h5};
+        m.flat.dataset = "/exchange/data_white";
+        m.flat.field = "intensity.flat";
+        if (m.dark.kind == FrameSource::Kind::none) {
+            m.dark = m.flat;
+            m.dark.dataset = "/exchange/data_dark";
+            m.dark.field = "intensity.dark";
+        }
+    }
+
+    if (root.contains("preprocess")) {
+        const json& p = root["preprocess"];
+        r.check_keys(p, "preprocess", {"crop_rows", "crop_cols", "bin"});
+        if (p.contains("crop_rows")) m.crop_rows = r.range(p["crop_rows"], "preprocess.crop_rows");
+        if (p.contains("crop_cols")) m.crop_cols = r.range(p["crop_cols"], "preprocess.crop_cols");
+        if (p.contains("bin")) {
+            const json& b = p["bin"];
+            if (b.is_array() && b.size() == 2) {
+                m.bin = {r.count(b[0], "preprocess.bin[0]", 1), r.count(b[1], "preprocess.bin[1]", 1)};
+            } else {
+                const std::size_t n = r.count(b, "preprocess.bin", 1);
+                m.bin = {n, n};
+            }
+        }
+    }
+    return m;
+}
+
+Manifest read_manifest(const fs::path& path) {
+    std::error_code ec;
+    if (!fs::exists(path, ec))
+        throw_error<IoError>(kWhere, ": manifest '", path.string(), "' does not exist; expected a manifest JSON file");
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw_error<IoError>(kWhere, ": manifest '", path.string(), "' cannot be opened for reading");
+    std::ostringstream text;
+    text << in.rdbuf();
+    if (in.bad()) throw_error<IoError>(kWhere, ": manifest '", path.string(), "' could not be read");
+    const fs::path abs = fs::absolute(path, ec).lexically_normal();
+    Manifest m = parse_manifest(text.str(), abs.parent_path(), abs.string());
+    m.path = abs;
+    return m;
+}
+
+namespace {
+std::string relative_to(const fs::path& p, const fs::path& base) {
+    const fs::path rel = p.lexically_relative(base);
+    if (!rel.empty() && *rel.begin() != "..") return rel.generic_string();
+    return p.generic_string();
+}
+
+json frames_json(const FrameSource& s, const fs::path& base) {
+    json o;
+    switch (s.kind) {
+        case FrameSource::Kind::none: return json();
+        case FrameSource::Kind::value: o["value"] = s.value; return o;
+        case FrameSource::Kind::files:
+            o["format"] = "folder";
+            if (!s.pattern.empty()) {
+                o["directory"] = relative_to(s.directory, base);
+                o["pattern"] = s.pattern;
+                return o;
+            }
+            o["files"] = json::array();
+            for (const auto& f : s.files) o["files"].push_back(relative_to(f, base));
+            return o;
+        case FrameSource::Kind::multipage_tiff:
+            o["format"] = "multipage-tiff";
+            o["file"] = relative_to(s.files.at(0), base);
+            return o;
+        case FrameSource::Kind::raw:
+            o["format"] = "raw";
+            o["file"] = relative_to(s.files.at(0), base);
+            o["dtype"] = to_string(s.raw.dtype);
+            o["endian"] = s.raw.big_endian ? "big" : "little";
+            o["header_bytes"] = s.raw.header_bytes;
+            o["shape"] = {s.raw.shape[0], s.raw.shape[1], s.raw.shape[2]};
+            return o;
+        case FrameSource::Kind::hdf5:
+            o["format"] = "hdf5";
+            o["file"] = relative_to(s.files.at(0), base);
+            o["dataset"] = s.dataset;
+            return o;
+    }
+    return o;
+}
+}  // namespace
+
+std::string manifest_to_json(const Manifest& m) {
+    json root;
+    root["d2vr_manifest"] = kManifestVersion;
+    if (!m.description.empty()) root["description"] = m.description;
+    root["beam"] = m.beam;
+    json a;
+    a["unit"] = m.angles_unit;
+    if (!m.angles_dataset.empty()) {
+        a["dataset"] = m.angles_dataset;
+        a["file"] = relative_to(m.angles_file, m.base_dir);
+    } else {
+        const double from_rad = m.angles_unit == "deg" ? 180.0 / kPi : 1.0;
+        a["list"] = json::array();
+        for (double v : m.angles_rad) a["list"].push_back(v * from_rad);
+    }
+    root["angles"] = a;
+    json d;
+    d["pixel_size_mm"] = {m.pixel_size_mm[0], m.pixel_size_mm[1]};
+    if (m.center_of_rotation_px)
+        d["center_of_rotation_px"] = *m.center_of_rotation_px;
+    else
+        d["center_of_rotation_px"] = "estimate";
+    if (m.center_row_px) d["center_row_px"] = *m.center_row_px;
+    root["detector"] = d;
+    root["images"] = frames_json(m.images, m.base_dir);
+    json in;
+    in["model"] = m.model == IntensityModel::counts ? "counts" : "line-integral";
+    if (m.model == IntensityModel::counts) {
+        if (m.flat.kind != FrameSource::Kind::none) in["flat"] = frames_json(m.flat, m.base_dir);
+        if (m.dark.kind != FrameSource::Kind::none) in["dark"] = frames_json(m.dark, m.base_dir);
+        in["combine"] = m.combine == FrameCombine::mean ? "mean" : "median";
+    }
+    root["intensity"] = in;
+    json p = json::object();
+    if (m.crop_rows) p["crop_rows"] = {(*m.crop_rows)[0], (*m.crop_rows)[1]};
+    if (m.crop_cols) p["crop_cols"] = {(*m.crop_cols)[0], (*m.crop_cols)[1]};
+    if (m.bin[0] != 1 || m.bin[1] != 1) p["bin"] = {m.bin[0], m.bin[1]};
+    if (!p.empty()) root["preprocess"] = p;
+    return root.dump(2) + "\n";
+}
+
+}  // namespace d2vr

@@ -1,0 +1,453 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Loading a scan into a ProjectionSet (manifest or HDF5 Data Exchange), and saving one.
+#include <d2vr/error.hpp>
+#include <d2vr/projection_io.hpp>
+
+#include "frame_source.hpp"
+
+#include <algorithm>
+#include <cctype>
+#include <chrono>
+#include <cmath>
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+namespace d2vr {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+std::string lower(std::string s) {
+    std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    return s;
+}
+
+bool is_hdf5_name(const fs::path& p) {
+    const std::string e = lower(p.extension().string());
+    return e == ".h5" || e == ".hdf5" || e == ".hdf" || e == ".nxs" || e == ".cxi";
+}
+
+std::string format_name(FrameSource::Kind k) {
+    switch (k) {
+        case FrameSource::Kind::files: return "folder";
+        case FrameSource::Kind::multipage_tiff: return "multipage-tiff";
+        case FrameSource::Kind::raw: return "raw";
+        case FrameSource::Kind::hdf5: return "hdf5";
+        case FrameSource::Kind::value: return "value";
+        case FrameSource::Kind::none: return "none";
+    }
+    return "?";
+}
+
+/// A manifest for an HDF5 Data Exchange file read on its own.
+Manifest data_exchange_manifest(const fs::path& file, const LoadOptions& opt) {
+    const std::string where = "load_projection_set: " + fs::absolute(file).string();
+    std::error_code ec;
+    if (!fs::exists(file, ec))
+        throw_error<IoError>("load_projection_set: '", file.string(), "' does not exist; expected an HDF5 Data Exchange file");
+    Manifest m;
+    m.path = fs::absolute(file).lexically_normal();
+    m.base_dir = m.path.parent_path();
+    m.images.kind = FrameSource::Kind::hdf5;
+    m.images.files = {m.path};
+    m.images.dataset = "/exchange/data";
+    m.images.field = "images";
+    if (!detail::hdf5_has_dataset(m.path, "/exchange/data")) {
+        // Let the reader produce the precise message (not HDF5 / no dataset).
+        (void)detail::open_frames(m.images, where);
+    }
+    if (!detail::hdf5_has_dataset(m.path, "/exchange/data_white"))
+        throw_error<InvalidArgument>(where, ": /exchange/data_white is missing; expected flat fields for flat/dark "
+                                            "correction (or write a manifest with \"model\": \"line-integral\")");
+    m.model = IntensityModel::counts;
+    m.flat = m.images;
+    m.flat.dataset = "/exchange/data_white";
+    m.flat.field = "intensity.flat";
+    if (detail::hdf5_has_dataset(m.path, "/exchange/data_dark")) {
+        m.dark = m.images;
+        m.dark.dataset = "/exchange/data_dark";
+        m.dark.field = "intensity.dark";
+    }
+    if (opt.hdf5_angle_unit != "deg" && opt.hdf5_angle_unit != "rad")
+        throw_error<InvalidArgument>(where, ": hdf5_angle_unit is '", opt.hdf5_angle_unit, "'; expected deg or rad");
+    m.angles_unit = opt.hdf5_angle_unit;
+    m.angle_unit_to_rad = opt.hdf5_angle_unit == "deg" ? kPi / 180.0 : 1.0;
+    if (!opt.angles_rad) {
+        if (!detail::hdf5_has_dataset(m.path, "/exchange/theta"))
+            throw_error<InvalidArgument>(where, ": /exchange/theta is missing; expected the view angles (or pass angles)");
+        m.angles_dataset = "/exchange/theta";
+        m.angles_file = m.path;
+    }
+    return m;
+}
+
+template <class T>
+T pick(const std::optional<T>& a, const std::optional<T>& b, T fallback) {
+    return a ? *a : b ? *b : fallback;
+}
+
+/// Reads every frame of a flat/dark source, checks it, and combines the frames into one.
+std::vector<float> read_field(detail::FrameReader& r, const std::string& where, const std::string& field,
+                              std::size_t rows, std::size_t cols, FrameCombine how, double limit) {
+    if (r.rows() != rows || r.cols() != cols)
+        throw_error<ShapeError>(where, ": ", field, " ", r.describe(0), " is ", r.cols(), " x ", r.rows(),
+                                " pixels (cols x rows); expected ", cols, " x ", rows, " like the projections");
+    const std::size_t n = rows * cols;
+    check_allocation((where + ": " + field + " frames").c_str(),
+                     static_cast<double>(r.frames()) * static_cast<double>(n) * sizeof(float), limit);
+    std::vector<float> frames(r.frames() * n);
+    for (std::size_t i = 0; i < r.frames(); ++i) {
+        float* f = frames.data() + i * n;
+        r.read(i, f);
+        for (std::size_t k = 0; k < n; ++k)
+            if (!std::isfinite(f[k]))
+                throw_error<InvalidArgument>(where, ": ", field, " ", r.describe(i), " has ", f[k], " at row ", k / cols,
+                                             ", column ", k % cols, "; expected finite values");
+    }
+    return combine_frames(frames, r.frames(), n, how);
+}
+
+}  // namespace
+
+std::string LoadReport::summary() const {
+    std::ostringstream os;
+    os.precision(6);
+    os << "loaded " << source << " (" << format << ", " << model << "): " << raw_shape[0] << " views of " << raw_shape[1]
+       << " x " << raw_shape[2] << " -> " << shape[0] << " x " << shape[1] << " x " << shape[2] << "\n";
+    os << "  crop rows [" << crop_rows[0] << ", " << crop_rows[1] << "), cols [" << crop_cols[0] << ", " << crop_cols[1]
+       << "), bin " << bin[0] << " x " << bin[1] << "; angles from " << angle_source << "\n";
+    if (model == "counts")
+        os << "  flat/dark: " << flat_frames << " flat, " << dark_frames << " dark frames; " << correction.clamped_ratios
+           << " ratios <= 0 clamped to " << correction.min_ratio << ", " << correction.ratios_above_one
+           << " ratios > 1 kept, " << correction.dead_pixels << " dead pixels filled\n";
+    os << "  centre of rotation: column " << center_of_rotation_px << " (raw detector; " << center_processed_px
+       << " in the loaded set, cor_offset_px " << cor_offset_px << ")";
+    if (center_estimated && center_estimate)
+        os << ", estimated from views " << center_estimate->view_a << " and " << center_estimate->view_b << " ("
+           << center_estimate->pairs_used << " pair(s), row spread " << center_estimate->spread_px << " px)";
+    os << "\n";
+    for (const auto& n : notes) os << "  note: " << n << "\n";
+    return os.str();
+}
+
+LoadResult load_projection_set(const fs::path& path, const LoadOptions& options) {
+    fs::path p = path;
+    std::error_code ec;
+    if (fs::is_directory(p, ec)) {
+        p /= "manifest.json";
+        if (!fs::exists(p, ec))
+            throw_error<IoError>("load_projection_set: folder '", path.string(),
+                                 "' has no manifest.json; expected a projection set folder (docs/manifest.md)");
+    }
+    if (is_hdf5_name(p)) return load_projection_set_from_manifest(data_exchange_manifest(p, options), options);
+    return load_projection_set_from_manifest(read_manifest(p), options);
+}
+
+LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOptions& opt) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const std::string source = m.path.empty() ? std::string("<manifest>") : m.path.string();
+    const std::string where = "load_projection_set: " + source;
+    LoadReport rep;
+    rep.source = source;
+    rep.format = format_name(m.images.kind);
+    rep.model = m.model == IntensityModel::counts ? "counts" : "line-integral";
+
+    // 1. Open the projections: every header is checked here, before any pixel is read.
+    auto images = detail::open_frames(m.images, where);
+    const std::size_t K = images->frames(), V = images->rows(), U = images->cols();
+    rep.raw_shape = {K, V, U};
+
+    // 2. Angles: an override, the manifest's, or the HDF5 dataset.
+    std::vector<double> angles;
+    if (opt.angles_rad) {
+        angles = *opt.angles_rad;
+        rep.angle_source = "override";
+        validate_angles(angles, where, "options.angles_rad");
+    } else if (!m.angles_rad.empty()) {
+        angles = m.angles_rad;
+        rep.angle_source = m.angles_file.empty() ? "manifest" : "file '" + m.angles_file.string() + "'";
+    } else {
+        angles = detail::hdf5_read_vector(m.angles_file, m.angles_dataset, where);
+        double max_abs = 0.0;
+        for (double& a : angles) {
+            max_abs = std::max(max_abs, std::abs(a));
+            a *= m.angle_unit_to_rad;
+        }
+        if (m.angles_unit == "rad" && max_abs > 4.0 * kPi)
+            throw_error<GeometryError>(where, ": angles.dataset '", m.angles_dataset, "' reaches ", max_abs,
+                                       " with unit rad; expected radians (|angle| <= 4 pi). Degrees? Set the unit to deg");
+        rep.angle_source = "hdf5 " + m.angles_dataset + " (" + m.angles_unit + ")";
+        validate_angles(angles, where, "angles.dataset " + m.angles_dataset);
+    }
+    if (angles.size() != K)
+        throw_error<ShapeError>(where, ": images has ", K, " frames but angles has ", angles.size(),
+                                "; expected one angle per image, got ", angles.size(), " (angles from ", rep.angle_source, ")");
+
+    // 3. Crop and bin ranges.
+    const auto cr = pick(opt.crop_rows, m.crop_rows, std::array<std::size_t, 2>{0, V});
+    const auto cc = pick(opt.crop_cols, m.crop_cols, std::array<std::size_t, 2>{0, U});
+    const auto bin = opt.bin ? *opt.bin : m.bin;
+    auto check_range = [&](const char* name, std::array<std::size_t, 2> r, std::size_t n, const char* what) {
+        if (r[0] >= r[1] || r[1] > n)
+            throw_error<InvalidArgument>(where, ": preprocess.", name, " is [", r[0], ", ", r[1], "); expected a non-empty "
+                                         "range within the ", n, " detector ", what, ", got end ", r[1]);
+    };
+    check_range("crop_rows", cr, V, "rows");
+    check_range("crop_cols", cc, U, "columns");
+    const std::size_t Vc = cr[1] - cr[0], Uc = cc[1] - cc[0];
+    if (bin[0] < 1 || bin[1] < 1 || bin[0] > Vc || bin[1] > Uc)
+        throw_error<InvalidArgument>(where, ": preprocess.bin is [", bin[0], ", ", bin[1], "]; expected 1 <= bin <= the cropped size ",
+                                     Vc, " x ", Uc);
+    const std::size_t Vo = Vc / bin[0], Uo = Uc / bin[1];
+    if (Vc % bin[0]) rep.notes.push_back("bin " + std::to_string(bin[0]) + " drops the last " + std::to_string(Vc % bin[0]) + " row(s)");
+    if (Uc % bin[1]) rep.notes.push_back("bin " + std::to_string(bin[1]) + " drops the last " + std::to_string(Uc % bin[1]) + " column(s)");
+    rep.crop_rows = cr;
+    rep.crop_cols = cc;
+    rep.bin = bin;
+    rep.shape = {K, Vo, Uo};
+
+    // 4. Memory, before the big allocation: the set, plus one raw and one cropped view.
+    const std::string shape_text = where + ": projections " + std::to_string(K) + " x " + std::to_string(Vo) + " x " +
+                                   std::to_string(Uo) + " float32";
+    check_allocation(shape_text.c_str(),
+                     (static_cast<double>(K) * static_cast<double>(Vo) * static_cast<double>(Uo) +
+                      2.0 * static_cast<double>(V) * static_cast<double>(U)) * sizeof(float),
+                     opt.memory_limit_bytes);
+
+    // 5. Flat and dark (counts model), cropped like the projections.
+    std::vector<float> flat_c, dark_c;
+    std::vector<std::uint8_t> dead;
+    if (m.model == IntensityModel::counts) {
+        auto fr = detail::open_frames(m.flat, where, V, U);
+        rep.flat_frames = m.flat.kind == FrameSource::Kind::value ? 0 : fr->frames();
+        const auto flat = read_field(*fr, where, m.flat.field, V, U, m.combine, opt.memory_limit_bytes);
+        flat_c.resize(Vc * Uc);
+        crop_view(flat.data(), V, U, cr, cc, flat_c.data());
+        if (m.dark.kind != FrameSource::Kind::none) {
+            auto dr = detail::open_frames(m.dark, where, V, U);
+            rep.dark_frames = m.dark.kind == FrameSource::Kind::value ? 0 : dr->frames();
+            const auto dark = read_field(*dr, where, m.dark.field, V, U, m.combine, opt.memory_limit_bytes);
+            dark_c.resize(Vc * Uc);
+            crop_view(dark.data(), V, U, cr, cc, dark_c.data());
+        }
+        const std::string fd_where = where + ": intensity.flat " + fr->describe(0) +
+                                     (m.dark.kind != FrameSource::Kind::none ? " vs intensity.dark" : "");
+        dead = dead_pixel_mask(flat_c.data(), dark_c.empty() ? nullptr : dark_c.data(), Vc, Uc,
+                               opt.max_bad_pixel_fraction, fd_where.c_str());
+    }
+
+    // 6. The views: read, check, crop, correct, bin.
+    std::vector<float> data(K * Vo * Uo);
+    std::vector<float> raw(V * U), crop(Vc * Uc);
+    CorrectionCounts counts;
+    for (std::size_t i = 0; i < K; ++i) {
+        images->read(i, raw.data());
+        for (std::size_t y = cr[0]; y < cr[1]; ++y)
+            for (std::size_t x = cc[0]; x < cc[1]; ++x) {
+                const float v = raw[y * U + x];
+                if (!std::isfinite(v))
+                    throw_error<InvalidArgument>(where, ": images ", images->describe(i), " has ", v, " at row ", y,
+                                                 ", column ", x, "; expected finite values");
+            }
+        crop_view(raw.data(), V, U, cr, cc, crop.data());
+        if (m.model == IntensityModel::counts) {
+            const std::string view_where = where + ": images " + images->describe(i);
+            flat_dark_correct(crop.data(), flat_c.data(), dark_c.empty() ? nullptr : dark_c.data(), dead.data(), Vc, Uc,
+                              counts, view_where.c_str());
+        }
+        float* out = data.data() + i * Vo * Uo;
+        if (bin[0] == 1 && bin[1] == 1)
+            std::copy(crop.begin(), crop.end(), out);
+        else
+            bin_view(crop.data(), Vc, Uc, bin[0], bin[1], out);
+    }
+    rep.correction = counts;
+
+    // 7. Geometry and the centre of rotation.
+    ParallelGeometry g;
+    g.angles_rad = angles;
+    const auto px = opt.pixel_size_mm ? *opt.pixel_size_mm : m.pixel_size_mm;
+    if (!(px[0] > 0.0) || !(px[1] > 0.0))
+        throw_error<InvalidArgument>(where, ": pixel_size_mm is [", px[0], ", ", px[1], "]; expected sizes > 0 mm");
+    g.du_mm = px[0] * static_cast<double>(bin[1]);
+    g.dv_mm = px[1] * static_cast<double>(bin[0]);
+    g.center_u_px = 0.5 * static_cast<double>(Uo);
+    g.center_v_px = 0.5 * static_cast<double>(Vo);
+    if (m.center_row_px) g.center_v_px = column_after_crop_bin(*m.center_row_px, cr[0], bin[0]) + 0.5;
+
+    std::optional<double> given = opt.center_of_rotation_px ? opt.center_of_rotation_px : m.center_of_rotation_px;
+    if (opt.estimate_center) given.reset();
+    double processed = 0.0;
+    if (given) {
+        rep.center_of_rotation_px = *given;
+        processed = column_after_crop_bin(*given, cc[0], bin[1]);
+        if (!std::isfinite(*given) || processed + 0.5 < 0.0 || processed + 0.5 > static_cast<double>(Uo))
+            throw_error<GeometryError>(where, ": detector.center_of_rotation_px is ", *given, " (", processed,
+                                       " after crop/bin); expected an axis on the detector, columns 0 .. ", Uo - 1);
+    } else {
+        CenterEstimate e;
+        try {
+            e = estimate_center_of_rotation(data.data(), K, Vo, Uo, angles, opt.center);
+        } catch (const GeometryError& err) {
+            throw_error<GeometryError>(where, ": detector.center_of_rotation_px is \"estimate\" but ", err.what());
+        }
+        processed = e.center_px;
+        rep.center_of_rotation_px = column_before_crop_bin(processed, cc[0], bin[1]);
+        rep.center_estimated = true;
+        rep.center_estimate = e;
+    }
+    rep.center_processed_px = processed;
+    g.cor_offset_px = processed + 0.5 - g.center_u_px;
+    rep.cor_offset_px = g.cor_offset_px;
+
+    ProjectionSet set(std::move(data), K, Vo, Uo, std::move(g));
+    rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return LoadResult{std::move(set), std::move(rep)};
+}
+
+// ---------------------------------------------------------------- saving
+
+SaveOptions::Format parse_save_format(const std::string& name) {
+    if (name == "folder") return SaveOptions::Format::folder;
+    if (name == "multipage-tiff") return SaveOptions::Format::multipage_tiff;
+    if (name == "raw") return SaveOptions::Format::raw;
+    if (name == "hdf5") return SaveOptions::Format::hdf5;
+    throw_error<InvalidArgument>("save_projection_set: format '", name, "'; expected one of folder, multipage-tiff, raw, hdf5");
+}
+
+namespace {
+/// A new, unique folder beside `target` (mkdtemp: atomic, never collides).
+fs::path make_temp_dir(const fs::path& target, const char* tag) {
+    std::string tmpl = (target.parent_path() / (target.filename().string() + tag + "XXXXXX")).string();
+    std::vector<char> buf(tmpl.begin(), tmpl.end());
+    buf.push_back('\0');
+    if (!mkdtemp(buf.data()))
+        throw_error<IoError>("save_projection_set: cannot create a folder beside '", target.string(), "' (",
+                             std::strerror(errno), "); expected a writable parent folder");
+    return fs::path(buf.data());
+}
+}  // namespace
+
+fs::path save_projection_set(const ProjectionSet& set, const fs::path& dir_in, const SaveOptions& opt) {
+    constexpr const char* where = "save_projection_set";
+    std::error_code ec;
+    const fs::path dir = fs::absolute(dir_in).lexically_normal();
+    const fs::path target = dir.filename().empty() ? dir.parent_path() : dir;
+    if (fs::exists(target, ec) && !opt.overwrite)
+        throw_error<IoError>(where, ": '", target.string(), "' exists; expected a new folder name (or overwrite)");
+    if (fs::exists(target, ec) && !fs::is_directory(target, ec))
+        throw_error<IoError>(where, ": '", target.string(), "' is a file; expected a folder name");
+    if (!(opt.photons > 0.0) && opt.model == IntensityModel::counts)
+        throw_error<InvalidArgument>(where, ": photons is ", opt.photons, "; expected > 0 for the counts model");
+    fs::create_directories(target.parent_path(), ec);
+    if (ec) throw_error<IoError>(where, ": cannot create '", target.parent_path().string(), "': ", ec.message());
+
+    const std::size_t K = set.views(), V = set.rows(), U = set.cols();
+    const ParallelGeometry& g = set.geometry();
+    const fs::path tmp = make_temp_dir(target, ".tmp-");
+    try {
+        // The data as it goes to disk: line integrals, or counts I = N0 exp(-p).
+        std::vector<float> counts;
+        const float* data = set.data().data();
+        if (opt.model == IntensityModel::counts) {
+            check_allocation(where, static_cast<double>(set.data().size()) * sizeof(float));
+            counts.resize(set.data().size());
+            std::transform(set.data().begin(), set.data().end(), counts.begin(),
+                           [&](float p) { return static_cast<float>(opt.photons * std::exp(-static_cast<double>(p))); });
+            data = counts.data();
+        }
+        Manifest m;
+        m.base_dir = tmp;
+        m.description = opt.description;
+        m.angles_rad = g.angles_rad;
+        m.angles_unit = "deg";
+        m.pixel_size_mm = {g.du_mm, g.dv_mm};
+        m.center_of_rotation_px = g.center_u_px + g.cor_offset_px - 0.5;
+        m.center_row_px = g.center_v_px - 0.5;
+        m.model = opt.model;
+        std::vector<double> theta_deg(K);
+        for (std::size_t i = 0; i < K; ++i) theta_deg[i] = g.angles_rad[i] * 180.0 / kPi;
+        switch (opt.format) {
+            case SaveOptions::Format::folder: {
+                const std::string ext = opt.extension.empty() || opt.extension[0] == '.' ? opt.extension : "." + opt.extension;
+                if (ext != ".tif" && ext != ".tiff" && ext != ".exr")
+                    throw_error<InvalidArgument>(where, ": extension '", opt.extension, "'; expected .tif or .exr (float32)");
+                fs::create_directory(tmp / "images");
+                for (std::size_t i = 0; i < K; ++i) {
+                    char name[32];
+                    std::snprintf(name, sizeof name, "proj_%05zu", i);
+                    detail::write_float_image(tmp / "images" / (name + ext), data + i * V * U, V, U);
+                }
+                m.images.kind = FrameSource::Kind::files;
+                m.images.directory = tmp / "images";
+                m.images.pattern = "proj_*" + ext;
+                break;
+            }
+            case SaveOptions::Format::multipage_tiff:
+                detail::write_multipage_tiff(tmp / "projections.tif", data, K, V, U);
+                m.images.kind = FrameSource::Kind::multipage_tiff;
+                m.images.files = {tmp / "projections.tif"};
+                break;
+            case SaveOptions::Format::raw:
+                detail::write_raw_float(tmp / "projections.raw", data, K * V * U);
+                m.images.kind = FrameSource::Kind::raw;
+                m.images.files = {tmp / "projections.raw"};
+                m.images.raw = RawLayout{RawDtype::float32, false, 0, {K, V, U}};
+                break;
+            case SaveOptions::Format::hdf5: {
+                std::vector<float> white, dark;
+                if (opt.model == IntensityModel::counts) {
+                    white.assign(V * U, static_cast<float>(opt.photons));
+                    dark.assign(V * U, 0.0f);
+                }
+                detail::write_hdf5_exchange(tmp / "projections.h5", data, K, V, U, theta_deg, white, dark);
+                m.images.kind = FrameSource::Kind::hdf5;
+                m.images.files = {tmp / "projections.h5"};
+                m.images.dataset = "/exchange/data";
+                if (opt.model == IntensityModel::counts) {
+                    m.flat = m.images;
+                    m.flat.dataset = "/exchange/data_white";
+                    m.dark = m.images;
+                    m.dark.dataset = "/exchange/data_dark";
+                }
+                break;
+            }
+        }
+        if (opt.model == IntensityModel::counts && opt.format != SaveOptions::Format::hdf5) {
+            m.flat.kind = FrameSource::Kind::value;
+            m.flat.value = opt.photons;
+        }
+        const std::string text = manifest_to_json(m);
+        {
+            std::ofstream out(tmp / "manifest.json", std::ios::binary);
+            out << text;
+            out.close();
+            if (!out) throw_error<IoError>(where, ": writing '", (tmp / "manifest.json").string(), "' failed (disk full?)");
+        }
+        // Into place: the old folder (if overwriting) moves aside first, then goes.
+        if (fs::exists(target, ec)) {
+            const fs::path old = make_temp_dir(target, ".old-");
+            fs::remove(old);
+            fs::rename(target, old);
+            fs::rename(tmp, target);
+            fs::remove_all(old, ec);
+        } else {
+            fs::rename(tmp, target);
+        }
+    } catch (const fs::filesystem_error& e) {
+        fs::remove_all(tmp, ec);
+        throw_error<IoError>(where, ": '", target.string(), "': ", e.what());
+    } catch (...) {
+        fs::remove_all(tmp, ec);
+        throw;
+    }
+    return target / "manifest.json";
+}
+
+}  // namespace d2vr
