@@ -17,6 +17,15 @@ add_test(NAME sample_table1
   COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/table1.py --quick --json ${PROJECT_BINARY_DIR}/table1_quick.json)
 set_tests_properties(sample_table1 PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
 
+add_test(NAME sample_make_sample_set
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/make_sample_set.py --quick --model counts --cor-offset 2.5 --overwrite --out ${PROJECT_BINARY_DIR}/sample_scan_quick)
+set_tests_properties(sample_make_sample_set PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
+
+# Inside Blender: a .vdb from export_vdb imports as a Volume object exactly over its box.
+add_test(NAME blender_vdb_import
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/run_vdb_import.py)
+set_tests_properties(blender_vdb_import PROPERTIES LABELS blender ENVIRONMENT "${D2VR_PYTEST_ENV}" SKIP_RETURN_CODE 77 TIMEOUT 180)
+
 if(D2VR_BUILD_BENCH)
   add_subdirectory(bench)
 endif()

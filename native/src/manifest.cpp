@@ -588,10 +588,12 @@ std::string relative_to(const fs::path& p, const fs::path& base) {
     return p.generic_string();
 }
 
-json frames_json(const FrameSource& s, const fs::path& base) {
-    json o;
+using ordered = nlohmann::ordered_json;
+
+ordered frames_json(const FrameSource& s, const fs::path& base) {
+    ordered o;
     switch (s.kind) {
-        case FrameSource::Kind::none: return json();
+        case FrameSource::Kind::none: return ordered();
         case FrameSource::Kind::value: o["value"] = s.value; return o;
         case FrameSource::Kind::files:
             o["format"] = "folder";
@@ -600,7 +602,7 @@ json frames_json(const FrameSource& s, const fs::path& base) {
                 o["pattern"] = s.pattern;
                 return o;
             }
-            o["files"] = json::array();
+            o["files"] = ordered::array();
             for (const auto& f : s.files) o["files"].push_back(relative_to(f, base));
             return o;
         case FrameSource::Kind::multipage_tiff:
@@ -626,22 +628,34 @@ json frames_json(const FrameSource& s, const fs::path& base) {
 }  // namespace
 
 std::string manifest_to_json(const Manifest& m) {
-    json root;
+    ordered root;
     root["d2vr_manifest"] = kManifestVersion;
     if (!m.description.empty()) root["description"] = m.description;
     root["beam"] = m.beam;
-    json a;
+    ordered a;
     a["unit"] = m.angles_unit;
     if (!m.angles_dataset.empty()) {
         a["dataset"] = m.angles_dataset;
         a["file"] = relative_to(m.angles_file, m.base_dir);
     } else {
         const double from_rad = m.angles_unit == "deg" ? 180.0 / kPi : 1.0;
-        a["list"] = json::array();
-        for (double v : m.angles_rad) a["list"].push_back(v * from_rad);
+        const auto& v = m.angles_rad;
+        // Uniform steps are written as start/step/count (compact, and exact to ~1e-15 rad).
+        bool uniform = v.size() >= 3;
+        const double step = uniform ? (v.back() - v.front()) / static_cast<double>(v.size() - 1) : 0.0;
+        for (std::size_t i = 0; uniform && i < v.size(); ++i)
+            uniform = std::abs(v[i] - (v.front() + step * static_cast<double>(i))) <= 1e-13;
+        if (uniform) {
+            a["start"] = v.front() * from_rad;
+            a["step"] = step * from_rad;
+            a["count"] = v.size();
+        } else {
+            a["list"] = ordered::array();
+            for (double x : v) a["list"].push_back(x * from_rad);
+        }
     }
     root["angles"] = a;
-    json d;
+    ordered d;
     d["pixel_size_mm"] = {m.pixel_size_mm[0], m.pixel_size_mm[1]};
     if (m.center_of_rotation_px)
         d["center_of_rotation_px"] = *m.center_of_rotation_px;
@@ -650,7 +664,7 @@ std::string manifest_to_json(const Manifest& m) {
     if (m.center_row_px) d["center_row_px"] = *m.center_row_px;
     root["detector"] = d;
     root["images"] = frames_json(m.images, m.base_dir);
-    json in;
+    ordered in;
     in["model"] = m.model == IntensityModel::counts ? "counts" : "line-integral";
     if (m.model == IntensityModel::counts) {
         if (m.flat.kind != FrameSource::Kind::none) in["flat"] = frames_json(m.flat, m.base_dir);
@@ -658,7 +672,7 @@ std::string manifest_to_json(const Manifest& m) {
         in["combine"] = m.combine == FrameCombine::mean ? "mean" : "median";
     }
     root["intensity"] = in;
-    json p = json::object();
+    ordered p = ordered::object();
     if (m.crop_rows) p["crop_rows"] = {(*m.crop_rows)[0], (*m.crop_rows)[1]};
     if (m.crop_cols) p["crop_cols"] = {(*m.crop_cols)[0], (*m.crop_cols)[1]};
     if (m.bin[0] != 1 || m.bin[1] != 1) p["bin"] = {m.bin[0], m.bin[1]};

@@ -123,7 +123,9 @@ std::string LoadReport::summary() const {
     os << "  crop rows [" << crop_rows[0] << ", " << crop_rows[1] << "), cols [" << crop_cols[0] << ", " << crop_cols[1]
        << "), bin " << bin[0] << " x " << bin[1] << "; angles from " << angle_source << "\n";
     if (model == "counts")
-        os << "  flat/dark: " << flat_frames << " flat, " << dark_frames << " dark frames; " << correction.clamped_ratios
+        os << "  flat: " << (flat_frames ? std::to_string(flat_frames) + " frame(s)" : std::string("a constant"))
+           << ", dark: " << (dark_frames ? std::to_string(dark_frames) + " frame(s)" : std::string("constant or none")) << "; "
+           << correction.clamped_ratios
            << " ratios <= 0 clamped to " << correction.min_ratio << ", " << correction.ratios_above_one
            << " ratios > 1 kept, " << correction.dead_pixels << " dead pixels filled\n";
     os << "  centre of rotation: column " << center_of_rotation_px << " (raw detector; " << center_processed_px

@@ -277,7 +277,7 @@ ProjectionSet rows_of(const ProjectionSet& s, const std::vector<std::size_t>& ro
     for (std::size_t i = 0; i < s.views(); ++i)
         for (std::size_t r : rows) d.insert(d.end(), s.view(i) + r * s.cols(), s.view(i) + (r + 1) * s.cols());
     ParallelGeometry g = s.geometry();
-    g.center_v_px = 0.0;  // the subset's middle; slices are sampled at its row centres below
+    g.center_v_px = std::numeric_limits<double>::quiet_NaN();  // the subset's middle (rows are sampled at their centres)
     return ProjectionSet(std::move(d), s.views(), rows.size(), s.cols(), g);
 }
 

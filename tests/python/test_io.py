@@ -1,0 +1,253 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Projection-set I/O and OpenVDB export from Python: the real scans in ../shared/data, round trips
+through every format, errors as Python exceptions, and .vdb files read back with pyopenvdb."""
+import json
+import math
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import d2vr
+
+SHARED = os.path.join(os.environ.get("D2VR_SOURCE_DIR", os.path.join(os.path.dirname(__file__), "..", "..")),
+                      "..", "shared", "data")
+HAVE_SHARED = os.path.exists(os.path.join(SHARED, "tooth.h5")) and os.path.exists(
+    os.path.join(SHARED, "savu_image_test", "angles.txt"))
+needs_shared = pytest.mark.skipif(not HAVE_SHARED, reason="../shared/data is absent (it holds the real scans; CI has it)")
+
+
+def savu_manifest() -> dict:
+    s = os.path.join(SHARED, "savu_image_test")
+    return {
+        "d2vr_manifest": 1,
+        "angles": {"unit": "deg", "file": os.path.join(s, "angles.txt"), "lines": [11, 101]},
+        "detector": {"pixel_size_mm": 1.0, "center_of_rotation_px": "estimate"},
+        "images": {"format": "folder", "directory": os.path.join(s, "tiffs"), "pattern": "raw_*.tiff"},
+        "intensity": {"model": "counts", "flat": os.path.join(s, "flat_00001.tiff"),
+                      "dark": os.path.join(s, "dark_00001.tiff")},
+    }
+
+
+def small_set(cor=1.5, views=13, rows=4, cols=40):
+    """An analytic scan, 0..180 deg inclusive (views 0 and K-1 opposite), axis off-centre."""
+    geom = d2vr.uniform_geometry(views, rows, cols, 1.0, -0.2, 0.2)
+    geom.angles_rad = list(np.linspace(0.0, math.pi, views))
+    geom.cor_offset_px = cor
+    blobs = [d2vr.Gaussian((0.3, -0.2, 0.0), 0.15, 1.0), d2vr.Gaussian((-0.35, 0.3, 0.05), 0.1, 2.0)]
+    return d2vr.scan(d2vr.GaussianPhantom(blobs, (-1, -1, -1), (1, 1, 1)), geom, rows, cols)
+
+
+# ---------------------------------------------------------------------------- the real scans
+
+@needs_shared
+def test_savu_loads_from_a_manifest_dict_and_file_alike(tmp_path):
+    s, rep = d2vr.load_projection_set(savu_manifest())
+    assert s.shape == (91, 135, 160)
+    assert rep["center_estimated"] and rep["format"] == "folder" and rep["model"] == "counts"
+    assert abs(rep["center_of_rotation_px"] - 85.8) < 1.0  # data README: 85.8 (index, centres at integers)
+    assert abs(s.geometry.cor_offset_px - (85.8 + 0.5 - 80.0)) < 1.0
+    assert rep["correction"]["dead_pixels"] == 1 and rep["correction"]["clamped_ratios"] == 0
+    path = tmp_path / "savu.json"
+    path.write_text(json.dumps(savu_manifest()))
+    s2, rep2 = d2vr.load_projection_set(str(path))
+    assert np.array_equal(s.data, s2.data)
+    assert rep2["center_of_rotation_px"] == rep["center_of_rotation_px"]
+
+
+@needs_shared
+def test_tooth_data_exchange_with_linspace_angles():
+    s, rep = d2vr.load_projection_set(os.path.join(SHARED, "tooth.h5"), angles_deg=np.linspace(0.0, 180.0, 181))
+    assert s.shape == (181, 2, 640)
+    assert rep["angle_source"] == "override"
+    assert (rep["flat_frames"], rep["dark_frames"]) == (10, 10)
+    assert 294.6 < rep["center_of_rotation_px"] < 297.0  # data README: 295.6-296
+    est = rep["center_estimate"]
+    assert (est["view_a"], est["view_b"]) == (0, 180)
+    # Estimating again from the loaded set gives the same axis.
+    again = d2vr.estimate_center_of_rotation(s)
+    assert abs(again["center_px"] - rep["center_of_rotation_px"]) < 1e-9
+
+
+@needs_shared
+def test_tooth_crop_and_bin_keep_the_axis():
+    # Columns [100, 540), bin 2: the estimate, mapped back to raw columns, moves by well under a pixel.
+    s, rep = d2vr.load_projection_set(os.path.join(SHARED, "tooth.h5"), angles_deg=np.linspace(0.0, 180.0, 181),
+                                      crop_cols=(100, 540), bin=(1, 2))
+    assert s.shape == (181, 2, 220)
+    assert 294.6 < rep["center_of_rotation_px"] < 297.0
+    assert abs(rep["center_processed_px"] - ((rep["center_of_rotation_px"] - 100 + 0.5) / 2 - 0.5)) < 1e-9
+
+
+# ---------------------------------------------------------------------------- round trips
+
+@pytest.mark.parametrize("fmt", ["folder", "multipage-tiff", "raw", "hdf5"])
+@pytest.mark.parametrize("model", ["line-integral", "counts"])
+def test_save_and_load_round_trip(tmp_path, fmt, model):
+    s = small_set()
+    manifest = d2vr.save_projection_set(s, str(tmp_path / "scan"), format=fmt, model=model, photons=3e4)
+    assert os.path.basename(manifest) == "manifest.json"
+    s2, rep = d2vr.load_projection_set(str(tmp_path / "scan"))
+    # line-integral: float32 stored as is; counts: exp/log round-off, |dp| < 1e-6 (see the C++ test).
+    tol = 0.0 if model == "line-integral" else 1e-6
+    assert np.abs(s2.data - s.data).max() <= tol
+    assert np.allclose(s2.geometry.angles_rad, s.geometry.angles_rad, atol=1e-12, rtol=0)
+    assert s2.geometry.cor_offset_px == pytest.approx(s.geometry.cor_offset_px, abs=1e-9)
+    assert not rep["center_estimated"]
+
+
+def test_estimate_center_from_an_array_and_from_a_set():
+    s = small_set(cor=-2.25)
+    a = d2vr.estimate_center_of_rotation(s.data, angles_rad=s.geometry.angles_rad)
+    b = d2vr.estimate_center_of_rotation(s)
+    assert b["cor_offset_px"] == pytest.approx(-2.25, abs=0.05)
+    assert a["center_px"] == pytest.approx(b["center_px"], abs=1e-12)
+    assert a["center_px"] == pytest.approx(20.0 - 2.25 - 0.5, abs=0.05)  # index convention
+
+
+def test_flat_dark_correct_counts_the_clamped():
+    flat = np.full((2, 3), 100.0, np.float32)
+    dark = np.full((2, 3), 10.0, np.float32)
+    raw = np.array([[[55, 10, 5], [19, 100, 120]]], np.float32)
+    p, counts = d2vr.flat_dark_correct(raw, flat, dark)
+    assert counts["clamped_ratios"] == 2 and counts["ratios_above_one"] == 1
+    assert p[0, 0, 0] == pytest.approx(-math.log(0.5), abs=1e-6)
+    assert p[0, 0, 1] == pytest.approx(-math.log(0.1), abs=1e-6)  # floor: the smallest positive ratio
+
+
+def test_validate_manifest_normalises_and_names_problems(tmp_path):
+    s = small_set()
+    d2vr.save_projection_set(s, str(tmp_path / "scan"))
+    text = d2vr.validate_manifest(str(tmp_path / "scan" / "manifest.json"))
+    m = json.loads(text)
+    assert m["d2vr_manifest"] == 1 and m["angles"]["count"] == 13
+
+
+# ---------------------------------------------------------------------------- errors
+
+def write_manifest(tmp_path, body: dict) -> str:
+    p = tmp_path / "m.json"
+    p.write_text(json.dumps(body))
+    return str(p)
+
+
+def good_body(tmp_path) -> dict:
+    d2vr.save_projection_set(small_set(views=4), str(tmp_path / "good"))
+    return {"d2vr_manifest": 1, "angles": {"unit": "deg", "list": [0, 60, 120, 180]},
+            "images": {"format": "folder", "directory": "good/images"}, "intensity": {"model": "line-integral"}}
+
+
+@pytest.mark.parametrize("edit, exc, builtin, parts", [
+    (lambda b: b.update({"detectr": {}}), d2vr.InvalidArgument, ValueError, ["unknown key 'detectr'", "m.json"]),
+    (lambda b: b.update({"d2vr_manifest": 3}), d2vr.InvalidArgument, ValueError, ["d2vr_manifest", "expected 1"]),
+    (lambda b: b["angles"].update({"list": [0, 60, 60, 180]}), d2vr.GeometryError, ValueError, ["duplicate"]),
+    (lambda b: b["angles"].update({"list": [0, 60, 120]}), d2vr.ShapeError, ValueError, ["4 frames but angles has 3"]),
+    (lambda b: b["images"].update({"directory": "nowhere"}), d2vr.IoError, OSError, ["nowhere", "not a folder"]),
+    (lambda b: b.update({"images": {"format": "raw", "file": "x.raw", "dtype": "uint12", "shape": [4, 4, 40]}}),
+     d2vr.InvalidArgument, ValueError, ["images.dtype", "'uint12'"]),
+])
+def test_bad_manifests_raise_one_line_python_errors(tmp_path, edit, exc, builtin, parts):
+    body = good_body(tmp_path)
+    edit(body)
+    path = write_manifest(tmp_path, body)
+    with pytest.raises(exc) as info:
+        d2vr.load_projection_set(path)
+    assert isinstance(info.value, builtin)
+    msg = str(info.value)
+    assert "\n" not in msg
+    for p in parts:
+        assert p in msg, msg
+
+
+def test_truncated_raw_and_memory_refusal(tmp_path):
+    body = good_body(tmp_path)
+    (tmp_path / "p.raw").write_bytes(b"\0" * 100)
+    body["images"] = {"format": "raw", "file": "p.raw", "dtype": "float32", "shape": [4, 4, 40]}
+    with pytest.raises(OSError, match=r"truncated: 100 bytes.*= 2560 bytes"):
+        d2vr.load_projection_set(write_manifest(tmp_path, body))
+    body = json.loads(json.dumps(body))
+    body["images"] = {"format": "folder", "directory": "good/images"}
+    with pytest.raises(MemoryError, match="refused"):
+        d2vr.load_projection_set(write_manifest(tmp_path, body), memory_limit_bytes=100)
+    with pytest.raises(OSError, match="does not exist"):
+        d2vr.load_projection_set(str(tmp_path / "missing.json"))
+
+
+# ---------------------------------------------------------------------------- OpenVDB
+
+vdb = pytest.importorskip("pyopenvdb")
+
+
+def read_dense(path: str, name: str = "density"):
+    grid = vdb.read(path, name)
+    (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
+    a = np.zeros((i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1), np.float32)
+    grid.copyToArray(a, ijk=(i0, j0, k0))  # pyopenvdb indexes [x][y][z]
+    return grid, a.transpose(2, 1, 0)
+
+
+def test_grid_field_export_reads_back_in_pyopenvdb(tmp_path):
+    s = small_set(rows=8)
+    field = d2vr.ProjectionField(s)
+    lo, hi = (-0.6, -0.5, -0.1), (0.4, 0.5, 0.1)  # inside the reconstruction cylinder: every voxel finite
+    grid = d2vr.GridField.reconstruct(field, (10, 10, 4), lo, hi)
+    path = str(tmp_path / "recon.vdb")
+    rep = d2vr.export_vdb(grid, path, metadata={"d2vr_source": "test scan", "d2vr_views": 13})
+    assert rep["active_voxels"] == 400 and rep["nan_voxels"] == 0
+    g, dense = read_dense(path)
+    assert g.name == "density" and g.gridClass == "fog volume"
+    assert np.array_equal(dense, grid.data)  # float32 both ways, not half
+    h = [(hi[a] - lo[a]) / n for a, n in enumerate((10, 10, 4))]
+    assert np.allclose(g.transform.voxelSize(), h, rtol=0, atol=1e-12)
+    assert np.allclose(g.transform.indexToWorld((0, 0, 0)), [lo[a] + 0.5 * h[a] for a in range(3)], atol=1e-12)
+    assert np.allclose(g.transform.indexToWorld((9, 9, 3)), [hi[a] - 0.5 * h[a] for a in range(3)], atol=1e-12)
+    assert g["d2vr_source"] == "test scan" and g["d2vr_views"] == 13.0
+
+
+def test_array_export_with_tolerance_gradient_and_world_scale(tmp_path):
+    n = (4, 5, 6)  # nz, ny, nx
+    z, y, x = np.meshgrid(*(np.arange(k) for k in n), indexing="ij")
+    v = (10.0 + 0.5 * x - 0.25 * y + 0.1 * z).astype(np.float32)  # linear (no zeros): exact differences
+    v[0, 0, 0] = 0.001
+    path = str(tmp_path / "a.vdb")
+    rep = d2vr.export_vdb(v, path, lo=(0, 0, 0), hi=(6, 5, 4), tolerance=0.01, with_gradient=True, world_scale=0.001)
+    assert rep["active_voxels"] == v.size - 1  # v = 0.001 is within the tolerance
+    g, dense = read_dense(path)
+    assert g.transform.voxelSize()[0] == pytest.approx(0.001)  # 1 mm voxels written in metres
+    gg = vdb.read(path, "gradient")
+    assert gg.activeVoxelCount() == rep["active_voxels"]
+    back = d2vr.read_vdb_grid(path, "gradient")["data"]  # (nz, ny, nx, 3) over the active box
+    assert back.shape[-1] == 3
+    # d/dx per metre = 0.5 per voxel (1 mm) / 0.001 m; interior voxels only (the corner is inactive).
+    assert np.allclose(back[1:, 1:, 1:, 0], 500.0, rtol=1e-4)
+
+
+def test_field_export_releases_the_gil_and_can_cancel(tmp_path):
+    field = d2vr.ProjectionField(small_set(rows=8))
+    ticks = []
+    stop = threading.Event()
+
+    def ticker():
+        while not stop.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    t = threading.Thread(target=ticker)
+    t.start()
+    time.sleep(0.005)
+    t0 = time.perf_counter()
+    rep = d2vr.export_vdb(field, str(tmp_path / "f.vdb"), size=(128, 128, 16), lo=(-0.6, -0.6, -0.1),
+                          hi=(0.6, 0.6, 0.1))
+    t1 = time.perf_counter()
+    stop.set()
+    t.join()
+    assert rep["voxels"] == 128 * 128 * 16
+    during = [x for x in ticks if t0 < x < t1]
+    # With the GIL held the ticker could not run at all during the call (1 ms sleeps).
+    assert len(during) >= min(3, int((t1 - t0) / 0.004)), (len(during), t1 - t0)
+    with pytest.raises(d2vr.Cancelled):
+        d2vr.export_vdb(field, str(tmp_path / "c.vdb"), size=8, progress=lambda f: f < 0.3)
+    assert not os.path.exists(tmp_path / "c.vdb")
+    assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p]
