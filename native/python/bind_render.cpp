@@ -1,7 +1,487 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
-// Binding of the renderer (camera, transfer function, octree, render, image output).
+// Binding of the renderer: Camera, TransferFunction, RenderSettings, MinMaxOctree, CancelFlag,
+// render(), write_image()/read_image(). Enumerations are strings in Python ("iso", "ortho",
+// "auto", ...), parsed by the C++ parsers so the error messages list the accepted values.
+// render() releases the GIL; the progress callback (and a Python cancel object) take it back.
 #include "bindings.hpp"
 
+#include <d2vr/camera.hpp>
+#include <d2vr/image_io.hpp>
+#include <d2vr/minmax_octree.hpp>
+#include <d2vr/renderer.hpp>
+#include <d2vr/transfer_function.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <memory>
+#include <mutex>
+
 namespace d2vr::python {
-void bind_render(py::module_&) {}
+
+namespace {
+
+std::array<double, 3> vec3(const char* where, const py::handle& h) {
+    const auto v = h.cast<std::vector<double>>();
+    if (v.size() != 3) throw_error<ShapeError>(where, ": expected 3 coordinates (x, y, z), got ", v.size());
+    return {v[0], v[1], v[2]};
+}
+
+template <std::size_t N>
+std::array<float, N> floats(const char* where, const py::handle& h) {
+    const auto v = h.cast<std::vector<float>>();
+    if (v.size() != N) throw_error<ShapeError>(where, ": expected ", N, " values, got ", v.size());
+    std::array<float, N> a{};
+    std::copy(v.begin(), v.end(), a.begin());
+    return a;
+}
+
+std::array<double, 16> matrix4(const py::handle& h) {
+    py::array_t<double, py::array::c_style | py::array::forcecast> a = py::array_t<double>::ensure(h);
+    if (!a || a.ndim() != 2 || a.shape(0) != 4 || a.shape(1) != 4)
+        throw_error<ShapeError>("Camera.matrix_world: expected a 4 x 4 matrix (np.array(obj.matrix_world)), got ",
+                                a ? std::to_string(a.ndim()) + "-d array" : std::string("something else"));
+    std::array<double, 16> m{};
+    std::copy(a.data(), a.data() + 16, m.begin());
+    return m;
+}
+
+// Applies Python keyword arguments as attribute assignments (so constructors take any property).
+void apply_kwargs(py::object self, const py::kwargs& kw) {
+    for (auto item : kw) py::setattr(self, item.first, item.second);
+}
+
+/// A cancel flag C++ polls without the GIL.
+struct CancelFlag {
+    std::shared_ptr<std::atomic<bool>> flag = std::make_shared<std::atomic<bool>>(false);
+};
+
+// Numpy array that owns a moved std::vector.
+py::array_t<float> own(std::vector<float>&& v, std::vector<py::ssize_t> shape) {
+    auto* heap = new std::vector<float>(std::move(v));
+    py::capsule free_when_done(heap, [](void* p) { delete static_cast<std::vector<float>*>(p); });
+    return py::array_t<float>(shape, heap->data(), free_when_done);
+}
+
+py::dict stats_to_dict(const RenderStats& s) {
+    py::dict d;
+    d["total_seconds"] = s.total_seconds;
+    d["rays"] = s.rays;
+    d["rays_in_domain"] = s.rays_in_domain;
+    d["samples"] = s.samples;
+    d["refinement_samples"] = s.refinement_samples;
+    d["gradient_evaluations"] = s.gradient_evaluations;
+    d["projection_lookups"] = s.projection_lookups;
+    d["cells_visited"] = s.cells_visited;
+    d["cells_culled"] = s.cells_culled;
+    d["leaves_sampled"] = s.leaves_sampled;
+    d["samples_skipped"] = s.samples_skipped;
+    d["early_terminations"] = s.early_terminations;
+    d["iso_hits"] = s.iso_hits;
+    d["tiles"] = s.tiles;
+    d["octree_depth"] = s.octree_depth;
+    d["step_mm"] = s.step_mm;
+    d["mode"] = s.mode;
+    d["field"] = s.field_name;
+    d["skipped"] = s.skipped;
+    py::dict stages;
+    for (const auto& st : s.stages) {
+        py::dict x;
+        x["seconds"] = st.seconds;
+        x["skipped"] = st.skipped;
+        x["note"] = st.note;
+        stages[py::str(st.name)] = x;
+    }
+    d["stages"] = stages;
+    return d;
+}
+
+// Octrees built by render() for Python callers, reused while their field lives (fields are
+// immutable), so the build is paid once per field and depth, not once per frame.
+struct CachedOctree {
+    std::weak_ptr<Field> field;
+    int depth;
+    std::shared_ptr<MinMaxOctree> tree;
+};
+std::mutex g_cache_mutex;
+std::vector<CachedOctree> g_cache;
+constexpr std::size_t kCacheSize = 4;
+
+std::shared_ptr<MinMaxOctree> cached_octree(const std::shared_ptr<Field>& field, int depth, bool& built) {
+    {
+        std::lock_guard<std::mutex> lock(g_cache_mutex);
+        g_cache.erase(std::remove_if(g_cache.begin(), g_cache.end(), [](const CachedOctree& e) { return e.field.expired(); }),
+                      g_cache.end());
+        for (const auto& e : g_cache)
+            if (e.depth == depth && !e.field.owner_before(field) && !field.owner_before(e.field)) {
+                built = false;
+                return e.tree;
+            }
+    }
+    auto tree = std::make_shared<MinMaxOctree>(MinMaxOctree::build(*field, depth));
+    built = true;
+    std::lock_guard<std::mutex> lock(g_cache_mutex);
+    if (g_cache.size() >= kCacheSize) g_cache.erase(g_cache.begin());
+    g_cache.push_back({field, depth, tree});
+    return tree;
+}
+
+std::string camera_repr(const Camera& c) {
+    return "<d2vr.Camera " + to_string(c.type) + " " + std::to_string(c.resolution_x) + "x" +
+           std::to_string(c.resolution_y) + ">";
+}
+
+}  // namespace
+
+void bind_render(py::module_& m) {
+    // ---- Camera
+    py::class_<Camera>(m, "Camera",
+                       "Blender-compatible camera: matrix_world (4x4, camera -> world), lens/sensor/fit/shift "
+                       "(perspective) or ortho_scale, resolution. Looks down local -Z, +Y up; pixel (i, j) has j = 0 "
+                       "at the top row.")
+        .def(py::init([](const py::kwargs& kw) {
+                 auto c = py::cast(Camera{});
+                 apply_kwargs(c, kw);
+                 return c.cast<Camera>();
+             }),
+             "Camera(**properties): e.g. Camera(type='ortho', ortho_scale=3, resolution_x=256).")
+        .def_property(
+            "type", [](const Camera& c) { return to_string(c.type); },
+            [](Camera& c, const std::string& s) { c.type = parse_camera_type(s); }, "'perspective' or 'orthographic'")
+        .def_property(
+            "matrix_world",
+            [](const Camera& c) {
+                py::array_t<double> a({4, 4});
+                std::copy(c.matrix_world.begin(), c.matrix_world.end(), a.mutable_data());
+                return a;
+            },
+            [](Camera& c, const py::object& o) { c.matrix_world = matrix4(o); }, "4x4 camera -> world (row-major)")
+        .def_readwrite("lens_mm", &Camera::lens_mm)
+        .def_readwrite("sensor_width_mm", &Camera::sensor_width_mm)
+        .def_readwrite("sensor_height_mm", &Camera::sensor_height_mm)
+        .def_property(
+            "sensor_fit", [](const Camera& c) { return to_string(c.sensor_fit); },
+            [](Camera& c, const std::string& s) { c.sensor_fit = parse_sensor_fit(s); }, "'auto', 'horizontal' or 'vertical'")
+        .def_readwrite("shift_x", &Camera::shift_x)
+        .def_readwrite("shift_y", &Camera::shift_y)
+        .def_readwrite("ortho_scale", &Camera::ortho_scale)
+        .def_readwrite("resolution_x", &Camera::resolution_x)
+        .def_readwrite("resolution_y", &Camera::resolution_y)
+        .def_readwrite("clip_start_mm", &Camera::clip_start_mm)
+        .def_readwrite("clip_end_mm", &Camera::clip_end_mm)
+        .def("validate", &Camera::validate)
+        .def(
+            "ray",
+            [](const Camera& c, double x, double y) {
+                const Ray r = c.ray_at(x, y);
+                return py::make_tuple(r.o, r.d, r.t_min, r.t_max);
+            },
+            py::arg("x"), py::arg("y"),
+            "Ray through the image position (x, y) (pixel centres at i + 0.5): (origin, direction, t_min, t_max).")
+        .def(
+            "project",
+            [](const Camera& c, const py::object& p) {
+                const ImagePoint ip = c.project(vec3("Camera.project", p));
+                return py::make_tuple(ip.x, ip.y, ip.depth_mm, ip.in_front);
+            },
+            py::arg("point"), "World point -> (x, y, depth_mm, in_front), image coordinates from the top-left.")
+        .def_property_readonly("location", &Camera::location)
+        .def_property_readonly("forward", &Camera::forward)
+        .def_static(
+            "look_at",
+            [](const py::object& eye, const py::object& target, const py::object& up, const std::string& type) {
+                return Camera::look_at(vec3("Camera.look_at eye", eye), vec3("Camera.look_at target", target),
+                                       vec3("Camera.look_at up", up), parse_camera_type(type));
+            },
+            py::arg("eye"), py::arg("target"), py::arg("up") = std::vector<double>{0, 0, 1},
+            py::arg("type") = "perspective")
+        .def_static(
+            "frame_box",
+            [](const py::object& lo, const py::object& hi, double azimuth, double elevation, std::size_t rx, std::size_t ry,
+               const std::string& type, double lens, double margin) {
+                return Camera::frame_box(Aabb{vec3("Camera.frame_box lo", lo), vec3("Camera.frame_box hi", hi)}, azimuth,
+                                         elevation, rx, ry, parse_camera_type(type), lens, margin);
+            },
+            py::arg("lo"), py::arg("hi"), py::arg("azimuth_rad") = 0.6, py::arg("elevation_rad") = 0.45,
+            py::arg("resolution_x") = 256, py::arg("resolution_y") = 256, py::arg("type") = "perspective",
+            py::arg("lens_mm") = 50.0, py::arg("margin") = 1.05,
+            "A camera orbiting the box centre (azimuth about z from +x, elevation) that frames the box.")
+        .def("__repr__", &camera_repr);
+
+    // ---- TransferFunction
+    py::class_<TransferFunction>(m, "TransferFunction",
+                                 "1-D RGBA transfer function: a LUT over [vmin, vmax]; colour plus extinction "
+                                 "sigma (1/mm), alpha = 1 - exp(-sigma ds).")
+        .def(py::init<double, double, double>(), py::arg("vmin") = 0.0, py::arg("vmax") = 1.0, py::arg("max_sigma") = 10.0,
+             "A grey ramp: colour and extinction rising over [vmin, vmax].")
+        .def_static(
+            "from_lut",
+            [](const FloatArray& lut, double vmin, double vmax, const std::string& unit, double ref) {
+                if (lut.ndim() != 2 || lut.shape(1) != 4)
+                    throw_error<ShapeError>("TransferFunction.from_lut: lut must have shape (N, 4); got ndim ", lut.ndim(),
+                                            lut.ndim() == 2 ? ", shape[1] " + std::to_string(lut.shape(1)) : std::string());
+                std::vector<std::array<float, 4>> v(std::size_t(lut.shape(0)));
+                for (std::size_t k = 0; k < v.size(); ++k)
+                    for (int c = 0; c < 4; ++c) v[k][c] = lut.data()[4 * k + c];
+                return TransferFunction(std::move(v), vmin, vmax, parse_opacity_unit(unit), ref);
+            },
+            py::arg("lut"), py::arg("vmin"), py::arg("vmax"), py::arg("unit") = "extinction",
+            py::arg("reference_step_mm") = 1.0,
+            "From an (N, 4) RGBA LUT; unit 'extinction' (A = sigma, 1/mm) or 'opacity_per_step' (A = opacity of "
+            "reference_step_mm).")
+        .def_static(
+            "from_points",
+            [](const std::vector<std::vector<double>>& pts, std::size_t n, const std::string& unit, double ref, double vmin,
+               double vmax) {
+                std::vector<TransferPoint> tp;
+                for (const auto& p : pts) {
+                    if (p.size() != 5)
+                        throw_error<ShapeError>("TransferFunction.from_points: each point is (value, r, g, b, a); got ",
+                                                p.size(), " numbers");
+                    tp.push_back(TransferPoint{p[0], {float(p[1]), float(p[2]), float(p[3]), float(p[4])}});
+                }
+                return TransferFunction::from_points(tp, n, parse_opacity_unit(unit), ref, vmin, vmax);
+            },
+            py::arg("points"), py::arg("n") = 256, py::arg("unit") = "extinction", py::arg("reference_step_mm") = 1.0,
+            py::arg("vmin") = 0.0, py::arg("vmax") = 0.0,
+            "Piecewise-linear control points [(value, r, g, b, a), ...] sampled into an n-entry LUT.")
+        .def(
+            "lookup",
+            [](const TransferFunction& tf, const FloatArray& v) {
+                py::array_t<float> out({std::size_t(v.size()), std::size_t(4)});
+                float* o = out.mutable_data();
+                for (py::ssize_t k = 0; k < v.size(); ++k) tf.lookup(v.data()[k], o + 4 * k);
+                return out;
+            },
+            py::arg("values"), "(N,) values -> (N, 4): rgb and sigma (1/mm).")
+        .def("alpha", &TransferFunction::alpha, py::arg("value"), py::arg("ds_mm"))
+        .def("max_sigma", &TransferFunction::max_sigma, py::arg("lo"), py::arg("hi"))
+        .def_property_readonly("vmin", &TransferFunction::vmin)
+        .def_property_readonly("vmax", &TransferFunction::vmax)
+        .def_property_readonly("size", &TransferFunction::size)
+        .def_property_readonly("table", [](const TransferFunction& tf) {
+            py::array_t<float> a({tf.size(), std::size_t(4)});
+            std::copy(tf.table().begin(), tf.table().end(), a.mutable_data());
+            return a;
+        });
+
+    // ---- RenderSettings (Shading flattened into it)
+    py::class_<RenderSettings>(m, "RenderSettings", "Everything a render needs besides the field and the camera.")
+        .def(py::init([](const py::kwargs& kw) {
+                 auto s = py::cast(RenderSettings{});
+                 apply_kwargs(s, kw);
+                 return s.cast<RenderSettings>();
+             }),
+             "RenderSettings(**properties): e.g. RenderSettings(mode='dvr', transfer=tf, step_mm=0.01).")
+        .def_property(
+            "mode", [](const RenderSettings& s) { return to_string(s.mode); },
+            [](RenderSettings& s, const std::string& v) { s.mode = parse_render_mode(v); }, "'iso', 'dvr', 'mip' or 'drr'")
+        .def_readwrite("step_mm", &RenderSettings::step_mm, "ray step (mm); 0 = half a texel")
+        .def_readwrite("iso_value", &RenderSettings::iso_value)
+        .def_readwrite("refine_tolerance", &RenderSettings::refine_tolerance, "fraction of the step")
+        .def_readwrite("refine_max_iterations", &RenderSettings::refine_max_iterations)
+        .def_readwrite("shade", &RenderSettings::shade, "Blinn-Phong for iso (needs gradients)")
+        .def_property(
+            "surface_color", [](const RenderSettings& s) { return s.surface_color; },
+            [](RenderSettings& s, const py::object& v) { s.surface_color = floats<3>("RenderSettings.surface_color", v); })
+        .def_property(
+            "ambient", [](const RenderSettings& s) { return s.shading.ambient; },
+            [](RenderSettings& s, float v) { s.shading.ambient = v; })
+        .def_property(
+            "diffuse", [](const RenderSettings& s) { return s.shading.diffuse; },
+            [](RenderSettings& s, float v) { s.shading.diffuse = v; })
+        .def_property(
+            "specular", [](const RenderSettings& s) { return s.shading.specular; },
+            [](RenderSettings& s, float v) { s.shading.specular = v; })
+        .def_property(
+            "shininess", [](const RenderSettings& s) { return s.shading.shininess; },
+            [](RenderSettings& s, float v) { s.shading.shininess = v; })
+        .def_property(
+            "light_camera", [](const RenderSettings& s) { return s.shading.light_camera; },
+            [](RenderSettings& s, const py::object& v) { s.shading.light_camera = floats<3>("RenderSettings.light_camera", v); },
+            "light direction in camera space (x right, y up, z towards the viewer)")
+        .def_readwrite("transfer", &RenderSettings::transfer)
+        .def_readwrite("dvr_shade", &RenderSettings::dvr_shade)
+        .def_readwrite("early_termination", &RenderSettings::early_termination)
+        .def_property(
+            "value_window", [](const RenderSettings& s) { return s.value_window; },
+            [](RenderSettings& s, const py::object& v) {
+                const auto w = v.cast<std::vector<double>>();
+                if (w.size() != 2)
+                    throw_error<ShapeError>("RenderSettings.value_window: expected (lo, hi), got ", w.size(), " values");
+                s.value_window = {w[0], w[1]};
+            },
+            "mip/drr: rgb = (v - lo) / (hi - lo) if lo < hi, else the raw value")
+        .def_property(
+            "culling", [](const RenderSettings& s) { return to_string(s.culling); },
+            [](RenderSettings& s, const py::object& v) {
+                if (py::isinstance<py::bool_>(v))
+                    s.culling = v.cast<bool>() ? CullingPolicy::on : CullingPolicy::off;
+                else
+                    s.culling = parse_culling_policy(v.cast<std::string>());
+            },
+            "'auto', 'on' or 'off' (or a bool)")
+        .def_readwrite("octree_depth", &RenderSettings::octree_depth, "0 = automatic")
+        .def_readwrite("tile_size", &RenderSettings::tile_size)
+        .def_readwrite("samples_per_batch", &RenderSettings::samples_per_batch)
+        .def_property(
+            "background", [](const RenderSettings& s) { return s.background; },
+            [](RenderSettings& s, const py::object& v) { s.background = floats<4>("RenderSettings.background", v); },
+            "premultiplied RGBA composited under the volume")
+        .def("validate", &RenderSettings::validate);
+
+    // ---- MinMaxOctree
+    py::class_<MinMaxOctree, std::shared_ptr<MinMaxOctree>>(m, "MinMaxOctree",
+                                                            "Conservative min-max octree of a ProjectionField or GridField.")
+        .def_static(
+            "build",
+            [](const Field& field, int depth, py::object progress) {
+                auto cb = make_progress(progress);
+                py::gil_scoped_release nogil;
+                return std::make_shared<MinMaxOctree>(MinMaxOctree::build(field, depth, cb));
+            },
+            py::arg("field"), py::arg("depth") = 0, py::arg("progress") = py::none(),
+            "Build the octree of a ProjectionField or GridField (depth 0 = automatic_depth).")
+        .def_static("supports", &MinMaxOctree::supports, py::arg("field"))
+        .def_static("automatic_depth", &MinMaxOctree::automatic_depth, py::arg("field"), py::arg("leaf_texels") = 0.0)
+        .def_property_readonly("depth", &MinMaxOctree::depth)
+        .def_property_readonly("box", [](const MinMaxOctree& t) { return py::make_tuple(t.box().lo, t.box().hi); })
+        .def_property_readonly("node_count", &MinMaxOctree::node_count)
+        .def_property_readonly("build_seconds", &MinMaxOctree::build_seconds)
+        .def(
+            "bounds",
+            [](const MinMaxOctree& t, int level) {
+                if (level < 0 || level > t.depth())
+                    throw_error<InvalidArgument>("MinMaxOctree.bounds: level out of range; expected 0..", t.depth(),
+                                                 ", got ", level);
+                const py::ssize_t n = py::ssize_t(t.cells_per_axis(level));
+                py::array_t<float> lo({n, n, n}), hi({n, n, n});
+                std::copy(t.level_lo(level).begin(), t.level_lo(level).end(), lo.mutable_data());
+                std::copy(t.level_hi(level).begin(), t.level_hi(level).end(), hi.mutable_data());
+                return py::make_tuple(lo, hi);
+            },
+            py::arg("level"), "(lo, hi) arrays [z][y][x] of a level; empty nodes have lo = inf > hi = -inf.");
+
+    // ---- CancelFlag
+    py::class_<CancelFlag>(m, "CancelFlag", "A flag render() polls once per tile without the GIL.")
+        .def(py::init<>())
+        .def("set", [](CancelFlag& c) { c.flag->store(true); })
+        .def("clear", [](CancelFlag& c) { c.flag->store(false); })
+        .def("is_set", [](const CancelFlag& c) { return c.flag->load(); });
+
+    // ---- render
+    m.def(
+        "render",
+        [](std::shared_ptr<Field> field, const Camera& camera, py::object settings_obj, py::object progress,
+           py::object cancel, std::shared_ptr<MinMaxOctree> octree, bool return_depth) -> py::object {
+            if (!field) throw_error<InvalidArgument>("render: field is None; expected a d2vr.Field");
+            const RenderSettings settings = settings_obj.is_none() ? RenderSettings{} : settings_obj.cast<RenderSettings>();
+            // Cancellation: a CancelFlag is polled per tile in C++; any other object with is_set()
+            // (threading.Event) or a callable is polled with the GIL at each progress step.
+            std::shared_ptr<std::atomic<bool>> flag;
+            py::object poll;
+            if (!cancel.is_none()) {
+                if (py::isinstance<CancelFlag>(cancel))
+                    flag = cancel.cast<CancelFlag&>().flag;
+                else if (py::hasattr(cancel, "is_set"))
+                    poll = cancel.attr("is_set");
+                else if (PyCallable_Check(cancel.ptr()))
+                    poll = cancel;
+                else
+                    throw_error<InvalidArgument>("render: cancel must be a d2vr.CancelFlag, an object with is_set() "
+                                                 "(threading.Event) or a callable; got ",
+                                                 std::string(py::str(py::type::of(cancel))));
+            }
+            ProgressCallback cb;
+            if (!progress.is_none() || poll) {
+                // Python objects are held and released with the GIL.
+                auto holder = std::shared_ptr<std::pair<py::object, py::object>>(
+                    new std::pair<py::object, py::object>(progress, poll), [](std::pair<py::object, py::object>* p) {
+                        py::gil_scoped_acquire gil;
+                        delete p;
+                    });
+                cb = [holder](double fraction) {
+                    py::gil_scoped_acquire gil;
+                    if (holder->second && holder->second().cast<bool>()) return false;
+                    if (holder->first.is_none()) return true;
+                    py::object r = holder->first(fraction);
+                    return r.is_none() || r.cast<bool>();
+                };
+            }
+            RenderStats stats;
+            RenderImage img;
+            bool built = false;
+            double build_s = 0.0;
+            bool from_cache = false;
+            {
+                py::gil_scoped_release nogil;
+                if (!octree && culling_skip_reason(*field, settings).empty()) {
+                    const auto t0 = std::chrono::steady_clock::now();
+                    octree = cached_octree(field, render_octree_depth(*field, camera, settings), built);
+                    build_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+                    from_cache = true;
+                }
+                img = render(*field, camera, settings, &stats, cb, flag.get(), octree.get());
+            }
+            if (from_cache)
+                for (auto& stg : stats.stages)
+                    if (stg.name == "octree build") {
+                        stg.seconds = built ? build_s : 0.0;
+                        stg.skipped = !built;
+                        stg.note = (built ? "built depth " : "cached from an earlier render, depth ") +
+                                   std::to_string(octree->depth()) + ", " + std::to_string(octree->node_count()) + " nodes";
+                        stats.total_seconds += stg.seconds;
+                    }
+            const auto h = py::ssize_t(img.height), w = py::ssize_t(img.width);
+            py::array_t<float> rgba = own(std::move(img.rgba), {h, w, 4});
+            py::dict st = stats_to_dict(stats);
+            if (!return_depth) return py::make_tuple(rgba, st);
+            py::object depth = py::none();
+            if (!img.depth.empty()) depth = own(std::move(img.depth), {h, w});
+            return py::make_tuple(rgba, depth, st);
+        },
+        py::arg("field"), py::arg("camera"), py::arg("settings") = py::none(), py::arg("progress") = py::none(),
+        py::arg("cancel") = py::none(), py::arg("octree") = nullptr, py::arg("return_depth") = false,
+        "Render a field -> (rgba (H, W, 4) float32 premultiplied, stats dict); with return_depth=True -> (rgba, "
+        "depth (H, W) or None, stats). progress(fraction) -> False cancels; cancel: CancelFlag, threading.Event or "
+        "callable. Raises d2vr.Cancelled when cancelled.");
+
+    m.def("default_step_mm", &default_step_mm, py::arg("field"), "The step render() uses for step_mm = 0.");
+    m.def(
+        "clear_octree_cache",
+        [] {
+            std::lock_guard<std::mutex> lock(g_cache_mutex);
+            g_cache.clear();
+        },
+        "Drop the octrees render() keeps for the fields it has seen.");
+
+    // ---- images
+    m.def(
+        "write_image",
+        [](const std::string& path, const FloatArray& pixels, int bits) {
+            if (pixels.ndim() != 3 && pixels.ndim() != 2)
+                throw_error<ShapeError>("write_image: pixels must have shape (H, W, C) or (H, W); got ndim ", pixels.ndim());
+            const std::size_t h = std::size_t(pixels.shape(0)), w = std::size_t(pixels.shape(1));
+            const std::size_t c = pixels.ndim() == 3 ? std::size_t(pixels.shape(2)) : 1;
+            const float* data = pixels.data();
+            py::gil_scoped_release nogil;
+            write_image(path, data, w, h, c, bits);
+        },
+        py::arg("path"), py::arg("pixels"), py::arg("bits") = 8,
+        "Write (H, W, C) float pixels (C = 1..4, premultiplied alpha): .png (bits 8/16, clamped, quantised), .exr "
+        "(bits 16 half / 32 float), .tif. Written to a temporary file and renamed.");
+    m.def(
+        "read_image",
+        [](const std::string& path) {
+            FloatImage img;
+            {
+                py::gil_scoped_release nogil;
+                img = read_image(path);
+            }
+            return own(std::move(img.pixels),
+                       {py::ssize_t(img.height), py::ssize_t(img.width), py::ssize_t(img.channels)});
+        },
+        py::arg("path"), "Read an image as float32 (H, W, C).");
+}
+
 }  // namespace d2vr::python

@@ -30,6 +30,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -186,10 +187,11 @@ bool MinMaxOctree::supports(const Field& field) {
 int MinMaxOctree::automatic_depth(const Field& field, double leaf_texels) {
     const double texel = texel_of(field);
     if (!(texel > 0) || !std::isfinite(texel)) return 5;
+    if (!(leaf_texels > 0)) leaf_texels = dynamic_cast<const ProjectionField*>(&field) ? 1.0 : 4.0;
     const auto s = field.bounds().size();
     const double extent = std::max({s[0], s[1], s[2]});
     const double cells = extent / (leaf_texels * texel);
-    const int d = int(std::ceil(std::log2(std::max(cells, 2.0))));
+    const int d = int(std::ceil(std::log2(std::max(cells, 2.0)) - 1e-9));
     return std::clamp(d, 1, 7);
 }
 
@@ -201,12 +203,20 @@ MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCa
                                  "fields render without culling)");
 }
 
+// Work layout: one task per z-slab of leaves runs over all views, so the slab's accumulators stay
+// in cache. For parallel beam (v depends on z only, u on x and y only) a slab has one row range per
+// view: its rows are reduced column-wise and put in a 1-D sparse table; each (ix, iy) has one
+// column range per view, whose sparse-table query (level, two offsets) is precomputed once.
+// Tried and dropped: tightening leaves with f sampled exactly on a sub-lattice plus a Lipschitz
+// bound L = sum_i w_i max|grad q_i|. L is a sum of absolute per-view slopes too, so on
+// Marschner-Lobb it was ~10x the true slope and narrowed the bounds by < 10% at 64 samples per leaf;
+// smaller leaves pay far better.
 MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const ProgressCallback& progress) {
     const auto t_start = std::chrono::steady_clock::now();
     check_depth("MinMaxOctree.build", depth);
     if (depth == 0) depth = automatic_depth(field);
     const std::size_t n = std::size_t(1) << depth, cells = n * n * n;
-    check_allocation("MinMaxOctree.build", double(cells) * (3 * sizeof(double) + 1 + 2 * 1.15 * sizeof(float)));
+    const std::size_t views = field.views();
     const Aabb box = field.bounds();
     double h[3], widen[3];
     for (int a = 0; a < 3; ++a) {
@@ -218,100 +228,169 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
     const int taps = kernel_taps(interp);
     const double lobe = lobe_factor(interp, 2);
     const double cols = double(field.cols()), rows = double(field.rows());
-    std::vector<double> acc_lo(cells, 0.0), acc_hi(cells, 0.0), acc_mag(cells, 0.0);
-    std::vector<unsigned char> empty(cells, 0);
-    // Leaf box edge coordinate e (0..n) along axis a, widened outwards on both ends.
     auto edge = [&](int a, std::size_t e) { return box.lo[a] + double(e) * h[a]; };
+    // Range of an affine detector coordinate c = r . x + r3 over a box.
+    auto range = [](const float* r, const double lo[3], const double hi[3], double& cmin, double& cmax) {
+        cmin = cmax = r[3];
+        for (int a = 0; a < 3; ++a) {
+            const double p = r[a] * lo[a], q = r[a] * hi[a];
+            cmin += std::min(p, q);
+            cmax += std::max(p, q);
+        }
+    };
+    bool parallel_beam = true;
+    for (const ViewMatrix& mat : field.matrices())
+        parallel_beam = parallel_beam && mat[4] == 0.0f && mat[5] == 0.0f && mat[2] == 0.0f;
+    const ViewTable tab0 = field.view_table(0);
+    const std::size_t P = tab0.pitch;
+    const long max_base_u = long(P) - taps, max_base_v = long(tab0.rows_padded) - taps;
+    const double au = double(tab0.apron_u), av = double(tab0.apron_v);
+    std::size_t levels = 1;
+    while ((std::size_t(2) << (levels - 1)) <= P) ++levels;
+    check_allocation("MinMaxOctree.build", double(cells) * 2 * 1.15 * sizeof(float) +
+                                               (parallel_beam ? double(views) * double(n * n) * 12.0 : 0.0));
+    std::vector<float> lo(cells), hi(cells);
 
-    const std::size_t views = field.views();
-    for (std::size_t i = 0; i < views; ++i) {
-        const ViewMatrix& m = field.matrices()[i];
-        const double w = field.weights()[i];
-        const ViewTable tab = field.view_table(i);
-        const long max_base_u = long(tab.pitch) - taps, max_base_v = long(tab.rows_padded) - taps;
-        const double au = double(tab.apron_u), av = double(tab.apron_v);
-        // Range of an affine detector coordinate c = r . x + r3 over a box.
-        auto range = [&](const float* r, const double lo[3], const double hi[3], double& cmin, double& cmax) {
-            cmin = cmax = r[3];
-            for (int a = 0; a < 3; ++a) {
-                const double p = r[a] * lo[a], q = r[a] * hi[a];
-                cmin += std::min(p, q);
-                cmax += std::max(p, q);
-            }
+    if (parallel_beam) {
+        // Per view and column (ix, iy): the two sparse-table entries covering its tap columns (level
+        // offset included), or a = b = kNone when the column misses the detector.
+        constexpr std::uint32_t kNone = 0xffffffffu;
+        struct Query {
+            std::uint32_t a, b;
         };
-        // Accumulates the bounds of one leaf given the table's min/max over its taps.
-        auto accumulate = [&](std::size_t leaf, float mn, float mx) {
-            const double lo = double(mn) - lobe * (double(mx) - double(mn));
-            const double hi = double(mx) + lobe * (double(mx) - double(mn));
-            acc_lo[leaf] += w * lo;
-            acc_hi[leaf] += w * hi;
-            acc_mag[leaf] += w * std::max(std::abs(lo), std::abs(hi));
-        };
-        const bool v_from_z = m[4] == 0.0f && m[5] == 0.0f;  // parallel beam: v depends on z only
-        if (v_from_z) {
-            tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
-                const double zlo = edge(2, iz) - widen[2], zhi = edge(2, iz + 1) + widen[2];
-                double vlo = double(m[6]) * zlo + m[7], vhi = double(m[6]) * zhi + m[7];
-                if (vlo > vhi) std::swap(vlo, vhi);
-                vlo = std::max(vlo - kPixelWiden, 0.0);
-                vhi = std::min(vhi + kPixelWiden, rows);
-                const std::size_t slab0 = iz * n * n;
-                if (vlo > vhi) {
-                    for (std::size_t q = 0; q < n * n; ++q) empty[slab0 + q] = 1;
-                    return;
-                }
-                long r0, r1;
-                tap_range(vlo - 0.5 + av, vhi - 0.5 + av, interp, max_base_v, r0, r1);
-                // Column-wise min/max over the slab's rows, then a 1-D sparse table over columns.
-                std::vector<float> cmin(tab.pitch, kInf), cmax(tab.pitch, -kInf);
-                for (long r = r0; r <= r1; ++r) {
-                    const float* row = tab.q + std::size_t(r) * tab.pitch;
-                    for (std::size_t c = 0; c < tab.pitch; ++c) {
-                        cmin[c] = std::min(cmin[c], row[c]);
-                        cmax[c] = std::max(cmax[c], row[c]);
+        std::vector<Query> queries(views * n * n);
+        tbb::parallel_for(std::size_t(0), views, [&](std::size_t i) {
+            const ViewMatrix& mat = field.matrices()[i];
+            for (std::size_t iy = 0; iy < n; ++iy)
+                for (std::size_t ix = 0; ix < n; ++ix) {
+                    const double blo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], 0.0};
+                    const double bhi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1], 0.0};
+                    double ulo, uhi;
+                    range(&mat[0], blo, bhi, ulo, uhi);
+                    ulo = std::max(ulo - kPixelWiden, 0.0);
+                    uhi = std::min(uhi + kPixelWiden, cols);
+                    Query& q = queries[(i * n + iy) * n + ix];
+                    if (ulo > uhi) {
+                        q = {kNone, kNone};
+                        continue;
                     }
+                    long c0, c1;
+                    tap_range(ulo - 0.5 + au, uhi - 0.5 + au, interp, max_base_u, c0, c1);
+                    const std::size_t len = std::size_t(c1 - c0 + 1);
+                    std::size_t l = 0;
+                    while ((std::size_t(2) << l) <= len) ++l;
+                    q = {std::uint32_t(l * P + std::size_t(c0)), std::uint32_t(l * P + std::size_t(c1) + 1 - (std::size_t(1) << l))};
                 }
-                SparseMinMax sp;
-                sp.build(cmin.data(), cmax.data(), tab.pitch);
-                for (std::size_t iy = 0; iy < n; ++iy)
-                    for (std::size_t ix = 0; ix < n; ++ix) {
-                        const std::size_t leaf = slab0 + iy * n + ix;
-                        if (empty[leaf]) continue;
-                        const double lo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], zlo};
-                        const double hi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1], zhi};
-                        double ulo, uhi;
-                        range(&m[0], lo, hi, ulo, uhi);
-                        ulo = std::max(ulo - kPixelWiden, 0.0);
-                        uhi = std::min(uhi + kPixelWiden, cols);
-                        if (ulo > uhi) {
-                            empty[leaf] = 1;
-                            continue;
+        });
+        // Tasks take G z-slabs, so each view's queries are read once per G slabs.
+        constexpr std::size_t G = 4;
+        const std::size_t groups = (n + G - 1) / G;
+        tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
+            const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
+            std::vector<double> acc_lo(G * nn, 0.0), acc_hi(G * nn, 0.0);
+            std::vector<unsigned char> empty(nn, 0);
+            std::vector<float> tmin(G * levels * P), tmax(G * levels * P);
+            double margin[G] = {0, 0, 0, 0};
+            bool slab_empty[G] = {false, false, false, false};
+            for (std::size_t i = 0; i < views; ++i) {
+                const ViewMatrix& mat = field.matrices()[i];
+                const double w = field.weights()[i];
+                const ViewTable tab = field.view_table(i);
+                for (std::size_t g = 0; g < g_count; ++g) {
+                    if (slab_empty[g]) continue;
+                    const double zlo = edge(2, z0 + g) - widen[2], zhi = edge(2, z0 + g + 1) + widen[2];
+                    double vlo = double(mat[6]) * zlo + mat[7], vhi = double(mat[6]) * zhi + mat[7];
+                    if (vlo > vhi) std::swap(vlo, vhi);
+                    vlo = std::max(vlo - kPixelWiden, 0.0);
+                    vhi = std::min(vhi + kPixelWiden, rows);
+                    if (vlo > vhi) {
+                        slab_empty[g] = true;
+                        continue;
+                    }
+                    long r0, r1;
+                    tap_range(vlo - 0.5 + av, vhi - 0.5 + av, interp, max_base_v, r0, r1);
+                    // Column-wise min/max over the slab's rows (level 0), then the sparse levels.
+                    float* m0 = tmin.data() + g * levels * P;
+                    float* M0 = tmax.data() + g * levels * P;
+                    std::copy_n(tab.q + std::size_t(r0) * P, P, m0);
+                    std::copy_n(tab.q + std::size_t(r0) * P, P, M0);
+                    for (long r = r0 + 1; r <= r1; ++r) {
+                        const float* row = tab.q + std::size_t(r) * P;
+                        for (std::size_t c = 0; c < P; ++c) {
+                            m0[c] = std::min(m0[c], row[c]);
+                            M0[c] = std::max(M0[c], row[c]);
                         }
-                        long c0, c1;
-                        tap_range(ulo - 0.5 + au, uhi - 0.5 + au, interp, max_base_u, c0, c1);
-                        float mn, mx;
-                        sp.query(std::size_t(c0), std::size_t(c1), mn, mx);
-                        accumulate(leaf, mn, mx);
                     }
-            });
-        } else {
-            // General affine view: per-row sparse tables, footprint rows looped.
+                    float big = 0.0f;
+                    for (std::size_t c = 0; c < P; ++c) big = std::max(big, std::max(std::abs(m0[c]), std::abs(M0[c])));
+                    margin[g] += w * (1.0 + 2.0 * lobe) * double(big);
+                    for (std::size_t l = 1, span = 1; l < levels; ++l, span *= 2) {
+                        const float* pm = m0 + (l - 1) * P;
+                        const float* pM = M0 + (l - 1) * P;
+                        float* qm = m0 + l * P;
+                        float* qM = M0 + l * P;
+                        for (std::size_t c = 0; c + 2 * span <= P; ++c) {
+                            qm[c] = std::min(pm[c], pm[c + span]);
+                            qM[c] = std::max(pM[c], pM[c + span]);
+                        }
+                    }
+                }
+                const Query* q = queries.data() + i * nn;
+                for (std::size_t k = 0; k < nn; ++k) {
+                    if (q[k].a == kNone) {
+                        empty[k] = 1;
+                        continue;
+                    }
+                    for (std::size_t g = 0; g < g_count; ++g) {
+                        const float* m0 = tmin.data() + g * levels * P;
+                        const float* M0 = tmax.data() + g * levels * P;
+                        const double mn = std::min(m0[q[k].a], m0[q[k].b]);
+                        const double mx = std::max(M0[q[k].a], M0[q[k].b]);
+                        acc_lo[g * nn + k] += w * (mn - lobe * (mx - mn));
+                        acc_hi[g * nn + k] += w * (mx + lobe * (mx - mn));
+                    }
+                }
+            }
+            // Rounding margin: a relative kSumMargin of sum_i w_i max|Q_i| over the slab (an upper
+            // bound of the per-leaf magnitude the sampler's float sums err on).
+            for (std::size_t g = 0; g < g_count; ++g)
+                for (std::size_t k = 0; k < nn; ++k) {
+                    const std::size_t leaf = (z0 + g) * nn + k;
+                    if (slab_empty[g] || empty[k]) {
+                        lo[leaf] = kInf;
+                        hi[leaf] = -kInf;
+                        continue;
+                    }
+                    const double mg = kSumMargin * margin[g] + 1e-30;
+                    lo[leaf] = down(acc_lo[g * nn + k] - mg);
+                    hi[leaf] = up(acc_hi[g * nn + k] + mg);
+                }
+        });
+        if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
+    } else {
+        // General affine views: per view, per-row sparse tables, footprint rows looped.
+        std::vector<double> acc_lo(cells, 0.0), acc_hi(cells, 0.0), acc_mag(cells, 0.0);
+        std::vector<unsigned char> empty(cells, 0);
+        for (std::size_t i = 0; i < views; ++i) {
+            const ViewMatrix& mat = field.matrices()[i];
+            const double w = field.weights()[i];
+            const ViewTable tab = field.view_table(i);
             std::vector<SparseMinMax> rowsp(tab.rows_padded);
             tbb::parallel_for(std::size_t(0), tab.rows_padded, [&](std::size_t r) {
-                const float* row = tab.q + r * tab.pitch;
-                rowsp[r].build(row, row, tab.pitch);
+                const float* row = tab.q + r * P;
+                rowsp[r].build(row, row, P);
             });
             tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
                 for (std::size_t iy = 0; iy < n; ++iy)
                     for (std::size_t ix = 0; ix < n; ++ix) {
                         const std::size_t leaf = (iz * n + iy) * n + ix;
                         if (empty[leaf]) continue;
-                        const double lo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], edge(2, iz) - widen[2]};
-                        const double hi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1],
-                                              edge(2, iz + 1) + widen[2]};
+                        const double blo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], edge(2, iz) - widen[2]};
+                        const double bhi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1],
+                                               edge(2, iz + 1) + widen[2]};
                         double ulo, uhi, vlo, vhi;
-                        range(&m[0], lo, hi, ulo, uhi);
-                        range(&m[4], lo, hi, vlo, vhi);
+                        range(&mat[0], blo, bhi, ulo, uhi);
+                        range(&mat[4], blo, bhi, vlo, vhi);
                         ulo = std::max(ulo - kPixelWiden, 0.0);
                         uhi = std::min(uhi + kPixelWiden, cols);
                         vlo = std::max(vlo - kPixelWiden, 0.0);
@@ -330,24 +409,27 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
                             mn = std::min(mn, a);
                             mx = std::max(mx, b);
                         }
-                        accumulate(leaf, mn, mx);
+                        const double l = double(mn) - lobe * (double(mx) - double(mn));
+                        const double u = double(mx) + lobe * (double(mx) - double(mn));
+                        acc_lo[leaf] += w * l;
+                        acc_hi[leaf] += w * u;
+                        acc_mag[leaf] += w * std::max(std::abs(l), std::abs(u));
                     }
             });
+            if (progress && !progress(0.95 * double(i + 1) / double(views)))
+                throw_error<Cancelled>("MinMaxOctree.build: cancelled after view ", i + 1, " of ", views);
         }
-        if (progress && !progress(0.95 * double(i + 1) / double(views)))
-            throw_error<Cancelled>("MinMaxOctree.build: cancelled after view ", i + 1, " of ", views);
+        tbb::parallel_for(std::size_t(0), cells, [&](std::size_t q) {
+            if (empty[q]) {
+                lo[q] = kInf;
+                hi[q] = -kInf;
+                return;
+            }
+            const double margin = kSumMargin * acc_mag[q] + 1e-30;
+            lo[q] = down(acc_lo[q] - margin);
+            hi[q] = up(acc_hi[q] + margin);
+        });
     }
-    std::vector<float> lo(cells), hi(cells);
-    tbb::parallel_for(std::size_t(0), cells, [&](std::size_t q) {
-        if (empty[q]) {
-            lo[q] = kInf;
-            hi[q] = -kInf;
-            return;
-        }
-        const double margin = kSumMargin * acc_mag[q] + 1e-30;
-        lo[q] = down(acc_lo[q] - margin);
-        hi[q] = up(acc_hi[q] + margin);
-    });
     MinMaxOctree t(box, depth, std::move(lo), std::move(hi));
     t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     if (progress) progress(1.0);

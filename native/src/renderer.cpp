@@ -737,9 +737,41 @@ void TileRenderer::refine_and_shade_iso(std::vector<RayState>& rays, float* rgba
     }
 }
 
-bool mode_can_cull(RenderMode m) { return m != RenderMode::drr; }
-
 }  // namespace
+
+std::string culling_skip_reason(const Field& field, const RenderSettings& settings, bool have_octree) {
+    const RenderMode mode = settings.mode;
+    if (settings.culling == CullingPolicy::off) return "disabled";
+    if (mode == RenderMode::drr) return "not useful for drr (every sample counts)";
+    if (mode == RenderMode::dvr) {
+        const auto& t = settings.transfer.table();
+        bool any_clear = false, any_opaque = false;
+        for (std::size_t k = 3; k < t.size(); k += 4) {
+            any_clear = any_clear || t[k] == 0.0f;
+            any_opaque = any_opaque || t[k] > 0.0f;
+        }
+        if (!any_opaque) return "transfer function is transparent everywhere";
+        if (!any_clear) return "transfer function has no transparent value range";
+    }
+    if (!have_octree && !MinMaxOctree::supports(field)) {
+        if (settings.culling == CullingPolicy::on)
+            throw_error<InvalidArgument>("render: culling is on but field '", field.name(),
+                                         "' has no min-max octree; expected a ProjectionField or GridField, "
+                                         "or culling = off/auto");
+        return "not available for " + field.name();
+    }
+    return {};
+}
+
+int render_octree_depth(const Field& field, const Camera& camera, const RenderSettings& settings) {
+    if (settings.octree_depth > 0) return settings.octree_depth;
+    // Leaves cost a K-view range query each, a sample K-view look-ups: keep the leaves below ~4 per
+    // ray, so building never costs more than a few samples per pixel.
+    const double rays = double(camera.resolution_x) * double(camera.resolution_y);
+    int depth = MinMaxOctree::automatic_depth(field);
+    while (depth > 1 && std::ldexp(1.0, 3 * depth) > 4.0 * rays) --depth;
+    return depth;
+}
 
 RenderImage render(const Field& field, const Camera& camera, const RenderSettings& settings, RenderStats* stats_out,
                    const ProgressCallback& progress, const std::atomic<bool>* cancel, const MinMaxOctree* octree) {
@@ -784,38 +816,19 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     // Octree only where culling can pay.
     const MinMaxOctree* tree = nullptr;
     MinMaxOctree built = MinMaxOctree(Aabb{{0, 0, 0}, {1, 1, 1}}, 0, {0.0f}, {0.0f});
-    std::string no_tree;
-    if (settings.culling == CullingPolicy::off) {
-        no_tree = "disabled";
-    } else if (!mode_can_cull(mode)) {
-        no_tree = "not useful for " + to_string(mode) + " (every sample counts)";
-    } else if (mode == RenderMode::dvr && settings.transfer.max_sigma(-std::numeric_limits<float>::infinity(),
-                                                                      std::numeric_limits<float>::infinity()) == 0.0f) {
-        no_tree = "transfer function is transparent everywhere";
-    } else if (mode == RenderMode::dvr && [&] {
-                   // Culling needs a value range with zero extinction.
-                   const auto& t = settings.transfer.table();
-                   for (std::size_t k = 3; k < t.size(); k += 4)
-                       if (t[k] == 0.0f) return false;
-                   return true;
-               }()) {
-        no_tree = "transfer function has no transparent value range";
-    } else if (octree) {
-        tree = octree;
-        st.stages.push_back({"octree build", 0.0, true, "given by the caller"});
-    } else if (!MinMaxOctree::supports(field)) {
-        if (settings.culling == CullingPolicy::on)
-            throw_error<InvalidArgument>("render: culling is on but field '", field.name(),
-                                         "' has no min-max octree; expected a ProjectionField or GridField, "
-                                         "or culling = off/auto");
-        no_tree = "not available for " + field.name();
-    } else {
-        const auto t = Clock::now();
-        built = MinMaxOctree::build(field, settings.octree_depth);
-        tree = &built;
-        st.stages.push_back({"octree build", seconds_since(t), false,
-                             "depth " + std::to_string(built.depth()) + ", " + std::to_string(built.node_count()) +
-                                 " nodes"});
+    std::string no_tree = culling_skip_reason(field, settings, octree != nullptr);
+    if (no_tree.empty()) {
+        if (octree) {
+            tree = octree;
+            st.stages.push_back({"octree build", 0.0, true, "given by the caller"});
+        } else {
+            const auto t = Clock::now();
+            built = MinMaxOctree::build(field, render_octree_depth(field, camera, settings));
+            tree = &built;
+            st.stages.push_back({"octree build", seconds_since(t), false,
+                                 "depth " + std::to_string(built.depth()) + ", " + std::to_string(built.node_count()) +
+                                     " nodes"});
+        }
     }
     if (!tree) {
         st.skipped.push_back("octree: " + no_tree);

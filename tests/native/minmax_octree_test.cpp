@@ -324,7 +324,9 @@ TEST(MinMaxOctree, CullingWithTightBoundsDoesNotChangeImages) {
         float worst = 0;
         for (std::size_t q = 0; q < plain.rgba.size(); ++q) worst = std::max(worst, std::abs(plain.rgba[q] - cut.rgba[q]));
         EXPECT_EQ(worst, 0.0f) << "scene " << scene << " " << to_string(s.mode);
-        if (s.mode == RenderMode::isosurface) EXPECT_EQ(a.iso_hits, b.iso_hits) << "scene " << scene;
+        if (s.mode == RenderMode::isosurface) {
+            EXPECT_EQ(a.iso_hits, b.iso_hits) << "scene " << scene;
+        }
         culled += b.cells_culled;
     }
     EXPECT_GT(culled, 1000u);

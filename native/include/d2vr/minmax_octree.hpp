@@ -36,13 +36,15 @@ public:
 
     /// Whether `build` knows how to bound this field (ProjectionField, GridField).
     static bool supports(const Field& field);
-    /// Builds the octree of a supported field; depth 0 picks one (leaves of about `leaf_texels`
-    /// detector pixels or voxels). Throws InvalidArgument for other fields (e.g. analytic ones).
+    /// Builds the octree of a supported field; depth 0 picks automatic_depth(field). Throws
+    /// InvalidArgument for other fields (e.g. analytic ones).
     static MinMaxOctree build(const Field& field, int depth = 0, const ProgressCallback& progress = {});
     static MinMaxOctree build(const ProjectionField& field, int depth = 0, const ProgressCallback& progress = {});
     static MinMaxOctree build(const GridField& field, int depth = 0, const ProgressCallback& progress = {});
-    /// The depth `build` picks for a field: leaves about `leaf_texels` pixels/voxels wide.
-    static int automatic_depth(const Field& field, double leaf_texels = 4.0);
+    /// The depth `build` picks for a field: leaves about `leaf_texels` detector pixels (D2VR) or
+    /// voxels (grid) wide, between 1 and 7. D2VR bounds are sums over views and tighten only with
+    /// small footprints, so D2VR defaults to 1-pixel leaves; grids to 4-voxel leaves.
+    static int automatic_depth(const Field& field, double leaf_texels = 0.0);
 
     int depth() const { return m_depth; }
     const Aabb& box() const { return m_box; }

@@ -109,4 +109,12 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
 /// The step render() uses for step_mm = 0 (half a texel, or 1/256 of the box diagonal).
 double default_step_mm(const Field& field);
 
+/// Why render() would not cull this scene ("disabled", "not useful for drr ...", "not available
+/// for <field>"), or "" when it would use an octree (given one, `have_octree`, or built). Throws
+/// InvalidArgument for culling = on with a field that has no octree and none given.
+std::string culling_skip_reason(const Field& field, const RenderSettings& settings, bool have_octree = false);
+/// The octree depth render() builds for this scene: settings.octree_depth, or the field's
+/// automatic depth limited to about 4 leaves per pixel (so building costs a few samples a pixel).
+int render_octree_depth(const Field& field, const Camera& camera, const RenderSettings& settings);
+
 }  // namespace d2vr

@@ -1,0 +1,132 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// Renderer benchmarks (not tests): the seed's scene, Marschner-Lobb (f_M = 6, alpha = 0.25) scanned
+// with 128 views of 128 x 128, rendered into 256 x 256. Frame time per mode with and without the
+// octree (the octree is per-field data, built once and timed on its own), D2VR against grid DVR
+// (128^3 FBP, reconstruction timed on its own) at equal image size, projection look-ups per second.
+// Run: build-render/tests/bench/render_bench --benchmark_repetitions=5
+//        --benchmark_report_aggregates_only=true   (medians are what the report quotes)
+#include <d2vr/grid_field.hpp>
+#include <d2vr/minmax_octree.hpp>
+#include <d2vr/phantom.hpp>
+#include <d2vr/projection_field.hpp>
+#include <d2vr/renderer.hpp>
+#include <d2vr/scanner.hpp>
+
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <memory>
+
+using namespace d2vr;
+
+namespace {
+
+struct Scene {
+    std::unique_ptr<ProjectionSet> set;
+    std::unique_ptr<ProjectionField> d2vr;
+    std::unique_ptr<GridField> grid;
+    std::unique_ptr<MinMaxOctree> d2vr_tree, grid_tree;
+    Camera camera;
+    double scan_s = 0, grid_s = 0;
+};
+
+Scene& scene() {
+    static Scene s = [] {
+        Scene x;
+        const MarschnerLobb ml;
+        ScanOptions so;
+        so.rows = so.cols = 128;
+        auto t0 = std::chrono::steady_clock::now();
+        x.set = std::make_unique<ProjectionSet>(scan(ml, uniform_geometry(128, 128, 128, 1.0, -1.0, 1.0), so));
+        x.scan_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        ProjectionFieldOptions po;
+        po.interpolation = Interpolation::linear;
+        x.d2vr = std::make_unique<ProjectionField>(*x.set, po);
+        x.d2vr->ensure_gradients();
+        x.grid = std::make_unique<GridField>(GridField::reconstruct(*x.d2vr, {128, 128, 128}, x.d2vr->bounds()));
+        x.grid_s = x.grid->reconstruction_seconds();
+        x.d2vr_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.d2vr));
+        x.grid_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.grid));
+        x.camera = Camera::frame_box(x.d2vr->bounds(), 0.6, 0.45, 256, 256, CameraType::perspective, 50.0, 1.0);
+        return x;
+    }();
+    return s;
+}
+
+TransferFunction ml_transfer() {
+    // Transparent below 0.4, then a ramp to 20 / mm at 0.6 (opaque in ~0.25 mm), warm to white.
+    return TransferFunction::from_points({{0.0, {0, 0, 0, 0}},
+                                          {0.4, {0.8f, 0.3f, 0.1f, 0}},
+                                          {0.5, {1.0f, 0.7f, 0.3f, 8}},
+                                          {0.6, {1, 1, 1, 20}},
+                                          {1.0, {1, 1, 1, 20}}},
+                                         256, OpacityUnit::extinction, 1.0, 0.0, 1.0);
+}
+
+RenderSettings settings_for(RenderMode mode, bool octree) {
+    RenderSettings s;
+    s.mode = mode;
+    s.iso_value = 0.5;
+    s.transfer = ml_transfer();
+    s.culling = octree ? CullingPolicy::on : CullingPolicy::off;
+    return s;
+}
+
+void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, RenderMode mode) {
+    const bool octree = state.range(0) != 0;
+    const RenderSettings s = settings_for(mode, octree);
+    RenderStats st;
+    double render_s = 0;
+    for (auto _ : state) {
+        const RenderImage img = render(field, scene().camera, s, &st, {}, nullptr, octree ? tree : nullptr);
+        benchmark::DoNotOptimize(img.rgba.data());
+        render_s += st.stage("render")->seconds;
+    }
+    const double n = double(state.iterations());
+    state.counters["frame_s"] = render_s / n;
+    state.counters["samples"] = double(st.samples);
+    state.counters["lookups_per_s"] = st.projection_lookups / (render_s / n);
+    state.counters["samples_per_s"] = double(st.samples) / (render_s / n);
+    state.counters["cells_culled"] = double(st.cells_culled);
+    state.counters["early_terms"] = double(st.early_terminations);
+}
+
+void BM_D2vrIso(benchmark::State& s) { run(s, *scene().d2vr, scene().d2vr_tree.get(), RenderMode::isosurface); }
+void BM_D2vrDvr(benchmark::State& s) { run(s, *scene().d2vr, scene().d2vr_tree.get(), RenderMode::dvr); }
+void BM_D2vrMip(benchmark::State& s) { run(s, *scene().d2vr, scene().d2vr_tree.get(), RenderMode::mip); }
+void BM_D2vrDrr(benchmark::State& s) { run(s, *scene().d2vr, nullptr, RenderMode::drr); }
+void BM_GridIso(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.get(), RenderMode::isosurface); }
+void BM_GridDvr(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.get(), RenderMode::dvr); }
+
+void BM_OctreeBuildD2vr(benchmark::State& state) {
+    for (auto _ : state) {
+        MinMaxOctree t = MinMaxOctree::build(*scene().d2vr, int(state.range(0)));
+        benchmark::DoNotOptimize(&t);
+    }
+}
+void BM_OctreeBuildGrid(benchmark::State& state) {
+    for (auto _ : state) {
+        MinMaxOctree t = MinMaxOctree::build(*scene().grid, int(state.range(0)));
+        benchmark::DoNotOptimize(&t);
+    }
+}
+void BM_SceneSetup(benchmark::State& state) {
+    for (auto _ : state) benchmark::DoNotOptimize(&scene());
+    state.counters["scan_s"] = scene().scan_s;
+    state.counters["grid_fbp_s"] = scene().grid_s;
+    state.counters["octree_depth"] = scene().d2vr_tree->depth();
+}
+
+}  // namespace
+
+BENCHMARK(BM_SceneSetup)->Iterations(1)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_D2vrDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrDrr)->ArgName("octree")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_GridDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_OctreeBuildGrid)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+
+BENCHMARK_MAIN();
