@@ -280,7 +280,9 @@ FrameSource parse_frames(const Reader& r, const json& o, const std::string& fiel
             for (std::size_t i = 0; i < f.size(); ++i) src.files.push_back(r.path(f[i], field + ".files[" + std::to_string(i) + "]"));
         } else {
             const fs::path dir = o.contains("directory") ? r.path(o["directory"], field + ".directory") : r.base();
-            const std::string pattern = o.contains("pattern") ? r.string(o["pattern"], field + ".pattern") : "*";
+            // Without a pattern: every TIFF/PNG/EXR file of the folder (so notes or angle files beside
+            // the images do not count as views).
+            const std::string pattern = o.contains("pattern") ? r.string(o["pattern"], field + ".pattern") : "";
             src.files = list_frames(dir, pattern, r.source() + ": " + field);
             src.directory = dir;
             src.pattern = pattern;
@@ -432,12 +434,18 @@ std::vector<fs::path> list_frames(const fs::path& folder, const std::string& pat
     for (const auto& e : fs::directory_iterator(folder, ec)) {
         if (!e.is_regular_file()) continue;
         const std::string name = e.path().filename().string();
-        if (glob_match(pattern.c_str(), name.c_str()) && name != "manifest.json") names.push_back(name);
+        if (name == "manifest.json") continue;
+        if (pattern.empty()) {
+            const std::string ext = lower(e.path().extension().string());
+            if (ext == ".tif" || ext == ".tiff" || ext == ".png" || ext == ".exr") names.push_back(name);
+        } else if (glob_match(pattern.c_str(), name.c_str())) {
+            names.push_back(name);
+        }
     }
     if (ec) throw_error<IoError>(kWhere, ": ", field, ".directory '", folder.string(), "' cannot be listed: ", ec.message());
     if (names.empty())
-        throw_error<IoError>(kWhere, ": ", field, ".pattern '", pattern, "' matches no file in '", folder.string(),
-                             "'; expected at least one image");
+        throw_error<IoError>(kWhere, ": ", field, ".pattern '", pattern.empty() ? "*.tif|*.tiff|*.png|*.exr" : pattern,
+                             "' matches no file in '", folder.string(), "'; expected at least one image");
     std::sort(names.begin(), names.end(), natural_less);
     std::vector<fs::path> out;
     out.reserve(names.size());
@@ -597,9 +605,9 @@ ordered frames_json(const FrameSource& s, const fs::path& base) {
         case FrameSource::Kind::value: o["value"] = s.value; return o;
         case FrameSource::Kind::files:
             o["format"] = "folder";
-            if (!s.pattern.empty()) {
+            if (!s.directory.empty()) {
                 o["directory"] = relative_to(s.directory, base);
-                o["pattern"] = s.pattern;
+                if (!s.pattern.empty()) o["pattern"] = s.pattern;
                 return o;
             }
             o["files"] = ordered::array();

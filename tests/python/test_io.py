@@ -98,6 +98,66 @@ def test_save_and_load_round_trip(tmp_path, fmt, model):
     assert not rep["center_estimated"]
 
 
+def write_image(path, a, oiio_type, pages=None):
+    """One image (rows, cols) or the pages of a multi-page TIFF, single channel."""
+    oiio = pytest.importorskip("OpenImageIO")
+    frames = [a] if pages is None else pages
+    spec = oiio.ImageSpec(frames[0].shape[1], frames[0].shape[0], 1, oiio_type)
+    out = oiio.ImageOutput.create(str(path))
+    assert out.open(str(path), [spec] * len(frames)) if len(frames) > 1 else out.open(str(path), spec)
+    for i, f in enumerate(frames):
+        if i:
+            assert out.open(str(path), spec, "AppendSubimage")
+        assert out.write_image(np.ascontiguousarray(f[..., None]))  # (rows, cols, channels)
+    out.close()
+
+
+@pytest.mark.parametrize("ext, dtype, typename", [(".png", np.uint8, "UINT8"), (".png", np.uint16, "UINT16"),
+                                                  (".tif", np.uint16, "UINT16"), (".tif", np.float32, "FLOAT"),
+                                                  (".exr", np.float32, "FLOAT")])
+def test_image_types_keep_their_values(tmp_path, ext, dtype, typename):
+    # Integer images are counts: read as their integer values, never normalised to [0, 1].
+    oiio = pytest.importorskip("OpenImageIO")
+    rng = np.random.default_rng(5)
+    top = 200 if dtype == np.uint8 else 60000
+    frames = [rng.integers(1, top, size=(3, 8)).astype(dtype) for _ in range(4)]
+    (tmp_path / "img").mkdir()
+    for i, f in enumerate(frames):
+        write_image(tmp_path / "img" / f"p_{i}{ext}", f, getattr(oiio, typename))
+    (tmp_path / "img" / "notes.txt").write_text("not a view")  # ignored without a pattern
+    m = {"d2vr_manifest": 1, "angles": {"unit": "deg", "start": 0, "step": 45, "count": 4},
+         "detector": {"center_of_rotation_px": 3.5},
+         "images": {"format": "folder", "directory": "img"}, "intensity": {"model": "line-integral"}}
+    s, rep = d2vr.load_projection_set(m, base_dir=str(tmp_path))
+    assert np.array_equal(s.data, np.stack(frames).astype(np.float32))
+
+
+def test_multipage_tiff_raw_big_endian_and_hdf5_integers(tmp_path):
+    oiio = pytest.importorskip("OpenImageIO")
+    h5py = pytest.importorskip("h5py")
+    rng = np.random.default_rng(9)
+    counts = rng.integers(100, 4000, size=(5, 3, 8)).astype(np.uint16)
+    flat = np.full((3, 8), 5000, np.uint16)
+    expect = -np.log(counts.astype(np.float64) / 5000.0)
+    write_image(tmp_path / "stack.tif", None, oiio.UINT16, pages=list(counts))
+    (tmp_path / "p.raw").write_bytes(b"HDR!" + counts.astype(">u2").tobytes())
+    with h5py.File(tmp_path / "d.h5", "w") as f:
+        f["exchange/data"] = counts
+        f["exchange/data_white"] = flat[None]
+        f["exchange/theta"] = np.arange(5) * 45.0
+    base = {"d2vr_manifest": 1, "angles": {"unit": "deg", "start": 0, "step": 45, "count": 5},
+            "detector": {"center_of_rotation_px": 3.5}, "intensity": {"model": "counts", "flat": 5000}}
+    images = [{"format": "multipage-tiff", "file": "stack.tif"},
+              {"format": "raw", "file": "p.raw", "dtype": "uint16", "endian": "big", "header_bytes": 4,
+               "shape": [5, 3, 8]},
+              {"format": "hdf5", "file": "d.h5"}]
+    for im in images:
+        s, rep = d2vr.load_projection_set(dict(base, images=im), base_dir=str(tmp_path))
+        assert np.allclose(s.data, expect, atol=2e-6), im["format"]
+    s, rep = d2vr.load_projection_set(str(tmp_path / "d.h5"), center_of_rotation_px=3.5)  # Data Exchange alone
+    assert np.allclose(s.data, expect, atol=2e-6) and rep["dark_frames"] == 0
+
+
 def test_estimate_center_from_an_array_and_from_a_set():
     s = small_set(cor=-2.25)
     a = d2vr.estimate_center_of_rotation(s.data, angles_rad=s.geometry.angles_rad)

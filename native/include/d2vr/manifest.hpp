@@ -108,8 +108,9 @@ std::string manifest_to_json(const Manifest& manifest);
 /// decreasing), so no duplicates. `where` and `field` name them in the message.
 void validate_angles(const std::vector<double>& angles_rad, const std::string& where, const std::string& field);
 
-/// The files of a folder that match a glob pattern ('*' and '?'), in natural order (numbers in
-/// names compare by value: p2 < p10). Throws IoError if the folder is missing or nothing matches.
+/// The files of a folder that match a glob pattern ('*' and '?'; empty: every .tif/.tiff/.png/.exr),
+/// in natural order (numbers in names compare by value: p2 < p10); manifest.json never counts.
+/// Throws IoError if the folder is missing or nothing matches.
 std::vector<std::filesystem::path> list_frames(const std::filesystem::path& folder, const std::string& pattern,
                                                const std::string& field);
 
