@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #include <d2vr/error.hpp>
 #include <d2vr/grid_field.hpp>
+#include <d2vr/projection_field.hpp>
 
 #include <tbb/blocked_range2d.h>
 #include <tbb/parallel_for.h>
@@ -100,10 +101,26 @@ GridField GridField::reconstruct(const Field& field, std::array<std::size_t, 3> 
     double h[3];
     for (int a = 0; a < 3; ++a) h[a] = (box.hi[a] - box.lo[a]) / static_cast<double>(n[a]);
     // Slabs of z slices, parallel inside, progress and cancellation between slabs on this thread.
+    // A parallel-beam ProjectionField back-projects whole slices (one blended row per view).
+    const auto* pf = dynamic_cast<const ProjectionField*>(&field);
+    const bool by_slice = pf && pf->shares_rows();
     const std::size_t slab = std::max<std::size_t>(1, n[2] / 32);
     for (std::size_t z0 = 0; z0 < n[2]; z0 += slab) {
         const std::size_t z1 = std::min(n[2], z0 + slab);
-        tbb::parallel_for(tbb::blocked_range2d<std::size_t>(z0, z1, 1, 0, n[1], 4),
+        if (by_slice) {
+            // Slices in parallel; within a slice, blocks of y rows keep the accumulators in cache.
+            const std::size_t yblock = std::max<std::size_t>(1, std::min(n[1], 32768 / std::max<std::size_t>(1, n[0])));
+            tbb::parallel_for(tbb::blocked_range2d<std::size_t>(z0, z1, 1, 0, n[1], yblock),
+                              [&](const tbb::blocked_range2d<std::size_t>& r) {
+                                  for (std::size_t z = r.rows().begin(); z < r.rows().end(); ++z) {
+                                      const std::size_t y0 = r.cols().begin(), ny = r.cols().end() - y0;
+                                      pf->values_on_slice(box.lo[2] + (static_cast<double>(z) + 0.5) * h[2], n[0], ny,
+                                                          box.lo[0] + 0.5 * h[0], h[0],
+                                                          box.lo[1] + (static_cast<double>(y0) + 0.5) * h[1], h[1],
+                                                          data.data() + (z * n[1] + y0) * n[0]);
+                                  }
+                              });
+        } else tbb::parallel_for(tbb::blocked_range2d<std::size_t>(z0, z1, 1, 0, n[1], 4),
                           [&](const tbb::blocked_range2d<std::size_t>& r) {
                               std::vector<float> pts(3 * n[0]);
                               for (std::size_t z = r.rows().begin(); z < r.rows().end(); ++z)

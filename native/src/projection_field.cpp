@@ -12,6 +12,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <mutex>
 #include <sstream>
 
@@ -203,6 +204,11 @@ ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOption
     const FilteredProjections fp = filter_projections(set, m_options.filter);
     build_tables(*m_tables, fp);
     if (need_du) std::call_once(m_tables->gradient_once, [] {});
+    m_shares_rows = std::all_of(m_matrices.begin(), m_matrices.end(), [&](const ViewMatrix& m) {
+        const ViewMatrix& m0 = m_matrices.front();
+        return m[4] == 0.0f && m[5] == 0.0f && m[6] == m0[6] && m[7] == m0[7] && m[8] == 0.0f && m[9] == 0.0f &&
+               m[10] == 0.0f && m[11] == 1.0f;
+    });
     const double r = set.covered_radius_mm();
     const auto z = set.covered_z_mm();
     m_bounds.lo = {-r, -r, z[0]};
@@ -280,6 +286,125 @@ void ProjectionField::gradients(const float* p_world, std::size_t n, float* out)
     ensure_gradients();
     const Geometry1 g = flatten(view_table(0), m_views, m_rows, m_cols, kernel_taps(m_options.interpolation));
     accumulate<1>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out);
+}
+
+namespace {
+// One view's contribution to a slice: `row` is the view's Q blended at the slice's v (pitch
+// floats, index space as the tables); u is affine in (i, j): u = u00 + i du_di + j du_dj.
+template <Interpolation I>
+void accumulate_slice_view(const float* __restrict row, int max_base, float apron, float cols, float u00,
+                           float du_di, float du_dj, std::size_t nx, std::size_t ny, float w, float* __restrict acc,
+                           std::int32_t* __restrict lo, std::int32_t* __restrict hi) {
+    constexpr int T = I == Interpolation::nearest ? 1 : I == Interpolation::linear ? 2 : 4;
+    constexpr int first = T == 4 ? -1 : 0;
+    for (std::size_t j = 0; j < ny; ++j) {
+        const float uj = u00 + static_cast<float>(j) * du_dj;
+        // The voxels of this row the view sees, 0 <= u <= cols, form one interval of i (u is
+        // affine in i): narrow the row's covered interval instead of testing every voxel.
+        double i0 = 0.0, i1 = static_cast<double>(nx) - 1.0;
+        if (du_di != 0.0f) {
+            double a = (0.0 - uj) / du_di, b = (cols - uj) / du_di;
+            if (a > b) std::swap(a, b);
+            i0 = std::max(i0, std::ceil(a - 1e-6));
+            i1 = std::min(i1, std::floor(b + 1e-6));
+        } else if (uj < 0.0f || uj > cols) {
+            i1 = -1.0;
+        }
+        lo[j] = std::max(lo[j], static_cast<std::int32_t>(std::max(i0, -1.0)));
+        hi[j] = std::min(hi[j], static_cast<std::int32_t>(std::min(i1, double(nx))));
+        float* a = acc + j * nx;
+        for (std::size_t i = 0; i < nx; ++i) {
+            const float u = uj + static_cast<float>(i) * du_di;
+            float su = u - 0.5f + apron;
+            if constexpr (I == Interpolation::nearest) su += 0.5f;
+            const float f0 = std::floor(su);
+            const int b = std::min(std::max(static_cast<int>(f0) + first, 0), max_base);
+            float wu[T];
+            detail::kernel_weights<I>(su - f0, wu, nullptr);
+            float v = 0.0f;
+            for (int t = 0; t < T; ++t) v += wu[t] * row[b + t];
+            a[i] += w * v;
+        }
+    }
+}
+}  // namespace
+
+void ProjectionField::values_on_slice(double z, std::size_t nx, std::size_t ny, double x0, double dx, double y0,
+                                      double dy, float* out) const {
+    const std::size_t n = nx * ny;
+    if (!m_shares_rows) {
+        // General geometry: the point sampler on the lattice.
+        std::vector<float> p(3 * n);
+        for (std::size_t j = 0; j < ny; ++j)
+            for (std::size_t i = 0; i < nx; ++i) {
+                float* q = &p[3 * (j * nx + i)];
+                q[0] = static_cast<float>(x0 + static_cast<double>(i) * dx);
+                q[1] = static_cast<float>(y0 + static_cast<double>(j) * dy);
+                q[2] = static_cast<float>(z);
+            }
+        values(p.data(), n, out);
+        return;
+    }
+    const Interpolation interp = m_options.interpolation;
+    const ViewTable t0 = view_table(0);
+    const int taps = kernel_taps(interp);
+    // The slice's row weights, shared by every view (v depends on z only).
+    const ViewMatrix& m0 = m_matrices.front();
+    const float v = static_cast<float>(m0[6] * z + m0[7]);
+    const bool v_inside = v >= 0.0f && v <= static_cast<float>(m_rows);
+    float sv = v - 0.5f + static_cast<float>(t0.apron_v);
+    if (interp == Interpolation::nearest) sv += 0.5f;
+    const float fv0 = std::floor(sv);
+    const int bv = std::clamp(static_cast<int>(fv0) + kernel_first_offset(interp), 0,
+                              static_cast<int>(t0.rows_padded) - taps);
+    float wv[4] = {0, 0, 0, 0};
+    switch (interp) {
+        case Interpolation::nearest: detail::kernel_weights<Interpolation::nearest>(sv - fv0, wv, nullptr); break;
+        case Interpolation::linear: detail::kernel_weights<Interpolation::linear>(sv - fv0, wv, nullptr); break;
+        case Interpolation::catmull_rom: detail::kernel_weights<Interpolation::catmull_rom>(sv - fv0, wv, nullptr); break;
+        case Interpolation::bspline: detail::kernel_weights<Interpolation::bspline>(sv - fv0, wv, nullptr); break;
+    }
+    // Blend every view's rows at v(z) once; then, per lattice row (its accumulator stays in L1),
+    // sweep the views (their blended rows stay in L2).
+    std::vector<float> rows(m_views * t0.pitch);
+    for (std::size_t i = 0; i < m_views; ++i) {
+        const ViewTable t = view_table(i);
+        float* row = rows.data() + i * t.pitch;
+        for (std::size_t c = 0; c < t.pitch; ++c) {
+            float r = 0.0f;
+            for (int a = 0; a < taps; ++a) r += wv[a] * t.q[(static_cast<std::size_t>(bv + a)) * t.pitch + c];
+            row[c] = r;
+        }
+    }
+    std::vector<float> acc(nx, 0.0f);
+    std::vector<double> total(n, 0.0);
+    // Per lattice row, the interval of i every view sees so far (NaN outside it).
+    std::vector<std::int32_t> lo(ny, 0), hi(ny, static_cast<std::int32_t>(nx) - 1);
+    const int max_base = static_cast<int>(t0.pitch) - taps;
+    const float apron = static_cast<float>(t0.apron_u), cols = static_cast<float>(m_cols);
+    for (std::size_t j = 0; j < ny; ++j) {
+        double* tot = total.data() + j * nx;
+        const double yj = y0 + static_cast<double>(j) * dy;
+        for (std::size_t i = 0; i < m_views; ++i) {
+            const ViewMatrix& m = m_matrices[i];
+            const float u0 = static_cast<float>(m[0] * x0 + m[1] * yj + m[2] * z + m[3]);
+            const float du_di = static_cast<float>(m[0] * dx);
+            const float* row = rows.data() + i * t0.pitch;
+            switch (interp) {
+                case Interpolation::nearest: accumulate_slice_view<Interpolation::nearest>(row, max_base, apron, cols, u0, du_di, 0.0f, nx, 1, m_weights[i], acc.data(), &lo[j], &hi[j]); break;
+                case Interpolation::linear: accumulate_slice_view<Interpolation::linear>(row, max_base, apron, cols, u0, du_di, 0.0f, nx, 1, m_weights[i], acc.data(), &lo[j], &hi[j]); break;
+                case Interpolation::catmull_rom: accumulate_slice_view<Interpolation::catmull_rom>(row, max_base, apron, cols, u0, du_di, 0.0f, nx, 1, m_weights[i], acc.data(), &lo[j], &hi[j]); break;
+                case Interpolation::bspline: accumulate_slice_view<Interpolation::bspline>(row, max_base, apron, cols, u0, du_di, 0.0f, nx, 1, m_weights[i], acc.data(), &lo[j], &hi[j]); break;
+            }
+            if ((i + 1) % kViewBlock == 0 || i + 1 == m_views)
+                for (std::size_t k = 0; k < nx; ++k) tot[k] += acc[k], acc[k] = 0.0f;
+        }
+    }
+    for (std::size_t j = 0; j < ny; ++j)
+        for (std::size_t i = 0; i < nx; ++i) {
+            const bool seen = v_inside && static_cast<std::int32_t>(i) >= lo[j] && static_cast<std::int32_t>(i) <= hi[j];
+            out[j * nx + i] = seen ? static_cast<float>(total[j * nx + i]) : kNaN;
+        }
 }
 
 void ProjectionField::coverage(const float* p, std::size_t n, float* out) const {

@@ -278,3 +278,25 @@ TEST(ProjectionField, UnknownNamesListTheAcceptedOnes) {
     }
     EXPECT_THROW(d2vr::parse_interpolation("sinc"), d2vr::InvalidArgument);
 }
+
+TEST(ProjectionField, SliceBackProjectionMatchesPointSampler) {
+    // The slice fast path does the same sums in another order: float rounding of the K-term sum,
+    // <= (32 + 4) eps * sum |w Q| ~ 1e-5 here, apart. Also NaN outside coverage, like values().
+    const auto s = scan_blobs(48, 32);
+    // (Not nearest: u rounded in another order may pick the neighbouring pixel at a cell edge.)
+    for (auto interp : {d2vr::Interpolation::linear, d2vr::Interpolation::catmull_rom, d2vr::Interpolation::bspline}) {
+        const auto f = make_field(s, interp);
+        ASSERT_TRUE(f.shares_rows());
+        const std::size_t nx = 23, ny = 17;
+        const double x0 = -1.05, dx = 0.09, y0 = -0.7, dy = 0.085, z = 0.137;
+        std::vector<float> slice(nx * ny), pts, pv(nx * ny);
+        f.values_on_slice(z, nx, ny, x0, dx, y0, dy, slice.data());
+        for (std::size_t j = 0; j < ny; ++j)
+            for (std::size_t i = 0; i < nx; ++i) pts.insert(pts.end(), {float(x0 + i * dx), float(y0 + j * dy), float(z)});
+        f.values(pts.data(), nx * ny, pv.data());
+        for (std::size_t k = 0; k < nx * ny; ++k) {
+            ASSERT_EQ(std::isnan(slice[k]), std::isnan(pv[k])) << k;
+            if (!std::isnan(pv[k])) EXPECT_NEAR(slice[k], pv[k], 2e-5) << d2vr::to_string(interp) << " " << k;
+        }
+    }
+}

@@ -55,6 +55,15 @@ public:
     double lookups_per_value() const override;
     std::string name() const override;
 
+    /// Whether every view maps z alone to the same detector row v (parallel beam about z): then
+    /// a z-slice reads one blended row per view, the fast path of `values_on_slice`.
+    bool shares_rows() const { return m_shares_rows; }
+    /// f on the nx x ny lattice (x0 + i dx, y0 + j dy, z) of one z-slice, out[j * nx + i] (the
+    /// classic FBP loop: per view, blend the rows at v(z) once, then 1-D interpolation along u,
+    /// incremental across x). Same values as `values` (NaN outside coverage); for any geometry.
+    void values_on_slice(double z, std::size_t nx, std::size_t ny, double x0, double dx, double y0, double dy,
+                         float* out) const;
+
     /// Fraction of views whose detector sees each point (1 inside the domain).
     void coverage(const float* p_world, std::size_t n, float* out) const;
 
@@ -81,6 +90,7 @@ private:
     ProjectionFieldOptions m_options;
     Aabb m_bounds;
     double m_du_mm, m_dv_mm;
+    bool m_shares_rows = false;
     std::shared_ptr<const ProjectionSet> m_set;  // kept to make dQ/du on demand
     std::shared_ptr<Tables> m_tables;
 };
