@@ -12,6 +12,7 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <mutex>
 #include <type_traits>
 
 namespace d2vr::detail {
@@ -259,10 +260,18 @@ private:
 
 // ---------------------------------------------------------------- HDF5
 
-/// Silences the HDF5 error stack printer for the scope (D2VR never prints; it throws).
+/// HDF5 builds without --enable-threadsafe must not be entered by two threads at once (the GIL
+/// is released around loading): every HDF5 call in D2VR holds this lock.
+std::recursive_mutex& h5_mutex() {
+    static std::recursive_mutex m;
+    return m;
+}
+
+/// Holds the HDF5 lock and silences the error stack printer for the scope (D2VR never prints; it
+/// throws).
 class H5Quiet {
 public:
-    H5Quiet() {
+    H5Quiet() : m_lock(h5_mutex()) {
         H5Eget_auto2(H5E_DEFAULT, &m_func, &m_data);
         H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
     }
@@ -271,6 +280,7 @@ public:
     H5Quiet& operator=(const H5Quiet&) = delete;
 
 private:
+    std::lock_guard<std::recursive_mutex> m_lock;
     H5E_auto2_t m_func = nullptr;
     void* m_data = nullptr;
 };
@@ -354,6 +364,15 @@ class Hdf5Reader final : public FrameReader {
 public:
     Hdf5Reader(const FrameSource& s, std::string where) : m_file(s.files.at(0)), m_dataset(s.dataset), m_where(std::move(where)), m_field(s.field) {
         H5Quiet quiet;
+        try {
+            probe();
+        } catch (...) {
+            m_ds.reset();  // close under the lock, before the members go
+            m_h5.reset();
+            throw;
+        }
+    }
+    void probe() {
         m_h5 = open_h5_file(m_file, m_where, m_field);
         m_ds = open_h5_dataset(m_h5.get(), m_file, m_dataset, m_where, m_field);
         H5Id type(H5Dget_type(m_ds.get()), H5Tclose);
@@ -388,6 +407,13 @@ public:
         if (H5Dread(m_ds.get(), H5T_NATIVE_FLOAT, mspace.get(), fspace.get(), H5P_DEFAULT, out) < 0)
             throw_error<IoError>(m_where, ": ", m_field, " ", describe(i), " could not be read (corrupt file?)");
     }
+    ~Hdf5Reader() override {
+        H5Quiet quiet;  // close under the lock
+        m_ds.reset();
+        m_h5.reset();
+    }
+    Hdf5Reader(const Hdf5Reader&) = delete;
+    Hdf5Reader& operator=(const Hdf5Reader&) = delete;
     std::string describe(std::size_t i) const override {
         return quoted(m_file) + " " + m_dataset + "[" + std::to_string(i) + "]";
     }

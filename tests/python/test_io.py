@@ -235,6 +235,23 @@ def test_truncated_raw_and_memory_refusal(tmp_path):
         d2vr.load_projection_set(str(tmp_path / "missing.json"))
 
 
+def test_huge_dimensions_are_refused_before_allocating(tmp_path):
+    # A chunked HDF5 dataset claims 20000 x 4000 x 4000 float32 (1.2 TB) in a tiny file: the loader
+    # must refuse from the header, with the number, before reading or allocating anything.
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(tmp_path / "huge.h5", "w") as f:
+        f.create_dataset("exchange/data", shape=(20000, 4000, 4000), dtype="f4", chunks=(1, 64, 64))
+        f.create_dataset("exchange/data_white", shape=(1, 4000, 4000), dtype="f4", chunks=(1, 64, 64))
+        f["exchange/theta"] = np.linspace(0.0, 180.0, 20000, endpoint=False)
+    assert os.path.getsize(tmp_path / "huge.h5") < 1 << 20
+    t0 = time.perf_counter()
+    with pytest.raises(MemoryError) as info:
+        d2vr.load_projection_set(str(tmp_path / "huge.h5"))
+    assert time.perf_counter() - t0 < 5.0
+    msg = str(info.value)
+    assert "huge.h5" in msg and "projections 20000 x 4000 x 4000 float32" in msg and "MiB refused" in msg, msg
+
+
 # ---------------------------------------------------------------------------- OpenVDB
 
 vdb = pytest.importorskip("pyopenvdb")
