@@ -20,6 +20,12 @@ set_tests_properties(sample_table1 PROPERTIES LABELS samples ENVIRONMENT "${D2VR
 add_test(NAME sample_make_sample_set
   COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/make_sample_set.py --quick --model counts --cor-offset 2.5 --overwrite --out ${PROJECT_BINARY_DIR}/sample_scan_quick)
 set_tests_properties(sample_make_sample_set PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
+add_test(NAME sample_render
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/render.py --phantom ml --views 16 --detector 16 --mode iso --size 24 --quiet --out ${PROJECT_BINARY_DIR}/sample_render_quick.png --stats-json ${PROJECT_BINARY_DIR}/sample_render_quick.json)
+set_tests_properties(sample_render PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
+add_test(NAME sample_render_grid_dvr
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/render.py --phantom shepp-logan --views 16 --detector 16 --field grid --grid 16 --mode dvr --size 24 --quiet --out ${PROJECT_BINARY_DIR}/sample_render_grid_quick.exr)
+set_tests_properties(sample_render_grid_dvr PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
 
 # Inside Blender: a .vdb from export_vdb imports as a Volume object exactly over its box.
 add_test(NAME blender_vdb_import

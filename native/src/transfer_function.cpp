@@ -146,15 +146,16 @@ float TransferFunction::alpha(float v, float ds_mm) const {
 
 float TransferFunction::max_sigma(float lo, float hi) const {
     if (!(lo <= hi)) return 0.0f;  // empty range (or NaN): no value, nothing visible
-    // The same float arithmetic as lookup(), which is monotone in v, so every v in [lo, hi] uses
-    // entries k, k + 1 with k between the k's of lo and hi.
-    auto index = [&](float v) {
-        float s = (v - m_vmin_f) * m_inv_width;
-        s = s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
-        std::size_t k = static_cast<std::size_t>(s);
-        return std::min(k, m_n - 2);
+    // The same float arithmetic as lookup(), which is monotone in v, so every v in [lo, hi] has its
+    // position s in [s(lo), s(hi)] and reads entries floor(s), ceil(s) (a + f (b - a) with f = 0 is
+    // exactly a, and with f = 1 exactly b when a = 0 or b = 0).
+    auto position = [&](float v) {
+        const float s = (v - m_vmin_f) * m_inv_width;
+        return s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
     };
-    const std::size_t a = index(lo), b = index(hi) + 1;
+    // Entries with non-zero weight: floor(s) and, when s is not an entry, floor(s) + 1 = ceil(s).
+    const std::size_t a = std::min(static_cast<std::size_t>(std::floor(position(lo))), m_n - 1);
+    const std::size_t b = std::min(static_cast<std::size_t>(std::ceil(position(hi))), m_n - 1);
     const std::size_t len = b - a + 1;
     std::size_t l = 0;
     while ((std::size_t(2) << l) <= len) ++l;

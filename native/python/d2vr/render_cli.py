@@ -1,0 +1,148 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Small helpers for command-line rendering (samples/render.py, the demo, the add-on's headless
+path): a text progress bar, a default transfer function for a value range, scene construction
+from a phantom or a projection set on disk, and PNG normalisation of MIP/DRR images."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import _native as _d
+
+
+class ProgressBar:
+    """A one-line text progress bar on a stream (stderr by default): ``bar(fraction)``.
+
+    Usable as a d2vr progress callback (returns True = go on). Redraws at most every 50 ms."""
+
+    def __init__(self, label: str, stream=None, width: int = 30):
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.start = time.perf_counter()
+        self._last = -1.0
+        self._last_draw = 0.0
+
+    def __call__(self, fraction: float) -> bool:
+        now = time.perf_counter()
+        if fraction < 1.0 and now - self._last_draw < 0.05 and fraction - self._last < 0.1:
+            return True
+        self._last, self._last_draw = fraction, now
+        filled = int(round(self.width * max(0.0, min(1.0, fraction))))
+        bar = "#" * filled + "-" * (self.width - filled)
+        self.stream.write(f"\r{self.label:<18} [{bar}] {100 * fraction:5.1f}% {now - self.start:6.1f} s")
+        if fraction >= 1.0:
+            self.stream.write("\n")
+        self.stream.flush()
+        return True
+
+    def done(self) -> None:
+        if self._last < 1.0:
+            self(1.0)
+
+
+def default_transfer(vmin: float, vmax: float, sigma_max: float, threshold: float = 0.4) -> "_d.TransferFunction":
+    """Transparent below vmin + threshold (vmax - vmin), then warm colours rising to white and an
+    extinction rising to ``sigma_max`` (1/mm) at 60 % of the window."""
+    w = vmax - vmin
+    return _d.TransferFunction.from_points(
+        [(vmin, 0, 0, 0, 0),
+         (vmin + threshold * w, 0.8, 0.3, 0.1, 0),
+         (vmin + 0.5 * w, 1.0, 0.7, 0.3, 0.4 * sigma_max),
+         (vmin + 0.6 * w, 1.0, 1.0, 1.0, sigma_max),
+         (vmax, 1.0, 1.0, 1.0, sigma_max)],
+        256, "extinction", 1.0, vmin, vmax)
+
+
+def value_range(field, n: int = 20000, seed: int = 1, percentiles=(0.5, 99.5)) -> tuple[float, float]:
+    """Robust value range of a field: percentiles of its values at random points of its box."""
+    lo, hi = field.bounds
+    rng = np.random.default_rng(seed)
+    pts = (np.asarray(lo) + rng.random((n, 3)) * (np.asarray(hi) - np.asarray(lo))).astype(np.float32)
+    v = field.values(pts)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return 0.0, 1.0
+    a, b = np.percentile(v, percentiles)
+    if not b > a:
+        b = a + 1.0
+    return float(a), float(b)
+
+
+def savu_manifest(folder: str) -> Optional[dict]:
+    """The manifest of a folder laid out like Savu's image_test set (tiffs/raw_*.tiff, angles.txt
+    with 10 flat/dark lines each side, flat_00001.tiff, dark_00001.tiff), or None."""
+    angles = os.path.join(folder, "angles.txt")
+    tiffs = os.path.join(folder, "tiffs")
+    if not (os.path.isfile(angles) and os.path.isdir(tiffs)):
+        return None
+    with open(angles) as f:
+        lines = [ln for ln in f.read().split("\n") if ln.strip()]
+    views = len([p for p in os.listdir(tiffs) if p.startswith("raw_")])
+    first = (len(lines) - views) // 2 + 1
+    return {
+        "d2vr_manifest": 1,
+        "angles": {"unit": "deg", "file": angles, "lines": [first, first + views - 1]},
+        "detector": {"pixel_size_mm": 1.0, "center_of_rotation_px": "estimate"},
+        "images": {"format": "folder", "directory": tiffs, "pattern": "raw_*.tiff"},
+        "intensity": {"model": "counts", "flat": os.path.join(folder, "flat_00001.tiff"),
+                      "dark": os.path.join(folder, "dark_00001.tiff")},
+    }
+
+
+def load_set(path: str, progress: Optional[Callable[[float], bool]] = None):
+    """A ProjectionSet from a manifest, a folder (with manifest.json, or Savu's layout) or an HDF5
+    file. Raises RuntimeError if this build has no loader yet."""
+    if not hasattr(_d, "load_projection_set"):
+        raise RuntimeError("--set: loading projection sets is not available yet in this build "
+                           "(d2vr.load_projection_set is missing)")
+    source = path
+    if os.path.isdir(path) and not os.path.exists(os.path.join(path, "manifest.json")):
+        m = savu_manifest(path)
+        if m is not None:
+            source = m
+    result = _d.load_projection_set(source)
+    return result[0] if isinstance(result, tuple) else result
+
+
+def phantom_set(name: str, views: int, detector: int, progress=None):
+    """Scan a phantom ('ml' or 'shepp-logan') with `views` views of detector x detector pixels over
+    the unit cube, radius 1 mm (the scanner's reconstruction circle covers the phantom)."""
+    if name in ("ml", "marschner-lobb"):
+        phantom = _d.MarschnerLobb()
+    elif name in ("shepp-logan", "shepp_logan", "sl"):
+        phantom = _d.shepp_logan()
+    else:
+        raise ValueError(f"--phantom: unknown phantom '{name}'; expected one of ml, shepp-logan")
+    geom = _d.uniform_geometry(views, detector, detector, 1.0, -1.0, 1.0)
+    return phantom, _d.scan(phantom, geom, detector, detector, progress=progress)
+
+
+def to_display(rgba: np.ndarray, mode: str) -> np.ndarray:
+    """MIP/DRR images carry raw values in rgb: map them to [0, 1] over the image's own range for
+    an 8/16-bit file (alpha untouched). Other modes are returned as they are."""
+    if mode not in ("mip", "drr"):
+        return rgba
+    out = rgba.copy()
+    hit = out[..., 3] > 0
+    if hit.any():
+        v = out[..., 0][hit]
+        lo, hi = float(v.min()), float(v.max())
+        scale = 1.0 / (hi - lo) if hi > lo else 1.0
+        for c in range(3):
+            out[..., c] = np.where(hit, (out[..., c] - lo) * scale, 0.0)
+    return out
+
+
+def stats_json(stats: dict, wall_s: float, extra: Optional[dict] = None) -> str:
+    """RenderStats plus wall time as JSON text."""
+    d = dict(stats)
+    d["wall_seconds"] = wall_s
+    if extra:
+        d.update(extra)
+    return json.dumps(d, indent=2, sort_keys=True)

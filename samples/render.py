@@ -1,0 +1,123 @@
+#!/usr/bin/env python3
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Render a phantom scan or a projection set to an image from the command line.
+
+Examples (PYTHONPATH=build/python):
+  samples/render.py --phantom ml --views 128 --detector 128 --mode iso --iso 0.5 --out out/ml_iso.png
+  samples/render.py --phantom ml --field grid --grid 128 --mode dvr --out out/ml_dvr_grid.png
+  samples/render.py --set ../shared/data/savu_image_test --mode mip --out out/savu_mip.png
+The field is D2VR (straight from the filtered projections) or a grid reconstructed from the same
+projections (--field grid). Images: .png (8-bit, or --bits 16) or .exr (float, linear, alpha).
+MIP and DRR values are mapped to the image's own range for PNG; EXR keeps the raw values.
+Progress goes to stderr; --stats-json writes the renderer's RenderStats and the wall time.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import d2vr
+from d2vr import render_cli
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--phantom", choices=["ml", "shepp-logan"], default="ml", help="scan a phantom (default ml)")
+    src.add_argument("--set", metavar="PATH", help="a projection set: manifest, folder or HDF5 file")
+    ap.add_argument("--views", type=int, default=128, help="phantom scan: number of views (default 128)")
+    ap.add_argument("--detector", type=int, default=128, help="phantom scan: detector rows = columns (default 128)")
+    ap.add_argument("--field", choices=["d2vr", "grid"], default="d2vr")
+    ap.add_argument("--grid", type=int, default=128, help="--field grid: voxels per axis (default 128)")
+    ap.add_argument("--interpolation", default="linear", help="nearest, linear, catmull-rom, bspline")
+    ap.add_argument("--filter", default="ram-lak", help="ramp window: ram-lak, shepp-logan, cosine, hamming, hann")
+    ap.add_argument("--mode", choices=["iso", "dvr", "mip", "drr"], default="iso")
+    ap.add_argument("--iso", type=float, default=None, help="iso value (default 0.5 for ml, else mid-range)")
+    ap.add_argument("--window", type=float, nargs=2, metavar=("LO", "HI"), help="DVR value window (default: robust range)")
+    ap.add_argument("--sigma", type=float, default=None, help="DVR peak extinction, 1/mm (default 20 / box size)")
+    ap.add_argument("--shade", action="store_true", help="DVR: Blinn-Phong shading (evaluates gradients)")
+    ap.add_argument("--flat", action="store_true", help="iso: no shading (no gradients)")
+    ap.add_argument("--size", type=int, nargs="+", default=[256], metavar="N", help="image size: N or W H")
+    ap.add_argument("--camera", choices=["perspective", "orthographic"], default="perspective")
+    ap.add_argument("--azimuth", type=float, default=35.0, help="degrees about z from +x (default 35)")
+    ap.add_argument("--elevation", type=float, default=25.0, help="degrees above the xy plane (default 25)")
+    ap.add_argument("--step", type=float, default=0.0, help="ray step in mm (default half a texel)")
+    ap.add_argument("--culling", choices=["auto", "on", "off"], default="auto", help="min-max octree")
+    ap.add_argument("--out", default="render.png", help="output image (.png or .exr)")
+    ap.add_argument("--bits", type=int, default=None, help="PNG 8/16, EXR 16/32 (default 8 / 32)")
+    ap.add_argument("--stats-json", metavar="PATH", help="write RenderStats and the wall time as JSON")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = ap.parse_args(argv)
+    if len(args.size) not in (1, 2) or min(args.size) < 1:
+        ap.error("--size takes N or W H (positive)")
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    t_start = time.perf_counter()
+    bar = (lambda label: None) if args.quiet else render_cli.ProgressBar
+    extra = {}
+    if args.set:
+        try:
+            pset = render_cli.load_set(args.set)
+        except RuntimeError as e:
+            print(f"render.py: {e}", file=sys.stderr)
+            return 2
+        phantom = None
+        extra["source"] = os.path.abspath(args.set)
+    else:
+        phantom, pset = render_cli.phantom_set(args.phantom, args.views, args.detector, progress=bar("scanning"))
+        extra["source"] = f"{args.phantom} {args.views} views of {args.detector}x{args.detector}"
+    field = d2vr.ProjectionField(pset, interpolation=args.interpolation, filter=args.filter)
+    if args.field == "grid":
+        field = d2vr.GridField.reconstruct(field, args.grid, interpolation=args.interpolation,
+                                           progress=bar(f"grid {args.grid}^3 FBP"))
+        extra["grid_reconstruction_seconds"] = field.reconstruction_seconds
+    extra["field"] = field.name
+
+    lo, hi = field.bounds
+    w, h = (args.size[0], args.size[0]) if len(args.size) == 1 else args.size
+    camera = d2vr.Camera.frame_box(lo, hi, math.radians(args.azimuth), math.radians(args.elevation), w, h,
+                                   args.camera, 50.0, 1.05)
+    settings = d2vr.RenderSettings(mode=args.mode, step_mm=args.step, culling=args.culling)
+    vmin, vmax = render_cli.value_range(field)
+    if args.mode == "iso":
+        settings.iso_value = args.iso if args.iso is not None else (0.5 if phantom is not None and args.phantom == "ml"
+                                                                   else 0.5 * (vmin + vmax))
+        settings.shade = not args.flat
+    elif args.mode == "dvr":
+        if args.window:
+            vmin, vmax = args.window
+        extent = max(b - a for a, b in zip(lo, hi))
+        sigma = args.sigma if args.sigma is not None else 20.0 / extent
+        settings.transfer = render_cli.default_transfer(vmin, vmax, sigma)
+        settings.dvr_shade = args.shade
+    if not args.quiet and settings.culling != "off" and args.mode != "drr" and d2vr.MinMaxOctree.supports(field):
+        print("building the min-max octree (once per field) ...", file=sys.stderr, flush=True)
+
+    t_render = time.perf_counter()
+    rgba, stats = d2vr.render(field, camera, settings, progress=bar(f"render {args.mode}"))
+    wall = time.perf_counter() - t_render
+
+    out = os.path.abspath(args.out)
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    exr = out.lower().endswith(".exr")
+    bits = args.bits if args.bits is not None else (32 if exr else 8)
+    d2vr.write_image(out, rgba if exr else render_cli.to_display(rgba, args.mode), bits=bits)
+    if args.stats_json:
+        extra["total_wall_seconds"] = time.perf_counter() - t_start
+        with open(args.stats_json, "w") as f:
+            f.write(render_cli.stats_json(stats, wall, extra))
+    if not args.quiet:
+        print(f"{out}: {w}x{h} {args.mode} of {field.name} in {wall:.3f} s "
+              f"({stats['samples']} samples, {stats['projection_lookups'] / max(wall, 1e-9) / 1e9:.2f} G look-ups/s)",
+              file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
