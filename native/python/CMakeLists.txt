@@ -3,6 +3,10 @@
 file(GLOB D2VR_BIND_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 pybind11_add_module(_native MODULE NO_EXTRAS ${D2VR_BIND_SOURCES})  # no LTO: links in seconds
 target_link_libraries(_native PRIVATE d2vr_core d2vr_warnings)
+# Inside Blender, libraries loaded before us (e.g. OpenSubdiv's libosdCPU) export their own copies of
+# inline libstdc++ templates (std::shared_ptr's _M_release, ...); without -Bsymbolic our module's
+# calls bind to those and crash (seen: ProjectionField destructor segfaults in blender -b).
+target_link_options(_native PRIVATE -Wl,-Bsymbolic)
 # The importable package lives in the build tree: build/python/d2vr/{__init__.py,...,_native*.so}.
 set(D2VR_PY_OUT ${PROJECT_BINARY_DIR}/python/d2vr)
 set_target_properties(_native PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${D2VR_PY_OUT})
