@@ -11,6 +11,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cerrno>
@@ -247,8 +248,18 @@ VdbExportReport export_vdb(const float* data, std::array<std::size_t, 3> n, cons
     return rep;
 }
 
+namespace {
+/// The options plus "d2vr_field" = the field's name (unless the caller set it).
+VdbExportOptions with_field_name(const VdbExportOptions& options, const Field& field) {
+    VdbExportOptions o = options;
+    const bool given = std::any_of(o.metadata.begin(), o.metadata.end(), [](const auto& kv) { return kv.first == "d2vr_field"; });
+    if (!given) o.metadata.emplace_back("d2vr_field", field.name());
+    return o;
+}
+}  // namespace
+
 VdbExportReport export_vdb(const GridField& grid, const fs::path& path, const VdbExportOptions& options) {
-    return export_vdb(grid.data().data(), grid.size_xyz(), grid.bounds(), path, options, nullptr);
+    return export_vdb(grid.data().data(), grid.size_xyz(), grid.bounds(), path, with_field_name(options, grid), nullptr);
 }
 
 VdbExportReport export_field_vdb(const Field& field, std::array<std::size_t, 3> n, const Aabb& box, const fs::path& path,
@@ -274,7 +285,8 @@ VdbExportReport export_field_vdb(const Field& field, std::array<std::size_t, 3> 
         if (progress && !progress(static_cast<double>(k + 1) / static_cast<double>(n[2])))
             throw_error<Cancelled>(kWhere, ": cancelled at slice ", k + 1, " of ", n[2], "; nothing was written");
     }
-    return export_vdb(values.data(), n, box, path, options, options.with_gradient ? grads.data() : nullptr);
+    return export_vdb(values.data(), n, box, path, with_field_name(options, field),
+                      options.with_gradient ? grads.data() : nullptr);
 }
 
 VdbGrid read_vdb_grid(const fs::path& path, const std::string& name) {

@@ -115,6 +115,7 @@ TEST(VdbExport, GridFieldAndSampledFieldShareTheVoxelCentres) {
     const VdbGrid g = read_vdb_grid(tmp / "f.vdb");
     EXPECT_EQ(meta(g, "d2vr_source"), "gaussian phantom");
     EXPECT_EQ(meta(g, "d2vr_views"), "0");
+    EXPECT_EQ(meta(g, "d2vr_field"), "gaussians");
     // Voxel (i,j,k) holds f at lo + (i + 0.5) h, and the .vdb maps that index to the same point.
     for (std::size_t k = 0; k < 8; k += 3)
         for (std::size_t j = 0; j < 8; j += 3)

@@ -30,6 +30,8 @@ struct VdbExportOptions {
     bool with_gradient = false;    ///< also a Vec3 grid of grad f (1/mm^2, covariant)
     std::string gradient_name = "gradient";
     /// Extra metadata on the density grid: strings (source, filter, ...) and numbers (K, ...).
+    /// Always written: d2vr_units, d2vr_world_unit, d2vr_box_lo_mm/hi_mm, d2vr_resolution,
+    /// d2vr_tolerance, d2vr_value_scale; for a field or GridField also d2vr_field (its name).
     std::vector<std::pair<std::string, std::string>> metadata;
     std::vector<std::pair<std::string, double>> metadata_numbers;
 };
