@@ -1,11 +1,25 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 # ctest is the single entry; labels: native, python, blender, gpu, samples.
-include(GoogleTest)
 file(GLOB D2VR_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/native/*_test.cpp)
 add_executable(d2vr_tests ${D2VR_TEST_SOURCES})
 target_link_libraries(d2vr_tests PRIVATE d2vr_core d2vr_warnings GTest::gtest_main)
 target_compile_definitions(d2vr_tests PRIVATE D2VR_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data")
-gtest_discover_tests(d2vr_tests PROPERTIES LABELS native DISCOVERY_TIMEOUT 60)
+# One ctest per test suite (TEST(Suite, Case) -> native.Suite): the binary links OpenVDB,
+# OpenImageIO and HDF5, whose dynamic loading costs ~1 s per process, so a process per case
+# would spend most of the suite's time in the loader.
+set(D2VR_TEST_SUITES "")
+foreach(src ${D2VR_TEST_SOURCES})
+  file(STRINGS ${src} _lines REGEX "^TEST(_F|_P)?\\([A-Za-z0-9_]+,")
+  foreach(line ${_lines})
+    string(REGEX REPLACE "^TEST(_F|_P)?\\(([A-Za-z0-9_]+),.*" "\\2" suite "${line}")
+    list(APPEND D2VR_TEST_SUITES ${suite})
+  endforeach()
+endforeach()
+list(REMOVE_DUPLICATES D2VR_TEST_SUITES)
+foreach(suite ${D2VR_TEST_SUITES})
+  add_test(NAME native.${suite} COMMAND d2vr_tests --gtest_filter=${suite}.*:*/${suite}.*)
+  set_tests_properties(native.${suite} PROPERTIES LABELS native)
+endforeach()
 
 set(D2VR_PYTEST_ENV "PYTHONPATH=${PROJECT_BINARY_DIR}/python;D2VR_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 add_test(NAME pytest_bindings
