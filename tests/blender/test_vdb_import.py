@@ -63,4 +63,5 @@ def main(argv: list[str]) -> None:
     print(f"d2vr vdb import ok: {path} box {lo} .. {hi}, voxel {h}")
 
 
-main(sys.argv)
+if __name__ == "__main__":  # Blender runs --python scripts as __main__; importing (pytest) does nothing
+    main(sys.argv)
