@@ -36,3 +36,7 @@ sanitize: deps
 
 clean:
 	rm -rf $(BUILD) build-sanitize out
+
+# The Blender add-on as an installable zip (Edit > Preferences > Add-ons > Install...).
+addon: build
+	cmake --build $(BUILD) --target d2vr_addon_zip

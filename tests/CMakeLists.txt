@@ -49,3 +49,14 @@ set_tests_properties(blender_vdb_import PROPERTIES LABELS blender ENVIRONMENT "$
 if(D2VR_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
+
+# The Blender add-on (staged into build/addon/d2vr_blender) and its tests: pytest inside
+# `blender -b --factory-startup` (label blender) and the GPU preview under xvfb-run (label gpu).
+add_subdirectory(${PROJECT_SOURCE_DIR}/addon ${PROJECT_BINARY_DIR}/addon)
+add_test(NAME blender_addon
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender)
+set_tests_properties(blender_addon PROPERTIES LABELS blender SKIP_RETURN_CODE 77 TIMEOUT 300)
+add_test(NAME blender_gpu_preview
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --gpu --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
+          --cache ${PROJECT_BINARY_DIR}/mesa_shader_cache)
+set_tests_properties(blender_gpu_preview PROPERTIES LABELS "blender;gpu" SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL ON)

@@ -1,0 +1,230 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Per-object, in-memory data of D2VR objects: the projection set, its field, grids, octrees.
+
+Nothing here is stored in the .blend: after reopening a file the data is re-made from the
+object's source (a file path or a phantom description) on first use. Each entry remembers the
+settings it was made with (a key); when a property changes, the next request sees a different
+key and rebuilds only what depends on it (load -> field -> grid/octree). ``generation`` grows
+whenever the field changes, so the GPU preview knows when to upload again.
+"""
+from __future__ import annotations
+
+import os
+import uuid
+from dataclasses import dataclass, field as dc_field
+from typing import Any, Callable
+
+import bpy
+
+from . import native
+
+
+class SourceMissing(OSError):
+    """The object's source file or folder is not where the object says (moved or deleted)."""
+
+
+@dataclass
+class Entry:
+    set_key: tuple | None = None
+    set: Any = None
+    report: dict | None = None
+    field_key: tuple | None = None
+    field: Any = None
+    grids: dict = dc_field(default_factory=dict)    # (key) -> GridField
+    octrees: dict = dc_field(default_factory=dict)  # (field id, depth) -> MinMaxOctree
+    generation: int = 0
+    stats: dict = dc_field(default_factory=dict)    # last render / reconstruction numbers
+
+
+_entries: dict[str, Entry] = {}
+
+
+def uid(obj) -> str:
+    """The object's cache key, made on first use (stored in the .blend; survives renames)."""
+    props = obj.d2vr
+    if not props.uid:
+        props.uid = uuid.uuid4().hex
+    return props.uid
+
+
+def entry(obj) -> Entry:
+    key = uid(obj)
+    e = _entries.get(key)
+    if e is None:
+        e = _entries[key] = Entry()
+    return e
+
+
+def peek(obj) -> Entry | None:
+    """The entry if one exists (never creates data)."""
+    key = obj.d2vr.uid
+    return _entries.get(key) if key else None
+
+
+def clear(obj=None) -> None:
+    """Forget the data of one object (or of all)."""
+    if obj is None:
+        _entries.clear()
+    elif obj.d2vr.uid:
+        _entries.pop(obj.d2vr.uid, None)
+
+
+def source_path(obj) -> str:
+    """The object's source as an absolute path ('' for phantoms)."""
+    p = obj.d2vr
+    if p.source_kind != "FILE":
+        return ""
+    return os.path.normpath(bpy.path.abspath(p.source)) if p.source else ""
+
+
+def _set_key(obj) -> tuple:
+    p = obj.d2vr
+    if p.source_kind == "PHANTOM":
+        return ("phantom", p.phantom, p.phantom_views, p.phantom_size, round(p.phantom_radius_mm, 9),
+                round(p.phantom_noise, 9))
+    return ("file", source_path(obj)) + load_options_key(p)
+
+
+def load_options(p) -> dict:
+    """Keyword arguments of d2vr.load_projection_set from the pre-processing properties."""
+    kw: dict = {}
+    if p.center_mode == "MANUAL":
+        kw["center_of_rotation_px"] = float(p.center_px)
+    elif p.center_mode == "ESTIMATE":
+        kw["estimate_center"] = True
+    if p.use_crop:
+        kw["crop_rows"] = (int(p.crop_rows[0]), int(p.crop_rows[1]))
+        kw["crop_cols"] = (int(p.crop_cols[0]), int(p.crop_cols[1]))
+    if p.bin > 1:
+        kw["bin"] = int(p.bin)
+    if p.use_pixel_size:
+        kw["pixel_size_mm"] = (float(p.pixel_size_mm[0]), float(p.pixel_size_mm[1]))
+    return kw
+
+
+def load_options_key(p) -> tuple:
+    return tuple(sorted((k, repr(v)) for k, v in load_options(p).items()))
+
+
+def _load(obj, progress: Callable[[float], Any] | None):
+    d2vr = native.module()
+    p = obj.d2vr
+    if p.source_kind == "PHANTOM":
+        return make_phantom(p.phantom, p.phantom_views, p.phantom_size, p.phantom_radius_mm, p.phantom_noise,
+                            progress=progress)
+    path = source_path(obj)
+    if not path:
+        raise SourceMissing(f"D2VR object '{obj.name}' has no source; set Object > D2VR > Source")
+    if not os.path.exists(path):
+        raise SourceMissing(
+            f"D2VR: the source of '{obj.name}' is not found at '{path}' (moved or deleted?); "
+            f"set Object > D2VR > Source to where it is now")
+    source = path
+    if os.path.isdir(path) and not os.path.exists(os.path.join(path, "manifest.json")):
+        # A folder without a manifest: Savu's image_test layout is recognised (d2vr.render_cli).
+        manifest = None
+        try:
+            from d2vr import render_cli
+            manifest = render_cli.savu_manifest(path)
+        except ImportError:
+            pass
+        if manifest is None:
+            raise SourceMissing(f"D2VR: folder '{path}' has no manifest.json (see docs/manifest.md)")
+        source = manifest
+    kw = load_options(p)
+    if isinstance(source, dict):
+        kw["base_dir"] = path
+    s, report = d2vr.load_projection_set(source, **kw)
+    return s, dict(report)
+
+
+def make_phantom(kind: str, views: int, size: int, radius_mm: float, noise: float = 0.0, progress=None):
+    """A scanned analytic phantom: K views over 180 deg, size x size detector over [-R, R]^2."""
+    d2vr = native.module()
+    r = float(radius_mm)
+    if kind == "SHEPP_LOGAN":
+        f = d2vr.shepp_logan("modified", r)
+    else:
+        f = d2vr.MarschnerLobb(6.0, 0.25, r)
+    g = d2vr.uniform_geometry(int(views), int(size), int(size), r, -r, r)
+    s = d2vr.scan(f, g, int(size), int(size), noise_photons=float(noise), seed=1, progress=progress)
+    report = {"source": f"phantom {kind.lower()}", "format": "phantom", "shape": (int(views), int(size), int(size)),
+              "summary": f"{kind.replace('_', '-').lower()} phantom, {views} views of {size}x{size}, radius {r:g} mm",
+              "cor_offset_px": 0.0}
+    return s, report
+
+
+def projection_set(obj, progress=None):
+    """(ProjectionSet, load report dict) of a D2VR object, loading it if needed."""
+    e = entry(obj)
+    key = _set_key(obj)
+    if e.set is None or e.set_key != key:
+        s, report = _load(obj, progress)
+        e.set, e.report, e.set_key = s, report, key
+        e.field = e.field_key = None
+        e.grids.clear()
+        e.octrees.clear()
+        e.generation += 1
+    return e.set, e.report
+
+
+def field_options(p) -> dict:
+    return {"interpolation": p.interpolation.lower().replace("_", "-"), "filter": p.filter.lower().replace("_", "-"),
+            "cutoff": float(p.cutoff), "gradient": p.gradient.lower().replace("_", "-")}
+
+
+def field(obj, progress=None):
+    """The D2VR ProjectionField of an object (filtered projections), made if needed."""
+    d2vr = native.module()
+    s, _ = projection_set(obj, progress)
+    e = entry(obj)
+    opts = field_options(obj.d2vr)
+    key = (e.set_key,) + tuple(sorted(opts.items()))
+    if e.field is None or e.field_key != key:
+        e.field = d2vr.ProjectionField(s, **opts)
+        e.field_key = key
+        e.grids.clear()
+        e.octrees.clear()
+        e.generation += 1
+    return e.field
+
+
+def grid(obj, size: int, interpolation: str = "linear", progress=None):
+    """The FBP grid of an object's field over its box (size^3 voxels), cached per size."""
+    d2vr = native.module()
+    f = field(obj)
+    e = entry(obj)
+    key = (int(size), interpolation)
+    g = e.grids.get(key)
+    if g is None:
+        lo, hi = f.bounds
+        g = d2vr.GridField.reconstruct(f, int(size), lo=list(lo), hi=list(hi), interpolation=interpolation,
+                                       progress=progress)
+        e.grids[key] = g
+    return g
+
+
+def octree(obj, fld, depth: int):
+    """A min-max octree of `fld` (the object's field or one of its grids), cached."""
+    d2vr = native.module()
+    if not d2vr.MinMaxOctree.supports(fld):
+        return None
+    e = entry(obj)
+    key = (id(fld), int(depth))
+    t = e.octrees.get(key)
+    if t is None:
+        t = e.octrees[key] = d2vr.MinMaxOctree.build(fld, int(depth))
+    return t
+
+
+def bounds(obj) -> tuple[tuple, tuple] | None:
+    """The reconstruction box (data mm) of a loaded object, or None if not loaded."""
+    e = peek(obj)
+    if e is None or e.field is None:
+        return None
+    lo, hi = e.field.bounds
+    return tuple(lo), tuple(hi)
+
+
+def d2vr_objects(scene) -> list:
+    return [o for o in scene.objects if getattr(o, "d2vr", None) is not None and o.d2vr.is_volume]

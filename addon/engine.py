@@ -1,0 +1,99 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The "D2VR" render engine: F12, `blender -b scene.blend -E D2VR -f 1` and `-a` render the
+scene camera through the native renderer, with Blender's progress bar, Esc/cancel and Render
+Result. Every visible D2VR object is rendered (rendering.render_scene); other objects are not.
+The Render Result holds the native image unchanged (premultiplied linear RGBA, flipped to
+Blender's bottom-up rows), so it equals d2vr.render for the same camera pixel for pixel.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import bpy
+
+from . import camera, native, rendering
+
+
+class D2VRRenderEngine(bpy.types.RenderEngine):
+    bl_idname = "D2VR"
+    bl_label = "D2VR"
+    bl_use_preview = False
+    bl_use_eevee_viewport = True  # Material preview / solid keep working; D2VR objects draw their preview
+    bl_use_postprocess = True
+
+    def render(self, depsgraph):
+        scene = depsgraph.scene
+        rx, ry = camera.render_resolution(scene)
+        if scene.render.use_border:
+            self.report({"WARNING"}, "D2VR: render region (border) is ignored; rendering the whole frame")
+        result = self.begin_result(0, 0, rx, ry)
+        try:
+            image = self._render_image(scene, (rx, ry))
+        except Exception as e:  # noqa: BLE001 - user errors reported, others re-raised after end_result
+            self.end_result(result, cancel=True)
+            if native.is_user_error(e):
+                self.report({"ERROR"}, str(e))
+                self.error_set(str(e))
+                return
+            raise
+        if image is None:  # cancelled
+            self.end_result(result, cancel=True)
+            return
+        pixels = np.ascontiguousarray(np.flipud(image), dtype=np.float32).reshape(-1, 4)
+        layer = result.layers[0].passes["Combined"]
+        layer.rect = pixels
+        self.end_result(result)
+
+    def _render_image(self, scene, resolution):
+        d2vr = native.module()
+        cam_obj = scene.camera
+        if cam_obj is None:
+            raise camera.CameraError("D2VR: the scene has no camera; add one (or set Scene > Camera)")
+        cancel = d2vr.CancelFlag()
+
+        def progress(f):
+            self.update_progress(float(f))
+            if self.test_break():
+                cancel.set()
+                return False
+            return True
+
+        objs = rendering.visible_objects(scene)
+        if not objs:
+            return np.zeros((resolution[1], resolution[0], 4), np.float32)
+        self.update_stats("D2VR", f"{len(objs)} object(s), {resolution[0]}x{resolution[1]}")
+        try:
+            image, stats = rendering.render_scene(scene, cam_obj, resolution, progress=progress, cancel=cancel,
+                                                  objects=objs)
+        except d2vr.Cancelled:
+            return None
+        total = sum(s["total_seconds"] for s in stats)
+        self.update_stats("D2VR", f"rendered in {total:.2f} s")
+        return image
+
+
+# Panels of other engines that make sense for D2VR too (dimensions, output, camera...).
+_COMPAT_PANELS = (
+    "RENDER_PT_format", "RENDER_PT_frame_range", "RENDER_PT_output", "RENDER_PT_encoding",
+    "RENDER_PT_color_management", "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display",
+)
+
+
+def _compat_panels():
+    for name in _COMPAT_PANELS:
+        panel = getattr(bpy.types, name, None)
+        if panel is not None and hasattr(panel, "COMPAT_ENGINES"):
+            yield panel
+
+
+classes = (D2VRRenderEngine,)
+
+
+def register_extra() -> None:
+    for panel in _compat_panels():
+        panel.COMPAT_ENGINES.add(D2VRRenderEngine.bl_idname)
+
+
+def unregister_extra() -> None:
+    for panel in _compat_panels():
+        panel.COMPAT_ENGINES.discard(D2VRRenderEngine.bl_idname)

@@ -1,0 +1,104 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Finds and imports the ``d2vr`` package (pure Python + the native module ``d2vr._native``).
+
+Order: a ``d2vr`` already imported in this Blender (one copy of the native types per process),
+then the copy bundled inside this add-on (``<add-on>/d2vr/``, placed there by ``make build``),
+then whatever ``import d2vr`` finds on ``sys.path`` (``PYTHONPATH=build/python``). The bundled
+copy is imported under its top-level name ``d2vr`` so scripts in Blender share the same module.
+Nothing here touches bpy, so it is safe in background mode and at register time.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import sys
+import types
+
+_module: types.ModuleType | None = None
+_error: str = ""
+
+#: Folder holding the bundled ``d2vr`` package.
+BUNDLED_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "d2vr")
+
+
+def _import_bundled() -> types.ModuleType:
+    init = os.path.join(BUNDLED_DIR, "__init__.py")
+    spec = importlib.util.spec_from_file_location("d2vr", init, submodule_search_locations=[BUNDLED_DIR])
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot make an import spec for {init}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["d2vr"] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop("d2vr", None)
+        raise
+    return module
+
+
+def load() -> types.ModuleType | None:
+    """Imports d2vr once; returns it, or None with :func:`error` telling why."""
+    global _module, _error
+    if _module is not None:
+        return _module
+    attempts = []
+    try:
+        if "d2vr" in sys.modules and hasattr(sys.modules["d2vr"], "ProjectionSet"):
+            _module = sys.modules["d2vr"]
+        elif os.path.isfile(os.path.join(BUNDLED_DIR, "__init__.py")):
+            try:
+                _module = _import_bundled()
+            except ImportError as e:
+                attempts.append(f"bundled copy {BUNDLED_DIR}: {e}")
+        if _module is None:
+            try:
+                _module = importlib.import_module("d2vr")
+            except ImportError as e:
+                attempts.append(f"import d2vr from sys.path: {e}")
+    except OSError as e:  # e.g. a missing shared library of the native module
+        attempts.append(str(e))
+    if _module is not None and not hasattr(_module, "ProjectionSet"):
+        attempts.append(f"{getattr(_module, '__file__', '?')} is not the D2VR package (no ProjectionSet)")
+        _module = None
+    if _module is None:
+        _error = "; ".join(attempts) or "d2vr package not found"
+    else:
+        _error = ""
+    return _module
+
+
+def module() -> types.ModuleType:
+    """The d2vr module; raises RuntimeError with the reason if it could not be imported."""
+    m = load()
+    if m is None:
+        raise RuntimeError(f"D2VR native module unavailable: {_error}")
+    return m
+
+
+def error() -> str:
+    """Why the native module could not be loaded ('' if it was)."""
+    return _error
+
+
+def location() -> str:
+    """Where the loaded d2vr package lives ('' if not loaded)."""
+    return os.path.dirname(getattr(_module, "__file__", "") or "") if _module else ""
+
+
+def is_user_error(exc: BaseException) -> bool:
+    """Whether an exception is a D2VR user error (reported in the UI) rather than a bug.
+
+    d2vr.Error subclasses other than InternalError, and OSError/ValueError raised while reading
+    user files, are user errors; everything else (InternalError, TypeError, ...) is a bug and
+    must propagate with its traceback.
+    """
+    m = _module
+    if m is not None:
+        internal = getattr(m, "InternalError", None)
+        if internal is not None and isinstance(exc, internal):
+            return False
+        base = getattr(m, "Error", None)
+        if base is not None and isinstance(exc, base):
+            return True
+    return isinstance(exc, (OSError, ValueError, MemoryError))

@@ -1,0 +1,109 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""D2VR objects in the scene: a wire box of the reconstruction region at its true size.
+
+The object's local space is the data space (mm) of its projection set; the mesh has only the
+twelve edges of the box (Cycles and EEVEE render nothing of it), and the object's scale maps mm
+to scene units (0.001 / unit scale: a 20 mm sample is 20 mm in the scene's unit display).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import bpy
+
+from . import cache, native, transfer
+
+_EDGES = [(0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+
+
+def mm_to_scene_units(scene) -> float:
+    """Scene units per millimetre (Blender units are metres times unit_settings.scale_length)."""
+    s = scene.unit_settings.scale_length
+    return 0.001 / s if s > 0 else 0.001
+
+
+def set_scene_millimetres(scene) -> None:
+    """Makes one scene unit one millimetre (and shows lengths in mm)."""
+    us = scene.unit_settings
+    us.system = "METRIC"
+    us.scale_length = 0.001
+    us.length_unit = "MILLIMETERS"
+
+
+def box_corners(lo, hi) -> list[tuple[float, float, float]]:
+    return [(x, y, z) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+
+
+def sync_box(obj) -> None:
+    """Makes the object's mesh the box of its (loaded) field."""
+    b = cache.bounds(obj)
+    if b is None:
+        return
+    mesh = obj.data
+    corners = box_corners(*b)
+    if len(mesh.vertices) == 8 and len(mesh.polygons) == 0:
+        have = np.array([v.co[:] for v in mesh.vertices])
+        if np.allclose(have, corners, rtol=0, atol=1e-6 * max(1.0, float(np.abs(corners).max()))):
+            return
+    mesh.clear_geometry()
+    mesh.from_pydata(corners, _EDGES, [])
+    mesh.update()
+
+
+def new_volume_object(context, name: str):
+    """An empty D2VR object (mesh box, no data yet) linked into the active collection."""
+    mesh = bpy.data.meshes.new(name)
+    obj = bpy.data.objects.new(name, mesh)
+    obj.display_type = "WIRE"
+    obj.show_in_front = False
+    context.collection.objects.link(obj)
+    obj.d2vr.is_volume = True
+    return obj
+
+
+def remove_object(obj) -> None:
+    cache.clear(obj)
+    mesh = obj.data
+    tex = obj.d2vr.transfer
+    bpy.data.objects.remove(obj, do_unlink=True)
+    if mesh is not None and mesh.users == 0:
+        bpy.data.meshes.remove(mesh)
+    if tex is not None and tex.users == 0:
+        bpy.data.textures.remove(tex)
+
+
+def auto_window(obj, samples: int = 20000) -> tuple[float, float]:
+    """A value window from the field's values inside its domain (0.5th..99.5th percentile)."""
+    d2vr = native.module()
+    f = cache.field(obj)
+    s, _ = cache.projection_set(obj)
+    r = float(s.covered_radius_mm)
+    z0, z1 = s.covered_z_mm
+    pts = d2vr.random_points("cylinder", 0.98 * r, z0 + 0.01 * (z1 - z0), z1 - 0.01 * (z1 - z0), samples, 1)
+    v = f.values(pts)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return 0.0, 1.0
+    lo, hi = np.percentile(v, [0.5, 99.5])
+    if not hi > lo:
+        hi = lo + 1.0
+    return float(lo), float(hi)
+
+
+def finish_import(context, obj, mode: str | None = None, preset: str = "CT_WINDOW") -> None:
+    """After a successful load: box, scale, transfer function and value windows from the data."""
+    p = obj.d2vr
+    sync_box(obj)
+    s = mm_to_scene_units(context.scene)
+    obj.scale = (s, s, s)
+    lo, hi = auto_window(obj)
+    p.tf_vmin, p.tf_vmax = lo, hi
+    p.window = (lo, hi)
+    p.iso_value = lo + 0.5 * (hi - lo)
+    tex = transfer.ensure_texture(obj)
+    transfer.apply_preset(tex, preset)
+    if mode:
+        p.mode = mode
+    e = cache.entry(obj)
+    report = e.report or {}
+    p.info = str(report.get("summary", ""))[:1000]

@@ -1,0 +1,128 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Render the active D2VR object into an image (Image Editor), with progress and Esc to cancel.
+
+In the UI the native render runs on a worker thread (it releases the GIL) while a modal timer
+moves the progress bar; everything that touches bpy stays on the main thread. In background
+mode (and from scripts calling execute) it renders synchronously.
+"""
+from __future__ import annotations
+
+import math
+import threading
+
+import bpy
+from bpy.props import EnumProperty, StringProperty
+
+from .. import cache, camera, images, native, props, rendering
+from .common import active_volume, reports_user_errors
+
+
+def data_camera(context, obj):
+    """The scene camera in obj's data space, or (no scene camera) a default framing of its box."""
+    scene = context.scene
+    if scene.camera is not None:
+        return camera.from_blender(scene.camera, scene, obj)
+    d2vr = native.module()
+    lo, hi = cache.bounds(obj) or (None, None)
+    if lo is None:
+        cache.field(obj)
+        lo, hi = cache.bounds(obj)
+    rx, ry = camera.render_resolution(scene)
+    return d2vr.Camera.frame_box(list(lo), list(hi), math.radians(35), math.radians(25), rx, ry)
+
+
+class D2VR_OT_render_active(bpy.types.Operator):
+    """Render the active D2VR object with the native renderer into an image"""
+
+    bl_idname = "d2vr.render_active"
+    bl_label = "Render D2VR image"
+    bl_options = {"REGISTER"}
+
+    source: EnumProperty(name="Field", items=props.PREVIEW_SOURCES, default="D2VR")
+    image_name: StringProperty(name="Image", default="D2VR Render")
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None
+
+    def _prepare(self, context):
+        obj = active_volume(context)
+        cam = data_camera(context, obj)
+        fld = rendering.field_for(obj, self.source)
+        return obj, cam, fld
+
+    def _finish(self, context, obj, rgba, stats):
+        img = images.to_image(self.image_name, rgba)
+        images.show(context, img)
+        cache.entry(obj).stats["render"] = stats
+        self.report({"INFO"}, f"D2VR: rendered {img.size[0]}x{img.size[1]} in {stats['total_seconds']:.2f} s "
+                              f"({stats['samples']} samples) into image '{img.name}'")
+
+    @reports_user_errors
+    def execute(self, context):
+        obj, cam, _ = self._prepare(context)
+        rgba, stats = rendering.render_object(obj, cam, source=self.source)
+        self._finish(context, obj, rgba, stats)
+        return {"FINISHED"}
+
+    @reports_user_errors
+    def invoke(self, context, event):
+        if bpy.app.background:
+            return self.execute(context)
+        obj, cam, _ = self._prepare(context)
+        d2vr = native.module()
+        self._obj_name = obj.name
+        self._cancel = d2vr.CancelFlag()
+        self._progress = 0.0
+        self._result = None
+        self._error = None
+
+        def progress(f):
+            self._progress = float(f)
+            return True
+
+        # Build the field and octree here (bpy access), render on the worker.
+        fld = rendering.field_for(obj, self.source)
+        st = rendering.settings(obj, fld)
+        tree = None
+        if obj.d2vr.use_culling and st.mode in ("iso", "dvr", "mip"):
+            tree = cache.octree(obj, fld, int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(fld))
+
+        def work():
+            try:
+                self._result = d2vr.render(fld, cam, st, progress=progress, cancel=self._cancel, octree=tree)
+            except BaseException as e:  # handed to the main thread in modal()
+                self._error = e
+
+        self._thread = threading.Thread(target=work, name="d2vr-render", daemon=True)
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        self._thread.start()
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context):
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+
+    @reports_user_errors
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._cancel.set()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        context.window_manager.progress_update(int(100 * self._progress))
+        if self._thread.is_alive():
+            return {"RUNNING_MODAL"}
+        self._stop(context)
+        if self._error is not None:
+            raise self._error
+        obj = bpy.data.objects.get(self._obj_name)
+        rgba, stats = self._result
+        self._finish(context, obj, rgba, stats)
+        return {"FINISHED"}
+
+
+classes = (D2VR_OT_render_active,)

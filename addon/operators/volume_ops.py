@@ -1,0 +1,77 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Small operators on the active D2VR object: transfer-function presets, value window, camera."""
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty
+
+from .. import camera, objects, transfer
+from .common import active_volume, reports_user_errors
+
+
+class D2VR_OT_transfer_preset(bpy.types.Operator):
+    """Replace the transfer function's ramp by a preset (over the current From..To window)"""
+
+    bl_idname = "d2vr.transfer_preset"
+    bl_label = "Transfer function preset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    preset: EnumProperty(name="Preset", items=transfer.PRESET_ITEMS, default="CT_WINDOW")
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None
+
+    def execute(self, context):
+        obj = active_volume(context)
+        transfer.apply_preset(transfer.ensure_texture(obj), self.preset)
+        obj.d2vr.tf_vmin = obj.d2vr.tf_vmin  # touch: redraw
+        return {"FINISHED"}
+
+
+class D2VR_OT_auto_window(bpy.types.Operator):
+    """Set the transfer function's From..To and the MIP/DRR window from the data's value range"""
+
+    bl_idname = "d2vr.auto_window"
+    bl_label = "Window from data"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None
+
+    @reports_user_errors
+    def execute(self, context):
+        obj = active_volume(context)
+        lo, hi = objects.auto_window(obj)
+        p = obj.d2vr
+        p.tf_vmin, p.tf_vmax = lo, hi
+        p.window = (lo, hi)
+        self.report({"INFO"}, f"D2VR: window {lo:.4g} .. {hi:.4g}")
+        return {"FINISHED"}
+
+
+class D2VR_OT_frame_camera(bpy.types.Operator):
+    """Point the scene camera (made if there is none) at the active D2VR object's box"""
+
+    bl_idname = "d2vr.frame_camera"
+    bl_label = "Frame with camera"
+    bl_options = {"REGISTER", "UNDO"}
+
+    azimuth_deg: FloatProperty(name="Azimuth", default=35.0)
+    elevation_deg: FloatProperty(name="Elevation", default=25.0)
+    ortho: BoolProperty(name="Orthographic", default=False)
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None
+
+    @reports_user_errors
+    def execute(self, context):
+        obj = active_volume(context)
+        camera.frame_object(context.scene, obj, context.scene.camera, self.azimuth_deg, self.elevation_deg,
+                            self.ortho)
+        return {"FINISHED"}
+
+
+classes = (D2VR_OT_transfer_preset, D2VR_OT_auto_window, D2VR_OT_frame_camera)

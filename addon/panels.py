@@ -1,0 +1,184 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The D2VR panel: View3D > Sidebar > D2VR, for the active D2VR object."""
+from __future__ import annotations
+
+import bpy
+
+from . import cache
+from .operators.common import active_volume
+
+
+class _D2VRPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "D2VR"
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None
+
+
+class D2VR_PT_main(bpy.types.Panel):
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "D2VR"
+    bl_label = "D2VR"
+
+    def draw(self, context):
+        layout = self.layout
+        obj = active_volume(context)
+        row = layout.row(align=True)
+        row.operator("d2vr.import_projections", text="Import", icon="IMPORT")
+        row.operator("d2vr.add_phantom", text="Phantom", icon="VOLUME_DATA")
+        if obj is None:
+            layout.label(text="Select a D2VR object (or import one).")
+            return
+        p = obj.d2vr
+        layout.prop(p, "mode", expand=True)
+        if p.mode == "ISO":
+            layout.prop(p, "iso_value")
+            row = layout.row()
+            row.prop(p, "shade")
+            row.prop(p, "surface_color", text="")
+        elif p.mode in {"MIP", "DRR"}:
+            layout.prop(p, "window")
+        row = layout.row(align=True)
+        row.operator("d2vr.render_active", text="Render image", icon="RENDER_STILL")
+        row.operator("d2vr.frame_camera", text="", icon="CAMERA_DATA")
+        e = cache.peek(obj)
+        if e is not None and "render" in e.stats:
+            st = e.stats["render"]
+            layout.label(text=f"Last render {st.get('total_seconds', 0):.2f} s, {st.get('samples', 0)} samples")
+
+
+class D2VR_PT_source(_D2VRPanel, bpy.types.Panel):
+    bl_label = "Source"
+    bl_parent_id = "D2VR_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        obj = active_volume(context)
+        p = obj.d2vr
+        layout.prop(p, "source_kind", expand=True)
+        if p.source_kind == "FILE":
+            layout.prop(p, "source", text="")
+            col = layout.column()
+            col.prop(p, "center_mode")
+            if p.center_mode == "MANUAL":
+                col.prop(p, "center_px")
+            col.prop(p, "use_crop")
+            if p.use_crop:
+                col.prop(p, "crop_rows")
+                col.prop(p, "crop_cols")
+            col.prop(p, "bin")
+            col.prop(p, "use_pixel_size")
+            if p.use_pixel_size:
+                col.prop(p, "pixel_size_mm")
+        else:
+            col = layout.column()
+            col.prop(p, "phantom")
+            col.prop(p, "phantom_views")
+            col.prop(p, "phantom_size")
+            col.prop(p, "phantom_radius_mm")
+            col.prop(p, "phantom_noise")
+        layout.operator("d2vr.reload", icon="FILE_REFRESH")
+        if p.info:
+            box = layout.box()
+            for line in p.info.splitlines()[:8]:
+                box.label(text=line)
+
+
+class D2VR_PT_reconstruction(_D2VRPanel, bpy.types.Panel):
+    bl_label = "Reconstruction"
+    bl_parent_id = "D2VR_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        p = active_volume(context).d2vr
+        col = layout.column()
+        col.prop(p, "filter")
+        col.prop(p, "cutoff")
+        col.prop(p, "interpolation")
+        col.prop(p, "gradient")
+        col.prop(p, "step_mm")
+        row = col.row()
+        row.prop(p, "use_culling")
+        sub = row.row()
+        sub.active = p.use_culling
+        sub.prop(p, "octree_depth", text="Depth")
+
+
+class D2VR_PT_transfer(_D2VRPanel, bpy.types.Panel):
+    bl_label = "Transfer function"
+    bl_parent_id = "D2VR_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        obj = active_volume(context)
+        return obj is not None and obj.d2vr.mode == "DVR"
+
+    def draw(self, context):
+        layout = self.layout
+        obj = active_volume(context)
+        p = obj.d2vr
+        row = layout.row(align=True)
+        for key, label in (("BONE", "Bone"), ("SOFT_TISSUE", "Soft tissue"), ("CT_WINDOW", "CT window")):
+            row.operator("d2vr.transfer_preset", text=label).preset = key
+        if p.transfer is not None:
+            layout.template_color_ramp(p.transfer, "color_ramp", expand=True)
+        else:
+            layout.label(text="No ramp yet: pick a preset.")
+        row = layout.row(align=True)
+        row.prop(p, "tf_vmin")
+        row.prop(p, "tf_vmax")
+        row.operator("d2vr.auto_window", text="", icon="AUTO")
+        layout.prop(p, "tf_reference_mm")
+
+
+class D2VR_PT_preview(_D2VRPanel, bpy.types.Panel):
+    bl_label = "Viewport preview"
+    bl_parent_id = "D2VR_PT_main"
+
+    def draw_header(self, context):
+        self.layout.prop(active_volume(context).d2vr, "show_preview", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        p = active_volume(context).d2vr
+        layout.active = p.show_preview
+        layout.prop(p, "preview_source", expand=True)
+        layout.prop(p, "preview_quality")
+        col = layout.column()
+        col.active = p.preview_quality == "CUSTOM"
+        col.prop(p, "preview_slices")
+        col.prop(p, "preview_resolution")
+        layout.prop(p, "preview_orbit_views")
+        if p.preview_source == "GRID":
+            layout.prop(p, "preview_grid_size")
+        from . import preview
+
+        note = preview.status_text(active_volume(context))
+        if note:
+            layout.label(text=note)
+
+
+class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):
+    bl_label = "Grid DVR (OpenVDB)"
+    bl_parent_id = "D2VR_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        p = active_volume(context).d2vr
+        layout.prop(p, "vdb_resolution")
+        layout.operator("d2vr.export_vdb", icon="EXPORT")
+        layout.prop(context.scene.d2vr, "compare_samples")
+        layout.operator("d2vr.compare", icon="IMAGE_REFERENCE")
+        if context.scene.d2vr.last_compare:
+            box = layout.box()
+            for part in context.scene.d2vr.last_compare.split("; "):
+                box.label(text=part)
+
+
+classes = (D2VR_PT_main, D2VR_PT_source, D2VR_PT_reconstruction, D2VR_PT_transfer, D2VR_PT_preview, D2VR_PT_grid)

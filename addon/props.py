@@ -1,0 +1,175 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Properties of D2VR objects (Object.d2vr) and scenes (Scene.d2vr).
+
+Only settings live here (they are saved in the .blend); the data they describe is cached in
+memory by cache.py and re-made from `source` when a file is reopened.
+"""
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
+                       IntVectorProperty, PointerProperty, StringProperty)
+
+MODES = [
+    ("ISO", "Isosurface", "First crossing of the iso value, shaded with projection-derived gradients"),
+    ("DVR", "DVR", "Emission-absorption volume rendering through the transfer function"),
+    ("MIP", "MIP", "Maximum intensity projection"),
+    ("DRR", "DRR", "Line integral (digitally reconstructed radiograph)"),
+]
+FILTERS = [
+    ("RAM_LAK", "Ram-Lak", "Ramp filter, no window"),
+    ("SHEPP_LOGAN", "Shepp-Logan", "Ramp times sinc"),
+    ("COSINE", "Cosine", "Ramp times cosine"),
+    ("HAMMING", "Hamming", "Ramp times Hamming window"),
+    ("HANN", "Hann", "Ramp times Hann window"),
+]
+INTERPOLATIONS = [
+    ("NEAREST", "Nearest", "Nearest detector pixel"),
+    ("LINEAR", "Linear", "Bilinear on the detector"),
+    ("CATMULL_ROM", "Catmull-Rom", "Bicubic Catmull-Rom (interpolating, C1)"),
+    ("BSPLINE", "B-spline", "Bicubic B-spline on prefiltered coefficients (C2)"),
+]
+GRADIENTS = [
+    ("SPECTRAL", "Spectral", "dQ/du from the frequency domain, dQ/dv from the kernel derivative"),
+    ("FINITE_DIFFERENCE", "Finite difference", "Central differences of f (the seed's method)"),
+]
+CENTER_MODES = [
+    ("FILE", "From file", "Use the centre of rotation the manifest gives (or the detector middle)"),
+    ("ESTIMATE", "Estimate", "Estimate it from opposite views (mirror match)"),
+    ("MANUAL", "Manual", "Use the column given here"),
+]
+PREVIEW_SOURCES = [
+    ("D2VR", "Projections", "Evaluate FBP from the filtered projections in the fragment shader (D2VR)"),
+    ("GRID", "Grid", "Sample a 3-D texture of the FBP grid (baseline, for side-by-side comparison)"),
+]
+PREVIEW_QUALITIES = [
+    ("DRAFT", "Draft", "Few slices at quarter resolution"),
+    ("NORMAL", "Normal", "Slices at half a detector pixel, half resolution"),
+    ("HIGH", "High", "Slices at half a detector pixel, full resolution"),
+    ("CUSTOM", "Custom", "Use the slice count and resolution below"),
+]
+PHANTOMS = [
+    ("MARSCHNER_LOBB", "Marschner-Lobb", "f_M = 6, alpha = 0.25"),
+    ("SHEPP_LOGAN", "Shepp-Logan", "3-D modified Shepp-Logan head"),
+]
+SOURCE_KINDS = [
+    ("FILE", "File", "A manifest, a folder holding manifest.json, or an HDF5 Data Exchange file"),
+    ("PHANTOM", "Phantom", "A scan of an analytic phantom, made on load"),
+]
+
+
+def _redraw(self, context) -> None:
+    for window in getattr(context.window_manager, "windows", ()):
+        for area in window.screen.areas:
+            if area.type in {"VIEW_3D", "PROPERTIES"}:
+                area.tag_redraw()
+
+
+class D2VR_PG_object(bpy.types.PropertyGroup):
+    is_volume: BoolProperty(name="D2VR volume", default=False, options={"HIDDEN"})
+    uid: StringProperty(name="Cache key", default="", options={"HIDDEN"})
+
+    # Source and pre-processing (changing these re-loads the set on next use)
+    source_kind: EnumProperty(name="Source kind", items=SOURCE_KINDS, default="FILE", update=_redraw)
+    source: StringProperty(name="Source", subtype="FILE_PATH", update=_redraw,
+                           description="Manifest, folder with manifest.json, or HDF5 file the projections are read from")
+    phantom: EnumProperty(name="Phantom", items=PHANTOMS, default="MARSCHNER_LOBB", update=_redraw)
+    phantom_views: IntProperty(name="Views", default=64, min=2, max=4096, update=_redraw)
+    phantom_size: IntProperty(name="Detector size", default=64, min=8, max=4096, update=_redraw)
+    phantom_radius_mm: FloatProperty(name="Radius (mm)", default=10.0, min=1e-3, update=_redraw)
+    phantom_noise: FloatProperty(name="Photons", default=0.0, min=0.0, description="Poisson noise (0: none)",
+                                 update=_redraw)
+    center_mode: EnumProperty(name="Centre of rotation", items=CENTER_MODES, default="FILE", update=_redraw)
+    center_px: FloatProperty(name="Centre column", default=0.0,
+                             description="Centre of rotation as a raw column index (pixel centres at integers)",
+                             update=_redraw)
+    use_crop: BoolProperty(name="Crop", default=False, update=_redraw)
+    crop_rows: IntVectorProperty(name="Rows", size=2, default=(0, 0), min=0, description="[first, end) raw rows",
+                                 update=_redraw)
+    crop_cols: IntVectorProperty(name="Columns", size=2, default=(0, 0), min=0,
+                                 description="[first, end) raw columns", update=_redraw)
+    bin: IntProperty(name="Bin", default=1, min=1, max=16, description="Bin pixels (rows and columns)",
+                     update=_redraw)
+    use_pixel_size: BoolProperty(name="Override pixel size", default=False, update=_redraw)
+    pixel_size_mm: FloatVectorProperty(name="Pixel size (mm)", size=2, default=(1.0, 1.0), min=1e-9,
+                                       precision=5, update=_redraw)
+
+    # Field
+    filter: EnumProperty(name="Filter", items=FILTERS, default="RAM_LAK", update=_redraw)
+    cutoff: FloatProperty(name="Cut-off", default=1.0, min=0.01, max=1.0,
+                          description="Cut-off frequency as a fraction of Nyquist", update=_redraw)
+    interpolation: EnumProperty(name="Interpolation", items=INTERPOLATIONS, default="LINEAR", update=_redraw)
+    gradient: EnumProperty(name="Gradient", items=GRADIENTS, default="SPECTRAL", update=_redraw)
+
+    # Rendering
+    mode: EnumProperty(name="Mode", items=MODES, default="DVR", update=_redraw)
+    iso_value: FloatProperty(name="Iso value", default=0.5, update=_redraw)
+    surface_color: FloatVectorProperty(name="Surface colour", subtype="COLOR", size=3, default=(0.9, 0.9, 0.9),
+                                       min=0.0, max=1.0, update=_redraw)
+    shade: BoolProperty(name="Shade", default=True, description="Blinn-Phong with the field's gradient",
+                        update=_redraw)
+    transfer: PointerProperty(name="Transfer function", type=bpy.types.Texture,
+                              description="Texture whose colour ramp is the transfer function (alpha = opacity)")
+    tf_vmin: FloatProperty(name="From", default=0.0, description="Value at the left end of the ramp",
+                           update=_redraw)
+    tf_vmax: FloatProperty(name="To", default=1.0, description="Value at the right end of the ramp",
+                           update=_redraw)
+    tf_reference_mm: FloatProperty(name="Opacity per (mm)", default=0.0, min=0.0, precision=4,
+                                   description="Slab thickness the ramp's alpha is the opacity of (0: one "
+                                               "detector pixel)", update=_redraw)
+    window: FloatVectorProperty(name="Window", size=2, default=(0.0, 1.0),
+                                description="Values shown black to white in MIP and DRR (equal: no window)",
+                                update=_redraw)
+    step_mm: FloatProperty(name="Step (mm)", default=0.0, min=0.0, precision=5,
+                           description="Ray step; 0: half a detector pixel", update=_redraw)
+    octree_depth: IntProperty(name="Octree depth", default=0, min=0, max=10,
+                              description="Min-max octree depth for empty-space skipping (0: automatic)",
+                              update=_redraw)
+    use_culling: BoolProperty(name="Empty-space skipping", default=True, update=_redraw)
+
+    # Viewport preview
+    show_preview: BoolProperty(name="Preview", default=True, update=_redraw,
+                               description="Draw the GPU slice preview in the 3D viewport")
+    preview_source: EnumProperty(name="Preview source", items=PREVIEW_SOURCES, default="D2VR", update=_redraw)
+    preview_quality: EnumProperty(name="Preview quality", items=PREVIEW_QUALITIES, default="NORMAL",
+                                  update=_redraw)
+    preview_slices: IntProperty(name="Slices", default=128, min=2, max=4096, update=_redraw)
+    preview_resolution: FloatProperty(name="Resolution", default=0.5, min=0.05, max=1.0, subtype="FACTOR",
+                                      update=_redraw)
+    preview_orbit_views: IntProperty(name="Views while orbiting", default=32, min=0,
+                                     description="Views summed while the view moves (0: all)", update=_redraw)
+    preview_grid_size: IntProperty(name="Grid size", default=64, min=8, max=512, update=_redraw)
+
+    # Grid export (OpenVDB) and comparison
+    vdb_resolution: IntProperty(name="Grid resolution", default=128, min=8, max=1024,
+                                description="Voxels per axis of the exported FBP grid")
+    vdb_path: StringProperty(name="VDB file", subtype="FILE_PATH", default="")
+    vdb_object: PointerProperty(name="Volume object", type=bpy.types.Object,
+                                description="The Volume object showing the exported grid")
+
+    # Read-only information (shown in the panel)
+    info: StringProperty(name="Info", default="")
+
+
+class D2VR_PG_scene(bpy.types.PropertyGroup):
+    compare_samples: IntProperty(name="Cycles samples", default=16, min=1,
+                                 description="Cycles samples of the grid DVR side of a comparison")
+    last_compare: StringProperty(name="Last comparison", default="")
+
+
+classes = (D2VR_PG_object, D2VR_PG_scene)
+
+
+def register_extra() -> None:
+    bpy.types.Object.d2vr = PointerProperty(type=D2VR_PG_object)
+    bpy.types.Scene.d2vr = PointerProperty(type=D2VR_PG_scene)
+
+
+def unregister_extra() -> None:
+    del bpy.types.Scene.d2vr
+    del bpy.types.Object.d2vr
+
+
+# Names the d2vr package uses for the enum values above.
+def mode_name(p) -> str:
+    return p.mode.lower()

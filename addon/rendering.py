@@ -1,0 +1,119 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Glue between D2VR objects and d2vr.render: settings from properties, one call, compositing.
+
+Used by the render engine (F12, -f, -a), the "Render active" operator, the comparison and the
+sample scripts, so they all produce the same pixels for the same camera.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import cache, camera, native, transfer
+
+
+def pixel_mm(obj) -> float:
+    """The detector pixel (mm) of an object's set: the natural unit of steps and opacity."""
+    s, _ = cache.projection_set(obj)
+    g = s.geometry
+    return float(min(g.du_mm, g.dv_mm))
+
+
+def settings(obj, fld=None):
+    """d2vr.RenderSettings from an object's properties (field `fld` defaults to its D2VR field)."""
+    d2vr = native.module()
+    p = obj.d2vr
+    fld = fld if fld is not None else cache.field(obj)
+    s = d2vr.RenderSettings(mode=p.mode.lower())
+    s.step_mm = float(p.step_mm)
+    s.iso_value = float(p.iso_value)
+    s.shade = bool(p.shade)
+    s.surface_color = tuple(float(c) for c in p.surface_color)
+    s.value_window = (float(p.window[0]), float(p.window[1]))
+    s.culling = "auto" if p.use_culling else "off"
+    s.octree_depth = int(p.octree_depth)
+    if p.mode == "DVR":
+        s.transfer = transfer.transfer_function(obj, pixel_mm(obj))
+    return s
+
+
+def field_for(obj, source: str = "D2VR", grid_size: int | None = None, progress=None):
+    """The field a render samples: the D2VR ProjectionField or the FBP grid of it."""
+    if source == "GRID":
+        return cache.grid(obj, int(grid_size or obj.d2vr.preview_grid_size), progress=progress)
+    return cache.field(obj, progress=progress)
+
+
+def render_object(obj, cam, progress=None, cancel=None, source: str = "D2VR", grid_size: int | None = None,
+                  return_depth: bool = False):
+    """Renders one D2VR object through a d2vr.Camera given in its data space.
+
+    Returns (rgba (H, W, 4) float32 premultiplied, rows top-down, stats dict) — plus depth when
+    return_depth. The octree is built once per field and depth and reused.
+    """
+    d2vr = native.module()
+    fld = field_for(obj, source, grid_size)
+    st = settings(obj, fld)
+    tree = None
+    if obj.d2vr.use_culling and st.mode in ("iso", "dvr", "mip"):
+        depth = int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(fld)
+        tree = cache.octree(obj, fld, depth)
+    t0 = time.perf_counter()
+    out = d2vr.render(fld, cam, st, progress=progress, cancel=cancel, octree=tree, return_depth=return_depth)
+    stats = out[-1]
+    stats["wall_seconds"] = time.perf_counter() - t0
+    cache.entry(obj).stats["render"] = stats
+    return out
+
+
+def visible_objects(scene, view_layer=None) -> list:
+    objs = []
+    for o in cache.d2vr_objects(scene):
+        if o.hide_render:
+            continue
+        if view_layer is not None:
+            try:
+                if not o.visible_get(view_layer=view_layer) and o.hide_get(view_layer=view_layer):
+                    continue
+            except (RuntimeError, TypeError):
+                pass
+        objs.append(o)
+    return objs
+
+
+def render_scene(scene, cam_obj=None, resolution=None, progress=None, cancel=None, objects=None):
+    """Renders every visible D2VR object of `scene` through its camera; composites them.
+
+    Objects are composited front to back by the view depth of their box centres (premultiplied
+    "over"). Returns (rgba (H, W, 4), list of per-object stats dicts).
+    """
+    cam_obj = cam_obj or scene.camera
+    if cam_obj is None:
+        raise camera.CameraError("D2VR: the scene has no camera; add one (or set Scene > Camera)")
+    objs = list(objects) if objects is not None else visible_objects(scene)
+    rx, ry = resolution or camera.render_resolution(scene)
+    world_cam = camera.from_blender(cam_obj, scene, None, (rx, ry))
+    order = []
+    for o in objs:
+        b = cache.bounds(o)
+        if b is None:
+            cache.field(o)
+            b = cache.bounds(o)
+        centre = np.array(o.matrix_world) @ np.append(0.5 * (np.add(b[0], b[1])), 1.0)
+        order.append((world_cam.project(list(centre[:3]))[2], o))
+    order.sort(key=lambda t: t[0])
+    image = np.zeros((ry, rx, 4), np.float32)
+    all_stats = []
+    n = max(1, len(order))
+    for k, (_, o) in enumerate(order):
+        cam = camera.from_blender(cam_obj, scene, o, (rx, ry))
+        sub = None
+        if progress is not None:
+            def sub(f, k=k):
+                return progress((k + f) / n)
+        rgba, stats = render_object(o, cam, progress=sub, cancel=cancel)
+        stats["object"] = o.name
+        image += (1.0 - image[..., 3:4]) * rgba
+        all_stats.append(stats)
+    return image, all_stats

@@ -1,0 +1,141 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Importing projection sets: phantoms, saved sets, the shared real data, bad files, reopening."""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import bpy
+
+from conftest import add_phantom
+
+
+def box_of(obj):
+    v = np.array([v.co[:] for v in obj.data.vertices])
+    return v.min(axis=0), v.max(axis=0)
+
+
+def test_phantom_object_is_a_box_at_physical_size(scene):
+    obj = add_phantom(views=16, size=16, radius_mm=10.0)
+    from d2vr_blender import cache
+
+    lo, hi = box_of(obj)
+    np.testing.assert_allclose(lo, [-10, -10, -10], atol=1e-5)
+    np.testing.assert_allclose(hi, [10, 10, 10], atol=1e-5)
+    # Scene in millimetres: one unit per mm, so the object's scale is 1 and lengths show in mm.
+    assert scene.unit_settings.length_unit == "MILLIMETERS"
+    np.testing.assert_allclose(obj.scale[:], [1, 1, 1], rtol=1e-6)
+    assert len(obj.data.polygons) == 0 and len(obj.data.edges) == 12
+    f = cache.field(obj)
+    assert f.views == 16 and (f.rows, f.cols) == (16, 16)
+    p = obj.d2vr
+    assert p.is_volume and p.source_kind == "PHANTOM"
+    assert p.tf_vmax > p.tf_vmin and p.transfer is not None and len(p.transfer.color_ramp.elements) >= 2
+
+
+def test_box_in_metres_when_scene_units_are_kept(scene):
+    bpy.ops.d2vr.add_phantom(views=8, size=8, radius_mm=10.0, set_scene_units=False)
+    obj = bpy.context.active_object
+    assert scene.unit_settings.scale_length == 1.0
+    np.testing.assert_allclose(obj.scale[:], [0.001] * 3, rtol=1e-6)
+    world = np.array(obj.matrix_world) @ np.array([10.0, 10.0, 10.0, 1.0])
+    np.testing.assert_allclose(world[:3], [0.01] * 3, rtol=1e-5)  # 10 mm = 0.01 m
+
+
+def test_import_of_a_saved_set_folder(scene, tmp_path, d2vr):
+    g = d2vr.uniform_geometry(12, 10, 20, 5.0, -2.5, 2.5)
+    s = d2vr.scan(d2vr.shepp_logan("modified", 5.0), g, 10, 20)
+    manifest = d2vr.save_projection_set(s, str(tmp_path / "set"))
+    for path in (str(tmp_path / "set"), manifest):
+        r = bpy.ops.d2vr.import_projections(filepath=path, filter="HANN", interpolation="CATMULL_ROM")
+        assert r == {"FINISHED"}
+        obj = bpy.context.active_object
+        assert obj.name.startswith("set")
+        from d2vr_blender import cache
+
+        f = cache.field(obj)
+        assert (f.views, f.rows, f.cols) == (12, 10, 20)
+        assert f.interpolation == "catmull-rom"
+        lo, hi = box_of(obj)
+        np.testing.assert_allclose(hi - lo, [10, 10, 5], atol=1e-4)
+
+
+def test_import_savu_stack(scene, shared_data):
+    folder = os.path.join(shared_data, "savu_image_test")
+    if not os.path.isdir(folder):
+        pytest.skip("no savu_image_test")
+    r = bpy.ops.d2vr.import_projections(filepath=folder, center_mode="ESTIMATE", use_crop=True,
+                                        crop_rows=(10, 130), crop_cols=(0, 160))
+    assert r == {"FINISHED"}
+    obj = bpy.context.active_object
+    from d2vr_blender import cache
+
+    s, report = cache.projection_set(obj)
+    assert s.views == 91 and s.rows == 120 and s.cols == 160
+    assert 85.0 < report["center_of_rotation_px"] < 86.6  # docs: ~85.8
+    assert obj.d2vr.info
+
+
+def test_import_tooth_h5(scene, shared_data):
+    path = os.path.join(shared_data, "tooth.h5")
+    if not os.path.isfile(path):
+        pytest.skip("no tooth.h5")
+    r = bpy.ops.d2vr.import_projections(filepath=path, center_mode="MANUAL", center_px=295.8)
+    assert r == {"FINISHED"}
+    from d2vr_blender import cache
+
+    s, _ = cache.projection_set(bpy.context.active_object)
+    assert (s.views, s.rows, s.cols) == (181, 2, 640)
+
+
+@pytest.mark.parametrize("kind", ["missing", "bad_json", "bad_manifest", "not_a_set"])
+def test_bad_files_give_an_error_report_not_a_traceback(scene, tmp_path, kind):
+    path = tmp_path / "x.json"
+    if kind == "missing":
+        path = tmp_path / "nowhere.json"
+    elif kind == "bad_json":
+        path.write_text("{ this is not json")
+    elif kind == "bad_manifest":
+        path.write_text(json.dumps({"d2vr_manifest": 1, "angles": {"unit": "deg", "list": [0, 1]},
+                                    "images": {"format": "folder", "pattern": "nothing_*.tif"}, "typo": 1}))
+    else:
+        path = tmp_path / "x.h5"
+        path.write_bytes(b"definitely not HDF5")
+    before = set(bpy.data.objects.keys()), len(bpy.data.meshes)
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.d2vr.import_projections(filepath=str(path))
+    msg = str(info.value)
+    assert msg.startswith("Error:") and "Traceback" not in msg, msg
+    assert (set(bpy.data.objects.keys()), len(bpy.data.meshes)) == before  # nothing half made
+
+
+def test_reopened_blend_reloads_from_source_and_reports_a_moved_one(scene, tmp_path, d2vr):
+    g = d2vr.uniform_geometry(8, 8, 8, 4.0, -4.0, 4.0)
+    s = d2vr.scan(d2vr.MarschnerLobb(6.0, 0.25, 4.0), g, 8, 8)
+    folder = tmp_path / "scan"
+    d2vr.save_projection_set(s, str(folder))
+    assert bpy.ops.d2vr.import_projections(filepath=str(folder)) == {"FINISHED"}
+    name = bpy.context.active_object.name
+    blend = str(tmp_path / "scene.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    from d2vr_blender import cache, rendering
+
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    obj = bpy.data.objects[name]
+    assert cache.peek(obj) is None  # nothing cached survives the load
+    f = cache.field(obj)            # re-made from the source path
+    assert f.views == 8
+    os.rename(folder, tmp_path / "moved")
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    obj = bpy.data.objects[name]
+    with pytest.raises(cache.SourceMissing, match="not found.*moved"):
+        cache.field(obj)
+    bpy.context.view_layer.objects.active = obj
+    with pytest.raises(RuntimeError, match="not found"):
+        bpy.ops.d2vr.render_active()
+    obj.d2vr.source = str(tmp_path / "moved")
+    assert cache.field(obj).views == 8
+    assert rendering.pixel_mm(obj) == pytest.approx(1.0)

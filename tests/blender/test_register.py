@@ -1,0 +1,78 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Registering the add-on: twice on and off leaves nothing behind; without the native module
+only the preferences register, and Blender still starts."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+
+import addon_utils
+import bpy
+
+ADDON = "d2vr_blender"
+
+
+def footprint() -> dict:
+    """Everything the add-on may add to Blender, as comparable values."""
+    handlers = {name: sorted(getattr(f, "__module__", "") for f in getattr(bpy.app.handlers, name)
+                             if "d2vr" in getattr(f, "__module__", ""))
+                for name in ("load_pre", "load_post", "depsgraph_update_post", "save_pre")}
+    return {
+        "types": sorted(n for n in dir(bpy.types) if "D2VR" in n),
+        "object_prop": hasattr(bpy.types.Object, "d2vr"),
+        "scene_prop": hasattr(bpy.types.Scene, "d2vr"),
+        "handlers": handlers,
+        "import_menu": sum("d2vr" in getattr(f, "__module__", "") for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()),
+        "engines": sorted(e.bl_idname for e in bpy.types.RenderEngine.__subclasses__() if "D2VR" in e.bl_idname),
+    }
+
+
+def test_register_unregister_twice_leaves_nothing_behind():
+    on = footprint()
+    assert on["object_prop"] and on["scene_prop"]
+    assert "D2VR_OT_import_projections" in on["types"] and "D2VR_PT_main" in on["types"]
+    assert on["import_menu"] == 1
+    for _ in range(2):
+        addon_utils.disable(ADDON, default_set=True)
+        off = footprint()
+        assert off["types"] == [], off["types"]
+        assert not off["object_prop"] and not off["scene_prop"]
+        assert all(not v for v in off["handlers"].values()), off["handlers"]
+        assert off["import_menu"] == 0
+        addon_utils.enable(ADDON, default_set=True, handle_error=None)
+        assert addon_utils.check(ADDON) == (True, True)
+        assert footprint() == on
+
+
+def test_without_native_module_only_preferences_register(tmp_path):
+    """A copy of the add-on without its bundled d2vr/, in a fresh Blender with no d2vr on the path."""
+    addon = os.environ.get("D2VR_TEST_ADDON")
+    blender = bpy.app.binary_path
+    scripts = tmp_path / "scripts" / "addons"
+    shutil.copytree(addon, scripts / ADDON, ignore=shutil.ignore_patterns("d2vr", "__pycache__"))
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "import addon_utils, bpy, sys\n"
+        f"addon_utils.enable('{ADDON}', default_set=True, handle_error=None)\n"
+        f"ok = addon_utils.check('{ADDON}') == (True, True)\n"
+        f"prefs = bpy.context.preferences.addons['{ADDON}'].preferences\n"
+        "mod = sys.modules['d2vr_blender.native']\n"
+        "print('RESULT', ok, type(prefs).__name__, hasattr(bpy.types, 'D2VR_OT_import_projections'),\n"
+        "      hasattr(bpy.types.Object, 'd2vr'), repr(mod.error()[:60]))\n")
+    env = dict(os.environ, BLENDER_USER_SCRIPTS=str(tmp_path / "scripts"))
+    env.pop("PYTHONPATH", None)
+    out = subprocess.run([blender, "-b", "--factory-startup", "-noaudio", "--python-exit-code", "1", "--python",
+                          str(probe)], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT")]
+    assert line, out.stdout + out.stderr
+    assert line[0].startswith("RESULT True D2VR_AP_preferences False False"), line[0]
+    assert "d2vr" in line[0]
+
+
+def test_registered_engine_and_menus():
+    assert "D2VR" in {e.bl_idname for e in bpy.types.RenderEngine.__subclasses__()}
+    bpy.context.scene.render.engine = "D2VR"
+    assert bpy.context.scene.render.engine == "D2VR"
