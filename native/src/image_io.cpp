@@ -49,10 +49,15 @@ OIIO::TypeDesc pixel_type(const std::string& path, const std::string& ext, int b
 std::string temporary_name(const std::filesystem::path& target) {
     static std::atomic<unsigned> counter{0};
     const auto stamp = std::chrono::steady_clock::now().time_since_epoch().count();
-    std::filesystem::path tmp = target.parent_path() /
-                                ("." + target.stem().string() + ".d2vr-tmp-" + std::to_string(stamp) + "-" +
-                                 std::to_string(counter.fetch_add(1)) + target.extension().string());
-    return tmp.string();
+    // Appended piece by piece: GCC 12 warns falsely (-Wrestrict) on "." + std::string&&.
+    std::string name(1, '.');
+    name += target.stem().string();
+    name += ".d2vr-tmp-";
+    name += std::to_string(stamp);
+    name += '-';
+    name += std::to_string(counter.fetch_add(1));
+    name += target.extension().string();
+    return (target.parent_path() / name).string();
 }
 
 }  // namespace
