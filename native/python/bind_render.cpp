@@ -76,6 +76,7 @@ py::dict stats_to_dict(const RenderStats& s) {
     d["cells_culled"] = s.cells_culled;
     d["leaves_sampled"] = s.leaves_sampled;
     d["samples_skipped"] = s.samples_skipped;
+    d["boundary_samples"] = s.boundary_samples;
     d["early_terminations"] = s.early_terminations;
     d["iso_hits"] = s.iso_hits;
     d["tiles"] = s.tiles;
@@ -303,6 +304,8 @@ void bind_render(py::module_& m) {
         .def_readwrite("transfer", &RenderSettings::transfer)
         .def_readwrite("dvr_shade", &RenderSettings::dvr_shade)
         .def_readwrite("early_termination", &RenderSettings::early_termination)
+        .def_readwrite("preintegrated", &RenderSettings::preintegrated,
+                       "dvr: integrate the transfer function exactly over each step (no slab artefacts)")
         .def_property(
             "value_window", [](const RenderSettings& s) { return s.value_window; },
             [](RenderSettings& s, const py::object& v) {

@@ -282,16 +282,18 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
                     q = {std::uint32_t(l * P + std::size_t(c0)), std::uint32_t(l * P + std::size_t(c1) + 1 - (std::size_t(1) << l))};
                 }
         });
-        // Tasks take G z-slabs, so each view's queries are read once per G slabs.
-        constexpr std::size_t G = 4;
+        // Tasks take G z-slabs at once, their tables interleaved ([level][column][slab]), so each
+        // view's queries are read once per G slabs and the G accumulations are one vector op.
+        constexpr std::size_t G = 8;
         const std::size_t groups = (n + G - 1) / G;
         tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
             const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
             std::vector<double> acc_lo(G * nn, 0.0), acc_hi(G * nn, 0.0);
             std::vector<unsigned char> empty(nn, 0);
-            std::vector<float> tmin(G * levels * P), tmax(G * levels * P);
-            double margin[G] = {0, 0, 0, 0};
-            bool slab_empty[G] = {false, false, false, false};
+            std::vector<float> tmin(G * levels * P, 0.0f), tmax(G * levels * P, 0.0f), cmin(P), cmax(P);
+            double margin[G] = {};
+            bool slab_empty[G] = {};
+            for (std::size_t g = g_count; g < G; ++g) slab_empty[g] = true;  // padding
             for (std::size_t i = 0; i < views; ++i) {
                 const ViewMatrix& mat = field.matrices()[i];
                 const double w = field.weights()[i];
@@ -309,30 +311,35 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
                     }
                     long r0, r1;
                     tap_range(vlo - 0.5 + av, vhi - 0.5 + av, interp, max_base_v, r0, r1);
-                    // Column-wise min/max over the slab's rows (level 0), then the sparse levels.
-                    float* m0 = tmin.data() + g * levels * P;
-                    float* M0 = tmax.data() + g * levels * P;
-                    std::copy_n(tab.q + std::size_t(r0) * P, P, m0);
-                    std::copy_n(tab.q + std::size_t(r0) * P, P, M0);
+                    // Column-wise min/max over the slab's rows: level 0 of its table.
+                    std::copy_n(tab.q + std::size_t(r0) * P, P, cmin.data());
+                    std::copy_n(tab.q + std::size_t(r0) * P, P, cmax.data());
                     for (long r = r0 + 1; r <= r1; ++r) {
                         const float* row = tab.q + std::size_t(r) * P;
                         for (std::size_t c = 0; c < P; ++c) {
-                            m0[c] = std::min(m0[c], row[c]);
-                            M0[c] = std::max(M0[c], row[c]);
+                            cmin[c] = std::min(cmin[c], row[c]);
+                            cmax[c] = std::max(cmax[c], row[c]);
                         }
                     }
                     float big = 0.0f;
-                    for (std::size_t c = 0; c < P; ++c) big = std::max(big, std::max(std::abs(m0[c]), std::abs(M0[c])));
+                    for (std::size_t c = 0; c < P; ++c) {
+                        big = std::max(big, std::max(std::abs(cmin[c]), std::abs(cmax[c])));
+                        tmin[c * G + g] = cmin[c];
+                        tmax[c * G + g] = cmax[c];
+                    }
                     margin[g] += w * (1.0 + 2.0 * lobe) * double(big);
-                    for (std::size_t l = 1, span = 1; l < levels; ++l, span *= 2) {
-                        const float* pm = m0 + (l - 1) * P;
-                        const float* pM = M0 + (l - 1) * P;
-                        float* qm = m0 + l * P;
-                        float* qM = M0 + l * P;
-                        for (std::size_t c = 0; c + 2 * span <= P; ++c) {
-                            qm[c] = std::min(pm[c], pm[c + span]);
-                            qM[c] = std::max(pM[c], pM[c + span]);
-                        }
+                }
+                // Sparse levels for all G slabs at once (padding and empty slabs carry junk that
+                // no result reads).
+                for (std::size_t l = 1, span = 1; l < levels; ++l, span *= 2) {
+                    const float* pm = tmin.data() + (l - 1) * P * G;
+                    const float* pM = tmax.data() + (l - 1) * P * G;
+                    float* qm = tmin.data() + l * P * G;
+                    float* qM = tmax.data() + l * P * G;
+                    const std::size_t count = (P + 1 - 2 * span) * G, shift = span * G;
+                    for (std::size_t x = 0; x < count; ++x) {
+                        qm[x] = std::min(pm[x], pm[x + shift]);
+                        qM[x] = std::max(pM[x], pM[x + shift]);
                     }
                 }
                 const Query* q = queries.data() + i * nn;
@@ -341,13 +348,17 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
                         empty[k] = 1;
                         continue;
                     }
-                    for (std::size_t g = 0; g < g_count; ++g) {
-                        const float* m0 = tmin.data() + g * levels * P;
-                        const float* M0 = tmax.data() + g * levels * P;
-                        const double mn = std::min(m0[q[k].a], m0[q[k].b]);
-                        const double mx = std::max(M0[q[k].a], M0[q[k].b]);
-                        acc_lo[g * nn + k] += w * (mn - lobe * (mx - mn));
-                        acc_hi[g * nn + k] += w * (mx + lobe * (mx - mn));
+                    const float* ma = tmin.data() + std::size_t(q[k].a) * G;
+                    const float* mb = tmin.data() + std::size_t(q[k].b) * G;
+                    const float* Ma = tmax.data() + std::size_t(q[k].a) * G;
+                    const float* Mb = tmax.data() + std::size_t(q[k].b) * G;
+                    double* al = acc_lo.data() + k * G;
+                    double* ah = acc_hi.data() + k * G;
+                    for (std::size_t g = 0; g < G; ++g) {
+                        const double mn = std::min(ma[g], mb[g]);
+                        const double mx = std::max(Ma[g], Mb[g]);
+                        al[g] += w * (mn - lobe * (mx - mn));
+                        ah[g] += w * (mx + lobe * (mx - mn));
                     }
                 }
             }
@@ -362,8 +373,8 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
                         continue;
                     }
                     const double mg = kSumMargin * margin[g] + 1e-30;
-                    lo[leaf] = down(acc_lo[g * nn + k] - mg);
-                    hi[leaf] = up(acc_hi[g * nn + k] + mg);
+                    lo[leaf] = down(acc_lo[k * G + g] - mg);
+                    hi[leaf] = up(acc_hi[k * G + g] + mg);
                 }
         });
         if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");

@@ -14,6 +14,8 @@
 //    merged into one run and only the run's first and last samples are evaluated. Every pair
 //    (k, k+1) that could change sign then has both values, and interior pairs of a run cannot.
 //  - iso refinement (Illinois) and gradients at the hits are batched over the tile's rays.
+//  - pre-integrated DVR composites steps between consecutive samples, so each visible run is
+//    widened by one sample on each side (the steps into and out of it); see next_run.
 #include <d2vr/error.hpp>
 #include <d2vr/grid_field.hpp>
 #include <d2vr/projection_field.hpp>
@@ -145,10 +147,11 @@ void eval_gradients(const Field& f, const std::vector<float>& pts, std::size_t n
 
 struct Counters {
     std::uint64_t samples = 0, refine = 0, grads = 0, visited = 0, culled = 0, leaves = 0, skipped = 0,
-                  early = 0, hits = 0, in_domain = 0;
+                  early = 0, hits = 0, in_domain = 0, boundary = 0;
     void add(const Counters& o) {
         samples += o.samples, refine += o.refine, grads += o.grads, visited += o.visited, culled += o.culled;
         leaves += o.leaves, skipped += o.skipped, early += o.early, hits += o.hits, in_domain += o.in_domain;
+        boundary += o.boundary;
     }
 };
 
@@ -172,6 +175,7 @@ int side_of(float g) { return g == g ? (g >= 0.0f ? 1 : -1) : 0; }
 enum class Phase : std::uint8_t { all, prefix, walk, done };
 
 struct RayState {
+    RayState() {}  // user-provided, so vector<RayState>(n) does not zero the walkers' stacks first
     Vec3 o{}, d{};
     double t0 = 0;       // t of sample 0
     double t1 = 0;       // end of the ray inside the domain
@@ -185,7 +189,6 @@ struct RayState {
     bool pend = false;
     int pend_side = 0;
     std::int64_t pend0 = 0, pend1 = 0;
-    std::size_t request = 8;
     // iso
     bool has_prev = false, hit = false;
     int prev_side = 0;
@@ -194,12 +197,37 @@ struct RayState {
     // dvr
     float T = 1.0f, C[3] = {0, 0, 0};
     bool terminated = false;
-    // mip / drr
+    // mip / drr (last_v, last_k: also the previous sample of pre-integrated dvr)
     float vmax = -std::numeric_limits<float>::infinity();
     bool any = false;
     double sum = 0.0;
     float last_v = 0.0f;
     std::int64_t last_k = -2;
+
+    // Back to the defaults above, except the walker (which start() resets): RayState{} would
+    // zero and copy the walker's stack for every ray.
+    void reset() {
+        t0 = t1 = 0;
+        n = 0;
+        live = gen_done = false;
+        phase = Phase::done;
+        run0 = run1 = k_exit = 0;
+        pend = false;
+        pend_side = 0;
+        pend0 = pend1 = 0;
+        has_prev = hit = false;
+        prev_side = 0;
+        prev_k = 0;
+        prev_g = hit_ga = hit_gb = 0;
+        T = 1.0f;
+        C[0] = C[1] = C[2] = 0.0f;
+        terminated = false;
+        vmax = -std::numeric_limits<float>::infinity();
+        any = false;
+        sum = 0.0;
+        last_v = 0.0f;
+        last_k = -2;
+    }
 
     std::int64_t first_at_or_after(double t, double dt) const {
         const double x = std::ceil((t - t0) / dt);
@@ -252,7 +280,7 @@ private:
 void TileRenderer::setup_ray(RayState& r, std::size_t i, std::size_t j) {
     const Ray ray = m_c.camera->ray(i, j);
     double t0 = ray.t_min, t1 = ray.t_max;
-    r = RayState{};
+    r.reset();
     r.o = ray.o;
     r.d = ray.d;
     if (!m_c.field->clip_ray(ray.o, ray.d, t0, t1) || !(t1 >= t0)) return;
@@ -262,8 +290,6 @@ void TileRenderer::setup_ray(RayState& r, std::size_t i, std::size_t j) {
     const double steps = std::floor((t1 - t0) / m_c.dt);
     r.n = std::int64_t(std::min(steps, 1e9)) + 1;
     r.live = true;
-    r.request = std::min<std::size_t>(m_c.mode == RenderMode::isosurface || m_c.mode == RenderMode::dvr ? 8 : 64,
-                                      m_c.s->samples_per_batch);
     if (m_c.tree && r.walker.start(*m_c.tree, r.o, r.d, t0, t1)) {
         r.phase = Phase::prefix;
         r.k_exit = r.first_at_or_after(r.walker.t_exit(), m_c.dt);
@@ -281,9 +307,14 @@ void TileRenderer::flush_pending(RayState& r, std::uint32_t id, std::size_t& got
     r.pend = false;
     const std::int64_t len = r.pend1 - r.pend0;
     if (len <= 0) return;
-    emit(r, id, r.pend0, got);
-    if (len >= 2) emit(r, id, r.pend1 - 1, got);
-    if (len > 2) m_cnt.skipped += std::uint64_t(len - 2);
+    // The first sample is only needed to test the pair (pend0 - 1, pend0): if sample pend0 - 1 is
+    // already consumed and not on the opposite side, that pair cannot cross (pend0's side is the
+    // run's side or NaN), so a run of >= 2 samples needs only its last one.
+    const bool prev_known = r.has_prev && r.prev_k + 1 == r.pend0 && r.prev_side * r.pend_side >= 0;
+    const bool need_first = !(prev_known && len >= 2);
+    if (need_first) emit(r, id, r.pend0, got), ++m_cnt.boundary;
+    if (len >= 2) emit(r, id, r.pend1 - 1, got), ++m_cnt.boundary;
+    m_cnt.skipped += std::uint64_t(len - (need_first ? 1 : 0) - (len >= 2 ? 1 : 0));
 }
 
 bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
@@ -297,6 +328,7 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
             const RenderMode mode = m_c.mode;
             const float iso = m_c.iso;
             const TransferFunction& tf = m_c.s->transfer;
+            const bool pre = mode == RenderMode::dvr && m_c.s->preintegrated;
             OctreeRayWalker::Node node;
             for (;;) {
                 bool ok;
@@ -313,7 +345,8 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                 }
                 if (!ok) {
                     flush_pending(r, id, got);
-                    r.run0 = r.k_exit;
+                    // (Pre-integrated DVR: also the sample before, for the step into this run.)
+                    r.run0 = pre ? std::max(r.k_exit - 1, r.run0) : r.k_exit;
                     r.run1 = r.n;
                     r.phase = Phase::done;
                     return true;
@@ -341,10 +374,20 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                     continue;
                 }
                 ++m_cnt.leaves;
-                if (kb <= ka) continue;
+                std::int64_t k0 = ka, k1 = kb;
+                if (pre) {
+                    // Pre-integrated DVR integrates steps k -> k+1, so a visible leaf needs the
+                    // samples on both sides of it too (even a leaf no sample falls in: the step
+                    // across it). r.run0 is where the previous run ended. Steps between two
+                    // culled samples stay invisible: the field is continuous along the ray, so
+                    // their value range lies within the (transparent) bounds of their nodes.
+                    k0 = std::max(ka - 1, r.run0);
+                    k1 = std::min(kb + 1, r.n);
+                }
+                if (k1 <= k0) continue;
                 flush_pending(r, id, got);
-                r.run0 = ka;
-                r.run1 = kb;
+                r.run0 = k0;
+                r.run1 = k1;
                 return true;
             }
         }
@@ -424,28 +467,43 @@ void TileRenderer::render(std::size_t x0, std::size_t y0, std::size_t x1, std::s
     Batch& b = m_b;
     b.begin.assign(nr, 0);
     b.count.assign(nr, 0);
-    std::vector<double> tbuf;
+    // Rays advance in rounds; each round's requests go to one values() call of about kBatchTarget
+    // points (vectorised across rays). A ray asks for target / live samples, at least one (iso and
+    // DVR: no look-ahead wasted past a hit or a termination while many rays are live) or 16
+    // (MIP, DRR: every sample is needed anyway), at most samples_per_batch.
+    constexpr std::size_t kBatchTarget = 256;
+    const std::size_t min_req = mode == RenderMode::isosurface || mode == RenderMode::dvr ? 1 : 16;
+    std::vector<std::uint32_t> live;
+    for (std::uint32_t id = 0; id < nr; ++id)
+        if (rays[id].live) live.push_back(id);
     for (;;) {
         b.k.clear();
         b.ray.clear();
-        for (std::uint32_t id = 0; id < nr; ++id) {
+        std::size_t kept = 0;
+        const std::size_t want = live.empty() ? 1
+                                              : std::clamp((kBatchTarget + live.size() - 1) / live.size(),
+                                                           std::min(min_req, max_req), max_req);
+        for (std::uint32_t id : live) b.count[id] = 0;
+        for (std::uint32_t id : live) {
             RayState& r = rays[id];
-            b.count[id] = 0;
             if (!r.live) continue;
             if (r.gen_done) {
                 r.live = false;
                 continue;
             }
             b.begin[id] = b.k.size();
-            generate(r, id, r.request);
+            generate(r, id, want);
             b.count[id] = b.k.size() - b.begin[id];
-            r.request = std::min(max_req, 2 * r.request);
-            if (b.count[id] == 0) r.live = false;
+            if (b.count[id] == 0) {
+                r.live = false;
+                continue;
+            }
+            live[kept++] = id;
         }
+        live.resize(kept);
         const std::size_t n = b.k.size();
         if (n == 0) break;
         b.pts.resize(3 * n);
-        tbuf.resize(n);
         for (std::size_t q = 0; q < n; ++q) {
             const RayState& r = rays[b.ray[q]];
             const double t = r.t0 + double(b.k[q]) * m_c.dt;
@@ -459,6 +517,7 @@ void TileRenderer::render(std::size_t x0, std::size_t y0, std::size_t x1, std::s
             // gradients of the samples that contribute, then pass 2: colours.
             const TransferFunction& tf = m_c.s->transfer;
             const float dt = float(m_c.dt);
+            const bool pre = m_c.s->preintegrated;
             b.extra.resize(4 * n);  // r, g, b, alpha per sample
             std::vector<std::uint32_t> shade_idx;
             std::vector<std::size_t> used(nr, 0);
@@ -469,7 +528,17 @@ void TileRenderer::render(std::size_t x0, std::size_t y0, std::size_t x1, std::s
                 std::size_t q = b.begin[id], e = q + b.count[id];
                 for (; q < e; ++q) {
                     float* x = &b.extra[4 * q];
-                    tf.lookup(b.vals[q], x);
+                    if (pre) {
+                        // The step from the previous sample on the grid (if adjacent) to this one.
+                        if (r.last_k + 1 == b.k[q])
+                            tf.segment(r.last_v, b.vals[q], x);
+                        else
+                            x[0] = x[1] = x[2] = x[3] = 0.0f;
+                        r.last_k = b.k[q];
+                        r.last_v = b.vals[q];
+                    } else {
+                        tf.lookup(b.vals[q], x);
+                    }
                     const float alpha = 1.0f - std::exp(-x[3] * dt);
                     x[3] = alpha;
                     if (alpha > 0.0f) {
@@ -916,6 +985,7 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     st.cells_culled = total.culled;
     st.leaves_sampled = total.leaves;
     st.samples_skipped = total.skipped;
+    st.boundary_samples = total.boundary;
     st.early_terminations = total.early;
     st.iso_hits = total.hits;
     st.tiles = ntiles;

@@ -95,7 +95,7 @@ public:
         bool culled = false;
     };
 
-    OctreeRayWalker() = default;
+    OctreeRayWalker() {}  // user-provided: the stack is not zeroed (rays set up thousands a frame)
     /// Starts a walk of o + t d over [t_min, t_max] ∩ the octree box; false if they do not meet.
     bool start(const MinMaxOctree& tree, const std::array<double, 3>& o, const std::array<double, 3>& d,
                double t_min, double t_max);

@@ -33,6 +33,7 @@ struct RenderStats {
     std::uint64_t cells_culled = 0;          ///< octree nodes skipped whole
     std::uint64_t leaves_sampled = 0;        ///< visible leaves the rays sampled
     std::uint64_t samples_skipped = 0;       ///< samples on the step grid skipped by culling
+    std::uint64_t boundary_samples = 0;      ///< iso: first/last samples of culled runs (evaluated)
     std::uint64_t early_terminations = 0;    ///< DVR rays stopped at the opacity threshold
     std::uint64_t iso_hits = 0;              ///< isosurface rays that found a crossing
     std::uint64_t tiles = 0;

@@ -11,6 +11,8 @@
 //    is flipped to face the viewer), headlight by default. Unshaded: flat surface colour.
 //  - dvr: emission-absorption front to back, alpha_k = 1 - exp(-sigma(f_k) dt), C += T alpha c,
 //    T *= 1 - alpha; rays stop once 1 - T >= early_termination (exact results below it).
+//    Pre-integrated (settings.preintegrated): step k -> k+1 uses the TF's exact mean extinction
+//    and extinction-weighted colour over [f_k, f_k+1] in place of sigma(f_k), c(f_k).
 //  - mip: the largest finite sample; drr: the trapezoid integral of f over the samples inside the
 //    domain (mm x field unit). For both, rgb = the value (mapped through value_window if set), alpha
 //    = 1 where the ray met the domain.
@@ -74,6 +76,11 @@ struct RenderSettings {
     TransferFunction transfer;
     bool dvr_shade = false;          ///< scale sample colour by Blinn-Phong (needs gradients)
     double early_termination = 0.995;  ///< stop when accumulated opacity reaches this (<= 1)
+    /// Pre-integrated DVR: each step between consecutive samples f_k, f_k+1 takes the exact
+    /// integral of the transfer function over [f_k, f_k+1] (TransferFunction::segment, the field
+    /// taken as linear along the step) instead of the point value at f_k, so narrow or steep TF
+    /// features are not missed between samples (no slab artefacts at practical steps).
+    bool preintegrated = false;
 
     // mip, drr
     std::array<double, 2> value_window{0.0, 0.0};  ///< rgb = (v - lo) / (hi - lo) if lo < hi, else v
@@ -82,7 +89,7 @@ struct RenderSettings {
     CullingPolicy culling = CullingPolicy::automatic;
     int octree_depth = 0;            ///< 0: MinMaxOctree::automatic_depth
     std::size_t tile_size = 16;      ///< pixels per tile side
-    std::size_t samples_per_batch = 32;  ///< largest per-ray request of one wavefront round
+    std::size_t samples_per_batch = 64;  ///< largest per-ray request of one wavefront round
 
     std::array<float, 4> background{0.0f, 0.0f, 0.0f, 0.0f};  ///< composited under (premultiplied)
 
