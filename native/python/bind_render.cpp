@@ -358,10 +358,9 @@ void bind_render(py::module_& m) {
                     throw_error<InvalidArgument>("MinMaxOctree.bounds: level out of range; expected 0..", t.depth(),
                                                  ", got ", level);
                 const py::ssize_t n = py::ssize_t(t.cells_per_axis(level));
-                py::array_t<float> lo({n, n, n}), hi({n, n, n});
-                std::copy(t.level_lo(level).begin(), t.level_lo(level).end(), lo.mutable_data());
-                std::copy(t.level_hi(level).begin(), t.level_hi(level).end(), hi.mutable_data());
-                return py::make_tuple(lo, hi);
+                std::vector<float> l, h;
+                t.level_bounds(level, l, h);
+                return py::make_tuple(own(std::move(l), {n, n, n}), own(std::move(h), {n, n, n}));
             },
             py::arg("level"), "(lo, hi) arrays [z][y][x] of a level; empty nodes have lo = inf > hi = -inf.");
 

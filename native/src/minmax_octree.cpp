@@ -138,34 +138,55 @@ MinMaxOctree::MinMaxOctree(const Aabb& box, int depth, std::vector<float> leaf_l
                                        "]; expected lo < hi");
     m_box = box;
     m_depth = depth;
-    m_lo.resize(depth + 1);
-    m_hi.resize(depth + 1);
-    m_lo[depth] = std::move(leaf_lo);
-    m_hi[depth] = std::move(leaf_hi);
+    m_nodes.resize(depth + 1);
+    auto& leaves = m_nodes[depth];
+    leaves.resize(cells);
+    for (std::size_t z = 0; z < n; ++z)
+        for (std::size_t y = 0; y < n; ++y)
+            for (std::size_t x = 0; x < n; ++x) {
+                const std::size_t q = (z * n + y) * n + x;
+                leaves[morton(x, y, z)] = Node{leaf_lo[q], leaf_hi[q]};
+            }
     propagate();
 }
 
 void MinMaxOctree::propagate() {
     for (int level = m_depth - 1; level >= 0; --level) {
-        const std::size_t n = std::size_t(1) << level, c = 2 * n;
-        m_lo[level].assign(n * n * n, kInf);
-        m_hi[level].assign(n * n * n, -kInf);
-        const auto& clo = m_lo[level + 1];
-        const auto& chi = m_hi[level + 1];
-        for (std::size_t z = 0; z < c; ++z)
-            for (std::size_t y = 0; y < c; ++y)
-                for (std::size_t x = 0; x < c; ++x) {
-                    const std::size_t p = ((z / 2) * n + y / 2) * n + x / 2, q = (z * c + y) * c + x;
-                    m_lo[level][p] = std::min(m_lo[level][p], clo[q]);
-                    m_hi[level][p] = std::max(m_hi[level][p], chi[q]);
-                }
+        const std::size_t count = std::size_t(1) << (3 * level);
+        const auto& child = m_nodes[level + 1];
+        auto& parent = m_nodes[level];
+        parent.resize(count);
+        for (std::size_t p = 0; p < count; ++p) {
+            Node nd{kInf, -kInf};
+            for (std::size_t c = 0; c < 8; ++c) {
+                nd.lo = std::min(nd.lo, child[8 * p + c].lo);
+                nd.hi = std::max(nd.hi, child[8 * p + c].hi);
+            }
+            parent[p] = nd;
+        }
     }
 }
 
 std::size_t MinMaxOctree::node_count() const {
     std::size_t s = 0;
-    for (const auto& l : m_lo) s += l.size();
+    for (const auto& l : m_nodes) s += l.size();
     return s;
+}
+
+void MinMaxOctree::level_bounds(int level, std::vector<float>& lo, std::vector<float>& hi) const {
+    if (level < 0 || level > m_depth)
+        throw_error<InvalidArgument>("MinMaxOctree.level_bounds: level out of range; expected 0..", m_depth,
+                                     ", got ", level);
+    const std::size_t n = std::size_t(1) << level;
+    lo.resize(n * n * n);
+    hi.resize(n * n * n);
+    for (std::size_t z = 0; z < n; ++z)
+        for (std::size_t y = 0; y < n; ++y)
+            for (std::size_t x = 0; x < n; ++x) {
+                const Node& nd = m_nodes[level][morton(x, y, z)];
+                lo[(z * n + y) * n + x] = nd.lo;
+                hi[(z * n + y) * n + x] = nd.hi;
+            }
 }
 
 Aabb MinMaxOctree::cell_box(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
@@ -560,7 +581,7 @@ bool OctreeRayWalker::start(const MinMaxOctree& tree, const std::array<double, 3
     if (!clip_ray_to_box(b, o, d, t0, t1)) return false;
     m_t_enter = t0;
     m_t_exit = t1;
-    m_stack[m_top++] = Entry{t0, t1, 0, 0, 0, 0};
+    m_stack[m_top++] = Entry{t0, t1, 0, 0, 0, 0, 0};
     return true;
 }
 
@@ -591,7 +612,8 @@ void OctreeRayWalker::push_children(const Entry& e) {
     for (int s = 0; s <= nc; ++s) {
         const double te = s < nc ? tm[order[s]] : e.t1;
         kids[s] = Entry{ts, te, 2 * e.ix + std::uint32_t(bits[0]), 2 * e.iy + std::uint32_t(bits[1]),
-                        2 * e.iz + std::uint32_t(bits[2]), e.level + 1};
+                        2 * e.iz + std::uint32_t(bits[2]),
+                        8 * e.code + std::uint32_t(bits[0] | (bits[1] << 1) | (bits[2] << 2)), e.level + 1};
         if (s < nc) bits[order[s]] ^= 1;
         ts = te;
     }

@@ -47,7 +47,11 @@ Scene& scene() {
         x.grid_s = x.grid->reconstruction_seconds();
         x.d2vr_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.d2vr));
         x.grid_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.grid));
-        x.camera = Camera::frame_box(x.d2vr->bounds(), 0.6, 0.45, 256, 256, CameraType::perspective, 50.0, 1.0);
+        // The cylinder r <= 1, |z| <= 1 fills the view: frame the sphere around it (radius sqrt 2),
+        // i.e. the box shrunk to 0.82 of the field's box (whose sphere has radius sqrt 3).
+        Aabb view = x.d2vr->bounds();
+        for (int a = 0; a < 3; ++a) view.lo[a] *= 0.82, view.hi[a] *= 0.82;
+        x.camera = Camera::frame_box(view, 0.6, 0.45, 256, 256, CameraType::perspective, 50.0, 1.0);
         return x;
     }();
     return s;
@@ -98,6 +102,24 @@ void BM_D2vrDrr(benchmark::State& s) { run(s, *scene().d2vr, nullptr, RenderMode
 void BM_GridIso(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.get(), RenderMode::isosurface); }
 void BM_GridDvr(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.get(), RenderMode::dvr); }
 
+// Isosurface frame time against the octree depth (the tree is built before the timing).
+void BM_D2vrIsoDepth(benchmark::State& state) {
+    const int depth = int(state.range(0));
+    static std::unique_ptr<MinMaxOctree> trees[8];
+    if (!trees[depth]) trees[depth] = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*scene().d2vr, depth));
+    const RenderSettings s = settings_for(RenderMode::isosurface, true);
+    RenderStats st;
+    double render_s = 0;
+    for (auto _ : state) {
+        const RenderImage img = render(*scene().d2vr, scene().camera, s, &st, {}, nullptr, trees[depth].get());
+        benchmark::DoNotOptimize(img.rgba.data());
+        render_s += st.stage("render")->seconds;
+    }
+    state.counters["frame_s"] = render_s / double(state.iterations());
+    state.counters["samples"] = double(st.samples);
+    state.counters["build_s"] = trees[depth]->build_seconds();
+}
+
 void BM_OctreeBuildD2vr(benchmark::State& state) {
     for (auto _ : state) {
         MinMaxOctree t = MinMaxOctree::build(*scene().d2vr, int(state.range(0)));
@@ -126,6 +148,7 @@ BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMilli
 BENCHMARK(BM_D2vrDrr)->ArgName("octree")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 BENCHMARK(BM_GridDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrIsoDepth)->ArgName("depth")->Arg(5)->Arg(6)->Arg(7)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 BENCHMARK(BM_OctreeBuildGrid)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 

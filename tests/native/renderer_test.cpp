@@ -3,6 +3,7 @@
 // media), MIP peaks, DRR against exact line integrals and against the measured projections of a
 // scan, demand-driven work (no gradients for MIP), cancellation, progress, errors.
 #include <d2vr/error.hpp>
+#include <d2vr/image_io.hpp>
 #include <d2vr/metrics.hpp>
 #include <d2vr/phantom.hpp>
 #include <d2vr/projection_field.hpp>
@@ -13,6 +14,8 @@
 
 #include <atomic>
 #include <cmath>
+#include <cstdio>
+#include <tuple>
 #include <limits>
 #include <mutex>
 
@@ -387,4 +390,30 @@ TEST(Renderer, BackgroundIsCompositedUnderTheVolume) {
         EXPECT_NEAR(img.rgba[4 * p + 3], 1.0f, 1e-6f);
         EXPECT_NEAR(img.rgba[4 * p + 0] + img.rgba[4 * p + 2], 1.0f, 1e-6f);  // red over blue
     }
+}
+
+TEST(ImageIo, WritesAtomicallyAndReadsBack) {
+    // 16-bit PNG quantises to 1/65535 (half a step of rounding); float EXR is exact.
+    const std::string dir = ::testing::TempDir();
+    std::vector<float> px(3 * 2 * 4);
+    for (std::size_t k = 0; k < px.size(); ++k) px[k] = float(k % 4 == 3 ? 1.0 : double(k) / 24.0);
+    for (const auto& [name, bits, tol] : {std::tuple{"d2vr_io_test.png", 16, 0.5 / 65535 + 1e-7},
+                                          std::tuple{"d2vr_io_test.exr", 32, 0.0}}) {
+        const std::string path = dir + "/" + name;
+        write_image(path, px.data(), 2, 3, 4, bits);
+        const FloatImage back = read_image(path);
+        ASSERT_EQ(back.width, 2u);
+        ASSERT_EQ(back.height, 3u);
+        ASSERT_EQ(back.channels, 4u);
+        for (std::size_t k = 0; k < px.size(); ++k) EXPECT_NEAR(back.pixels[k], px[k], tol) << name << " " << k;
+        std::remove(path.c_str());
+    }
+    try {
+        write_image(dir + "/no/such/dir/x.png", px.data(), 2, 3);
+        FAIL() << "no throw";
+    } catch (const IoError& e) {
+        EXPECT_NE(std::string(e.what()).find("no/such/dir/x.png"), std::string::npos);  // names the path
+    }
+    EXPECT_THROW(write_image(dir + "/x.png", px.data(), 2, 3, 4, 32), InvalidArgument);
+    EXPECT_THROW(read_image(dir + "/missing.png"), IoError);
 }

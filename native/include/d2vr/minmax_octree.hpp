@@ -10,7 +10,9 @@
 //    sum_i w_i max_i (w_i > 0), widened for kernels with negative lobes (see minmax_octree.cpp).
 //  - GridField: min/max over the voxels the interpolation touches for points in the leaf.
 // Empty nodes (no point of the node inside the field's domain) have lo = +inf, hi = -inf.
-// Level 0 is the root; level `depth` holds (2^depth)^3 leaves, indexed (z * n + y) * n + x.
+// Level 0 is the root; level `depth` holds (2^depth)^3 leaves. Nodes are stored per level in
+// Morton order with lo and hi side by side, so a node's 8 children are one 64-byte cache line
+// (child c of node p is node 8 p + c, c = x | y << 1 | z << 2): ray walks touch few lines.
 #include <d2vr/field.hpp>
 #include <d2vr/progress.hpp>
 
@@ -46,19 +48,26 @@ public:
     /// small footprints, so D2VR defaults to 1-pixel leaves; grids to 4-voxel leaves.
     static int automatic_depth(const Field& field, double leaf_texels = 0.0);
 
+    /// One node's bounds.
+    struct Node {
+        float lo, hi;
+    };
+
     int depth() const { return m_depth; }
     const Aabb& box() const { return m_box; }
     /// Nodes per axis at a level: 2^level.
     std::size_t cells_per_axis(int level) const { return std::size_t(1) << level; }
     /// Bounds of node (ix, iy, iz) at `level`.
     float lo(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
-        return m_lo[level][index(level, ix, iy, iz)];
+        return m_nodes[level][morton(ix, iy, iz)].lo;
     }
     float hi(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
-        return m_hi[level][index(level, ix, iy, iz)];
+        return m_nodes[level][morton(ix, iy, iz)].hi;
     }
-    const std::vector<float>& level_lo(int level) const { return m_lo[level]; }
-    const std::vector<float>& level_hi(int level) const { return m_hi[level]; }
+    /// The nodes of a level in Morton order (see the header comment).
+    const Node* level_nodes(int level) const { return m_nodes[level].data(); }
+    /// The bounds of a level in [z][y][x] order (copies).
+    void level_bounds(int level, std::vector<float>& lo, std::vector<float>& hi) const;
     /// The world box of node (ix, iy, iz) at `level`.
     Aabb cell_box(int level, std::size_t ix, std::size_t iy, std::size_t iz) const;
     /// Seconds spent building (0 when built from leaves).
@@ -66,11 +75,14 @@ public:
     /// Total nodes over all levels.
     std::size_t node_count() const;
     /// Bytes held.
-    std::size_t memory_bytes() const { return 2 * sizeof(float) * node_count(); }
+    std::size_t memory_bytes() const { return sizeof(Node) * node_count(); }
 
-    std::size_t index(int level, std::size_t ix, std::size_t iy, std::size_t iz) const {
-        const std::size_t n = std::size_t(1) << level;
-        return (iz * n + iy) * n + ix;
+    /// Morton index of (ix, iy, iz): bits interleaved x0 y0 z0 x1 y1 z1 ...
+    static std::size_t morton(std::size_t ix, std::size_t iy, std::size_t iz) {
+        std::size_t m = 0;
+        for (int b = 0; b < kMaxDepth; ++b)
+            m |= (((ix >> b) & 1u) << (3 * b)) | (((iy >> b) & 1u) << (3 * b + 1)) | (((iz >> b) & 1u) << (3 * b + 2));
+        return m;
     }
 
 private:
@@ -79,7 +91,7 @@ private:
 
     Aabb m_box;
     int m_depth = 0;
-    std::vector<std::vector<float>> m_lo, m_hi;  // per level
+    std::vector<std::vector<Node>> m_nodes;  // per level, Morton order
     double m_build_seconds = 0.0;
 };
 
@@ -111,6 +123,7 @@ private:
     struct Entry {
         double t0, t1;
         std::uint32_t ix, iy, iz;
+        std::uint32_t code;  // Morton index at its level
         int level;
     };
     static constexpr int kStack = 4 * MinMaxOctree::kMaxDepth + 4;  // a line meets <= 4 octants
@@ -129,8 +142,8 @@ bool OctreeRayWalker::next(Cull&& cull, Node& out, std::uint64_t& visited) {
     while (m_top > 0) {
         const Entry e = m_stack[--m_top];
         ++visited;
-        const std::size_t k = m_tree->index(e.level, e.ix, e.iy, e.iz);
-        const float lo = m_tree->level_lo(e.level)[k], hi = m_tree->level_hi(e.level)[k];
+        const MinMaxOctree::Node nd = m_tree->level_nodes(e.level)[e.code];
+        const float lo = nd.lo, hi = nd.hi;
         const bool culled = cull(lo, hi);
         if (culled || e.level == m_tree->depth()) {
             out = Node{e.t0, e.t1, lo, hi, e.level, culled};
