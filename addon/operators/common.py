@@ -42,7 +42,9 @@ def reports_user_errors(method):
 
 def active_volume(context):
     """The active object if it is a D2VR volume, else None."""
-    obj = context.active_object
+    obj = getattr(context, "active_object", None)
+    if obj is None and getattr(context, "view_layer", None) is not None:
+        obj = context.view_layer.objects.active  # timer and script contexts have no active_object
     if obj is not None and getattr(obj, "d2vr", None) is not None and obj.d2vr.is_volume:
         return obj
     return None

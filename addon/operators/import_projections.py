@@ -30,10 +30,11 @@ class _VolumeOptions:
 
     def finish(self, context, obj) -> None:
         objects.finish_import(context, obj, self.mode)
-        for o in context.selected_objects:
+        layer = context.view_layer
+        for o in layer.objects:  # (context.selected_objects is missing in timer contexts)
             o.select_set(False)
         obj.select_set(True)
-        context.view_layer.objects.active = obj
+        layer.objects.active = obj
         if self.frame_camera:
             from .. import camera
             camera.frame_object(context.scene, obj, context.scene.camera)

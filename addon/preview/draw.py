@@ -1,15 +1,218 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Viewport draw callback (stub; the slice renderer is in renderer.py)."""
+"""The viewport draw callback: every visible D2VR object with its preview on is rendered by the
+slice renderer into an offscreen image of the region (at the preview resolution), which is then
+composited over the viewport.
+
+Interaction: while the view moves (its matrices differ from the last draw) the preview sums a
+subset of the views (every n-th, weights rescaled; Object.d2vr.preview_orbit_views), and a timer
+asks for one more draw shortly after, which is at full quality since the view is then still.
+An unchanged view and unchanged settings reuse the last image (Blender redraws the viewport for
+many reasons). Data loads on first draw if needed (e.g. after reopening a file); a problem
+(moved source, a failing shader) is shown in the panel instead of a traceback on every redraw.
+"""
 from __future__ import annotations
+
+import math
+import time
+import traceback
+
+import numpy as np
+
+import bpy
+import gpu
+
+from .. import cache, native, rendering, transfer
+from . import renderer
+from .resources import Resources
+
+QUALITY = {  # spacing factor (x the render step), resolution factor
+    "DRAFT": (4.0, 0.25),
+    "NORMAL": (1.0, 0.5),
+    "HIGH": (1.0, 1.0),
+}
+#: Seconds after the last view change at which the full-quality redraw happens.
+IDLE_S = 0.3
+
+_resources: dict[str, Resources] = {}
+_offscreens: dict[tuple, dict] = {}  # (region pointer, uid) -> {"off", "size", "signature"}
+_last_view: dict[int, tuple] = {}
+_status: dict[str, str] = {}
+_reported: set = set()
+_timer_pending = False
+frames_drawn = 0
 
 
 def status_text(obj) -> str:
-    return ""
+    return _status.get(obj.d2vr.uid, "") if obj is not None and obj.d2vr.uid else ""
+
+
+def resources_for(obj) -> Resources:
+    key = cache.uid(obj)
+    r = _resources.get(key)
+    if r is None:
+        r = _resources[key] = Resources()
+    return r
 
 
 def free_all() -> None:
-    pass
+    """Frees every GPU object of the preview (before exit, unregister, loading another file)."""
+    for entry in _offscreens.values():
+        entry["off"].free()
+    _offscreens.clear()
+    for r in _resources.values():
+        r.free()
+    _resources.clear()
+    _last_view.clear()
+    renderer.free()
+
+
+def _tag_redraw() -> None:
+    global _timer_pending
+    _timer_pending = False
+    wm = bpy.context.window_manager
+    for window in getattr(wm, "windows", ()):
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
+    return None
+
+
+def _schedule_idle_redraw() -> None:
+    global _timer_pending
+    if not _timer_pending:
+        _timer_pending = True
+        bpy.app.timers.register(_tag_redraw, first_interval=IDLE_S)
+
+
+def slice_settings(obj, fld, moving: bool) -> tuple[renderer.SliceSettings, float]:
+    """SliceSettings of an object's preview (and the resolution factor)."""
+    d2vr = native.module()
+    p = obj.d2vr
+    step = float(p.step_mm) if p.step_mm > 0 else float(d2vr.default_step_mm(fld))
+    if p.preview_quality == "CUSTOM":
+        lo, hi = fld.bounds
+        spacing = float(np.linalg.norm(np.subtract(hi, lo))) / max(2, p.preview_slices)
+        res = float(p.preview_resolution)
+    else:
+        f, res = QUALITY[p.preview_quality]
+        spacing = step * f
+    stride = 1
+    if moving and p.preview_orbit_views > 0 and p.preview_source == "D2VR":
+        stride = max(1, math.ceil(fld.views / p.preview_orbit_views))
+    s = renderer.SliceSettings(
+        mode=p.mode, source="PROJ" if p.preview_source == "D2VR" else "GRID", spacing_mm=spacing, origin_mm=0.0,
+        iso=float(p.iso_value), shade=bool(p.shade), surface_color=tuple(p.surface_color),
+        window=(float(p.window[0]), float(p.window[1])), tf_range=(float(p.tf_vmin), float(p.tf_vmax)),
+        view_first=0, view_stride=stride, interpolation=p.interpolation, clamp_output=True)
+    return s, res
+
+
+def prepare(obj, s: renderer.SliceSettings):
+    """Uploads what the preview of obj needs; returns (resources, box lo, box hi)."""
+    fld = cache.field(obj)
+    e = cache.entry(obj)
+    res = resources_for(obj)
+    lo, hi = fld.bounds
+    if s.source == "PROJ":
+        res.set_field(fld, (e.generation, e.field_key), with_derivative=(s.mode == "ISO" and s.shade))
+    else:
+        size = int(obj.d2vr.preview_grid_size)
+        g = cache.grid(obj, size)
+        res.set_grid(g, (e.generation, size))
+        lo, hi = g.bounds
+    if s.mode == "DVR":
+        sig = transfer.ramp_signature(obj)
+        if res.tf_key != sig:
+            tf = transfer.transfer_function(obj, rendering.pixel_mm(obj))
+            res.set_transfer(tf.table, sig)
+            s.tf_range = (tf.vmin, tf.vmax)
+    return res, lo, hi
+
+
+def _props_signature(obj) -> tuple:
+    p = obj.d2vr
+    keys = ("mode", "iso_value", "shade", "window", "tf_vmin", "tf_vmax", "tf_reference_mm", "step_mm",
+            "preview_source", "preview_quality", "preview_slices", "preview_resolution", "preview_orbit_views",
+            "preview_grid_size", "interpolation", "filter", "cutoff", "surface_color")
+    out = []
+    for k in keys:
+        v = getattr(p, k)
+        out.append(tuple(v) if hasattr(v, "__len__") and not isinstance(v, str) else v)
+    return tuple(out)
+
+
+def _matrix_key(m) -> tuple:
+    return tuple(round(x, 7) for row in m for x in row)
+
+
+def draw_object(obj, region, rv3d, moving: bool) -> None:
+    global frames_drawn
+    uid = cache.uid(obj)
+    fld = cache.field(obj)
+    s, res_factor = slice_settings(obj, fld, moving)
+    ow = max(1, int(round(region.width * res_factor)))
+    oh = max(1, int(round(region.height * res_factor)))
+    e = cache.entry(obj)
+    signature = (_matrix_key(rv3d.view_matrix), _matrix_key(rv3d.window_matrix), _matrix_key(obj.matrix_world),
+                 ow, oh, _props_signature(obj), transfer.ramp_signature(obj) if s.mode == "DVR" else None,
+                 e.generation, e.field_key, s.view_stride)
+    key = (region.as_pointer(), uid)
+    slot = _offscreens.get(key)
+    if slot is None or slot["size"] != (ow, oh):
+        if slot is not None:
+            slot["off"].free()
+        slot = _offscreens[key] = {"off": gpu.types.GPUOffScreen(ow, oh, format="RGBA32F"), "size": (ow, oh),
+                                   "signature": None}
+    if slot["signature"] != signature:
+        res, lo, hi = prepare(obj, s)
+        view = renderer.View(model=np.array(obj.matrix_world, dtype=np.float64),
+                             view=np.array(rv3d.view_matrix, dtype=np.float64),
+                             projection=np.array(rv3d.window_matrix, dtype=np.float64),
+                             perspective=bool(rv3d.is_perspective))
+        t0 = time.perf_counter()
+        with slot["off"].bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            n = renderer.draw_slices(res, view, s, lo, hi)
+        slot["signature"] = signature
+        slot["settings"] = s
+        frames_drawn += 1
+        dt = time.perf_counter() - t0
+        views = len(range(0, res.meta.get("views", 0), s.view_stride)) if s.source == "PROJ" else 0
+        what = f"{views} views" if s.source == "PROJ" else f"grid {obj.d2vr.preview_grid_size}^3"
+        _status[uid] = f"Preview: {n} slices, {what}, {ow}x{oh} px, {dt * 1000:.0f} ms (CPU side)"
+    renderer.composite(slot["off"].texture_color, slot["settings"], exact=(ow, oh) == (region.width, region.height))
 
 
 def draw_callback() -> None:
-    pass
+    if bpy.app.background:
+        return
+    context = bpy.context
+    region, rv3d = context.region, context.region_data
+    if region is None or rv3d is None:
+        return
+    objs = [o for o in context.visible_objects
+            if getattr(o, "d2vr", None) is not None and o.d2vr.is_volume and o.d2vr.show_preview]
+    if not objs:
+        return
+    ptr = region.as_pointer()
+    view_key = (_matrix_key(rv3d.view_matrix), _matrix_key(rv3d.window_matrix), region.width, region.height)
+    moving = ptr in _last_view and _last_view[ptr] != view_key
+    _last_view[ptr] = view_key
+    if moving:
+        _schedule_idle_redraw()
+    # Far objects first, so nearer previews composite over them.
+    eye = np.linalg.inv(np.array(rv3d.view_matrix))[:3, 3]
+    objs.sort(key=lambda o: -float(np.linalg.norm(np.array(o.matrix_world.translation) - eye)))
+    for obj in objs:
+        uid = cache.uid(obj)
+        try:
+            draw_object(obj, region, rv3d, moving)
+        except Exception as e:  # noqa: BLE001 - shown in the panel; bugs printed once, not per redraw
+            msg = str(e) or type(e).__name__
+            _status[uid] = f"Preview unavailable: {msg}"[:300]
+            if not native.is_user_error(e) and (uid, msg) not in _reported:
+                _reported.add((uid, msg))
+                traceback.print_exc()
+    gpu.state.blend_set("NONE")
+    gpu.state.depth_test_set("NONE")

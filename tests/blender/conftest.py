@@ -60,7 +60,7 @@ def add_phantom(views: int = 24, size: int = 24, radius_mm: float = 10.0, phanto
     """A small scanned phantom as a D2VR object (the active object)."""
     r = bpy.ops.d2vr.add_phantom(phantom=phantom, views=views, size=size, radius_mm=radius_mm, mode=mode)
     assert r == {"FINISHED"}
-    return bpy.context.active_object
+    return bpy.context.view_layer.objects.active
 
 
 def set_resolution(scene, w: int, h: int) -> None:

@@ -1,0 +1,260 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The slice renderer: view-aligned slices through an object's box, drawn into the bound
+framebuffer with the slice shader, then composited. Used by the viewport draw callback (into a
+GPUOffScreen per region) and by the GPU tests (into their own GPUOffScreen); it knows nothing of
+bpy scenes, only matrices, so a d2vr.Camera can drive it as well as a 3D view.
+
+Geometry: with MV the data(mm) -> view matrix and depth d = -z_view, the box's corners span
+[d_near, d_far]. Slices sit at d_k = origin + k * spacing (a grid fixed in view depth, so they do
+not shimmer while the box moves inside a still view) for every k whose plane cuts the box. Each
+slice is a quad covering the xy bounds of the box corners in view space (every cross-section of
+the box lies inside them, for orthographic and perspective views alike); fragments outside the
+box are discarded in the shader. Quads are drawn far to near (back-to-front "over" for DVR).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field as dc_field
+
+import numpy as np
+
+import gpu
+from gpu_extras.batch import batch_for_shader
+
+from . import shaders
+
+#: Most slices drawn for one object (beyond this the spacing grows).
+MAX_SLICES = 4096
+
+
+@dataclass
+class View:
+    """A view: data(mm) -> world (model), world -> view (view, rigid), view -> clip (projection)."""
+    model: np.ndarray
+    view: np.ndarray
+    projection: np.ndarray
+    perspective: bool
+
+
+@dataclass
+class SliceSettings:
+    mode: str = "DVR"               # ISO, DVR, MIP, DRR
+    source: str = "PROJ"            # PROJ (D2VR) or GRID
+    spacing_mm: float = 0.01        # slice spacing along the view axis (data mm)
+    origin_mm: float = 0.0          # view depth (data mm) one slice passes through
+    iso: float = 0.5
+    shade: bool = True
+    surface_color: tuple = (0.9, 0.9, 0.9)
+    shading: tuple = (0.15, 0.75, 0.25, 32.0)  # ambient, diffuse, specular, shininess (renderer.hpp)
+    window: tuple = (0.0, 0.0)      # MIP/DRR value window (lo >= hi: raw values)
+    tf_range: tuple = (0.0, 1.0)    # DVR: vmin, vmax of the transfer-function table
+    view_first: int = 0
+    view_stride: int = 1
+    interpolation: str = "LINEAR"
+    matrix_texture: bool = False
+    clamp_output: bool = False      # composite: clamp MIP/DRR grey to [0, 1] (viewport)
+    stats: dict = dc_field(default_factory=dict)
+
+
+def _normalised(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+def camera_view(cam, model: np.ndarray | None = None) -> View:
+    """The View of a d2vr.Camera (Blender's conventions: looks down local -Z, +Y up, sensor fit,
+    shift); model maps the camera's space (data mm) to world, identity by default."""
+    m = np.array(cam.matrix_world, dtype=np.float64)
+    r = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0)
+    world_to_cam = np.eye(4)
+    world_to_cam[:3, :3] = r.T
+    world_to_cam[:3, 3] = -r.T @ m[:3, 3]
+    rx, ry = int(cam.resolution_x), int(cam.resolution_y)
+    fit = cam.sensor_fit
+    horizontal = (rx >= ry) if fit == "auto" else fit == "horizontal"
+    n, f = float(cam.clip_start_mm), float(cam.clip_end_mm)
+    persp = cam.type == "perspective"
+    if persp:
+        sensor = cam.sensor_width_mm if fit in ("auto", "horizontal") else cam.sensor_height_mm
+        half = 0.5 * sensor / cam.lens_mm  # half the fitted extent at unit depth
+    else:
+        half = 0.5 * cam.ortho_scale
+    if horizontal:
+        hx, hy = half, half * ry / rx
+        sx, sy = cam.shift_x * 2 * half, cam.shift_y * 2 * half
+    else:
+        hx, hy = half * rx / ry, half
+        sx, sy = cam.shift_x * 2 * half, cam.shift_y * 2 * half
+    left, right, bottom, top = sx - hx, sx + hx, sy - hy, sy + hy
+    p = np.zeros((4, 4))
+    if persp:  # glFrustum with the planes at unit depth scaled to the near plane
+        p[0, 0] = 2.0 / (right - left)
+        p[1, 1] = 2.0 / (top - bottom)
+        p[0, 2] = (right + left) / (right - left)
+        p[1, 2] = (top + bottom) / (top - bottom)
+        p[2, 2] = -(f + n) / (f - n)
+        p[2, 3] = -2.0 * f * n / (f - n)
+        p[3, 2] = -1.0
+    else:
+        p[0, 0] = 2.0 / (right - left)
+        p[1, 1] = 2.0 / (top - bottom)
+        p[0, 3] = -(right + left) / (right - left)
+        p[1, 3] = -(top + bottom) / (top - bottom)
+        p[2, 2] = -2.0 / (f - n)
+        p[2, 3] = -(f + n) / (f - n)
+        p[3, 3] = 1.0
+    return View(model=np.eye(4) if model is None else np.asarray(model, np.float64), view=world_to_cam,
+                projection=p, perspective=persp)
+
+
+def slice_geometry(view: View, lo, hi, spacing_mm: float, origin_mm: float = 0.0):
+    """Quads (6 vertices each, data space, far to near) of the slices through box [lo, hi].
+
+    Returns (vertices (6n, 3) float32, slice count, spacing actually used in mm)."""
+    mv = view.view @ view.model
+    scale = float(np.linalg.norm(mv[:3, 0]))  # view units per data mm (uniform scale)
+    inv = np.linalg.inv(mv)
+    corners = np.array([(x, y, z, 1.0) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    cv = corners @ mv.T
+    depth = -cv[:, 2] / scale  # view depth in data mm
+    d_near, d_far = float(depth.min()), float(depth.max())
+    if view.perspective:
+        d_near = max(d_near, 1e-6 * max(1.0, d_far))
+    spacing = float(spacing_mm)
+    if not spacing > 0:
+        raise ValueError(f"D2VR preview: slice spacing must be > 0 mm, got {spacing}")
+    if d_far <= d_near:
+        return np.zeros((0, 3), np.float32), 0, spacing
+    while (d_far - d_near) / spacing > MAX_SLICES:
+        spacing *= 2.0
+    k0 = int(np.ceil((d_near - origin_mm) / spacing - 1e-9))
+    k1 = int(np.floor((d_far - origin_mm) / spacing + 1e-9))
+    if k1 < k0:
+        return np.zeros((0, 3), np.float32), 0, spacing
+    d = origin_mm + spacing * np.arange(k1, k0 - 1, -1, dtype=np.float64)  # far to near
+    x0, x1 = cv[:, 0].min(), cv[:, 0].max()
+    y0, y1 = cv[:, 1].min(), cv[:, 1].max()
+    # Grow the quads a little: a cross-section may touch the bounds exactly.
+    gx, gy = 1e-3 * (x1 - x0 + 1e-30), 1e-3 * (y1 - y0 + 1e-30)
+    x0, x1, y0, y1 = x0 - gx, x1 + gx, y0 - gy, y1 + gy
+    if view.perspective:
+        # Corners' xy bounds hold for every cross-section; for a view from inside the bounds'
+        # cone they are still valid (the box lies within them at every depth).
+        pass
+    quad = np.array([(x0, y0), (x1, y0), (x1, y1), (x0, y0), (x1, y1), (x0, y1)])
+    n = d.size
+    pts = np.empty((n, 6, 4))
+    pts[:, :, 0] = quad[None, :, 0]
+    pts[:, :, 1] = quad[None, :, 1]
+    pts[:, :, 2] = -(d * scale)[:, None]
+    pts[:, :, 3] = 1.0
+    data = pts.reshape(-1, 4) @ inv.T
+    return np.ascontiguousarray(data[:, :3], dtype=np.float32), n, spacing
+
+
+def params_block(view: View, res, s: SliceSettings, box_lo, box_hi, spacing: float) -> np.ndarray:
+    """The D2vrParams block (shaders.PARAMS_STRUCT) as 64 floats."""
+    mv = view.view @ view.model
+    inv = np.linalg.inv(mv)
+    mvp = view.projection @ mv
+    eye = inv @ np.array([0.0, 0.0, 0.0, 1.0])
+    fwd = _normalised(inv[:3, :3] @ np.array([0.0, 0.0, -1.0]))
+    light = _normalised(inv[:3, :3] @ np.array([0.0, 0.0, 1.0]))  # headlight: camera +Z
+    out = np.zeros((16, 4), np.float32)
+    out[0:4] = mvp.T  # std140 mat4: four column vectors
+    out[4, :3] = box_lo
+    out[5, :3] = box_hi
+    out[6] = (*eye[:3], 1.0 if view.perspective else 0.0)
+    out[7] = (*fwd, spacing)
+    out[8] = (*light, s.iso)
+    m = res.meta
+    if s.source == "PROJ":
+        out[9] = (m["cols"], m["rows"], m["apron_u"], m["apron_v"])
+        out[10] = (m["pitch"], m["rows_padded"], res.weight_scale(s.view_first, s.view_stride), m["views"])
+        summed = len(range(s.view_first, m["views"], s.view_stride))
+        out[11] = (s.view_first, s.view_stride, summed, 0.0)
+    if s.mode == "DVR":
+        out[12] = (s.tf_range[0], s.tf_range[1], res.tf_size, 0.0)
+    elif s.mode == "MIP":
+        lo, hi = s.window if s.window[0] < s.window[1] else (0.0, 1.0)
+        out[12] = (lo, hi, 0.0, 0.0)
+    out[13] = (*s.surface_color[:3], 1.0 if s.shade else 0.0)
+    out[14] = s.shading
+    if s.source == "GRID":
+        out[15, :3] = res.grid_meta["size"]
+    return out.ravel()
+
+
+def draw_slices(res, view: View, s: SliceSettings, box_lo, box_hi) -> int:
+    """Draws the slices into the bound framebuffer (cleared by the caller to 0, depth 1).
+    Returns the number of slices drawn."""
+    verts, n, spacing = slice_geometry(view, box_lo, box_hi, s.spacing_mm, s.origin_mm)
+    s.stats.update(slices=n, spacing_mm=spacing)
+    if n == 0:
+        return 0
+    if s.source == "PROJ":
+        views = res.meta["views"]
+        sh = shaders.slice_shader("PROJ", s.mode, s.interpolation, views, res.meta["matrix_texture"])
+    else:
+        sh = shaders.slice_shader("GRID", s.mode, "", 0, False)
+    block = res.params(params_block(view, res, s, box_lo, box_hi, spacing))
+    batch = batch_for_shader(sh, "TRIS", {"pos": verts})
+    sh.bind()
+    sh.uniform_block("P", block)
+    if s.source == "PROJ":
+        sh.uniform_sampler("proj_tex", res.proj_tex)
+        if s.mode == "ISO":
+            sh.uniform_sampler("dq_tex", res.dq_tex)
+        if res.meta["matrix_texture"]:
+            sh.uniform_sampler("mat_tex", res.mat_tex)
+        else:
+            sh.uniform_block("V", res.views_ubo)
+    else:
+        sh.uniform_sampler("grid_tex", res.grid_tex)
+    if s.mode == "DVR":
+        sh.uniform_sampler("tf_tex", res.tf_tex)
+    if s.mode == "DVR":
+        gpu.state.depth_test_set("NONE")
+        gpu.state.depth_mask_set(False)
+        gpu.state.blend_set("ALPHA_PREMULT")
+    elif s.mode == "DRR":
+        gpu.state.depth_test_set("NONE")
+        gpu.state.depth_mask_set(False)
+        gpu.state.blend_set("ADDITIVE_PREMULT")
+    else:  # ISO, MIP: the depth test keeps the nearest hit / the largest value
+        gpu.state.depth_test_set("LESS")
+        gpu.state.depth_mask_set(True)
+        gpu.state.blend_set("NONE")
+    batch.draw(sh)
+    gpu.state.depth_test_set("NONE")
+    gpu.state.depth_mask_set(False)
+    gpu.state.blend_set("NONE")
+    return n
+
+
+_quad = None
+
+
+def composite(texture, s: SliceSettings, blend: str = "ALPHA_PREMULT", exact: bool = False) -> None:
+    """Draws the slice image over the bound framebuffer (full viewport); exact: the image has
+    the framebuffer's size, so each pixel takes its own texel unfiltered."""
+    global _quad
+    sh = shaders.composite_shader()
+    if _quad is None:
+        _quad = batch_for_shader(sh, "TRIS", {"pos": [(-1, -1), (1, -1), (1, 1), (-1, -1), (1, 1), (-1, 1)]})
+    sh.bind()
+    sh.uniform_int("mode", 1 if s.mode in ("MIP", "DRR") else 0)
+    sh.uniform_int("clamp_output", 1 if s.clamp_output else 0)
+    sh.uniform_int("exact", 1 if exact else 0)
+    sh.uniform_float("window", tuple(float(x) for x in s.window))
+    sh.uniform_sampler("image", texture)
+    gpu.state.depth_test_set("NONE")
+    gpu.state.blend_set(blend)
+    _quad.draw(sh)
+    gpu.state.blend_set("NONE")
+
+
+def free() -> None:
+    global _quad
+    _quad = None
+    shaders.free()

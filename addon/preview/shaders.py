@@ -1,0 +1,134 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""GPU shaders of the slice preview: GLSL bodies from shaders/*.glsl, interfaces declared here
+with gpu.types.GPUShaderCreateInfo, compiled lazily (first draw) and cached per variant.
+
+Resources of the slice shader:
+  uniform block 0 "P" (D2vrParams): everything per draw (matrices, box, detector, modes);
+  uniform block 1 "V" (D2vrViews): per-view 3x4 matrices as vec4 rows and weights (K <= 300);
+    for more views the same numbers come from a 4 x K RGBA32F texture (D2VR_MATRIX_TEXTURE);
+  samplers: proj_tex (filtered projections, 2-D array: pitch x rows_padded x K, R32F), dq_tex
+    (dQ/du, iso shading), grid_tex (3-D FBP grid), tf_tex (N x 1 RGBA32F transfer function),
+    mat_tex (matrices, many views).
+"""
+from __future__ import annotations
+
+import os
+
+import gpu
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+#: Largest K kept in the uniform block: 16 KiB / (3 vec4 rows + 1 float) = 315 views.
+MAX_UBO_VIEWS = 300
+
+# std140: only vec4 / mat4 members, so the Python packing is a flat float array.
+PARAMS_FIELDS = ("mvp0", "mvp1", "mvp2", "mvp3", "box_lo", "box_hi", "eye", "view_dir", "light", "detector",
+                 "table", "views", "tf", "surface", "shading", "grid_size")
+PARAMS_STRUCT = """
+struct D2vrParams {
+  mat4 mvp;        /* data (mm) -> clip */
+  vec4 box_lo;     /* xyz: reconstruction box */
+  vec4 box_hi;
+  vec4 eye;        /* xyz: eye in data space; w: 1 perspective, 0 orthographic */
+  vec4 view_dir;   /* xyz: unit view axis in data space; w: slice spacing along it (mm) */
+  vec4 light;      /* xyz: unit light direction (data space); w: iso value */
+  vec4 detector;   /* cols, rows, apron_u, apron_v */
+  vec4 table;      /* pitch, rows_padded, weight scale of the view subset, K */
+  vec4 views;      /* first view, stride, views summed, unused */
+  vec4 tf;         /* vmin, vmax, entries (DVR) / value window (MIP) */
+  vec4 surface;    /* iso: rgb colour, w: shade */
+  vec4 shading;    /* ambient, diffuse, specular, shininess */
+  vec4 grid_size;  /* nx, ny, nz */
+};
+"""
+
+_cache: dict = {}
+
+
+def shader_dir() -> str:
+    """shaders/ of the staged add-on, or of the source tree when run from addon/ directly."""
+    for d in (os.path.join(HERE, "..", "shaders"), os.path.join(HERE, "..", "..", "shaders")):
+        if os.path.isfile(os.path.join(d, "d2vr_slice_frag.glsl")):
+            return os.path.normpath(d)
+    raise FileNotFoundError(f"D2VR preview: shaders/d2vr_slice_frag.glsl not found near {HERE}")
+
+
+def _read(name: str) -> str:
+    with open(os.path.join(shader_dir(), name), encoding="utf-8") as f:
+        return f.read()
+
+
+def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_texture: bool):
+    """The slice shader of a variant: source 'PROJ'/'GRID', mode 'ISO'/'DVR'/'MIP'/'DRR',
+    interpolation 'NEAREST'/'LINEAR'/'CATMULL_ROM'/'BSPLINE' (PROJ only), K views."""
+    key = ("slice", source, mode, interpolation if source == "PROJ" else "", int(views), bool(matrix_texture))
+    sh = _cache.get(key)
+    if sh is not None:
+        return sh
+    info = gpu.types.GPUShaderCreateInfo()
+    info.define(f"D2VR_SOURCE_{source}", "1")
+    info.define(f"D2VR_MODE_{mode}", "1")
+    typedefs = PARAMS_STRUCT
+    if source == "PROJ":
+        info.define(f"D2VR_INTERP_{interpolation}", "1")
+        info.define("D2VR_VIEWS", str(int(views)))
+        if matrix_texture:
+            info.define("D2VR_MATRIX_TEXTURE", "1")
+        else:
+            k = max(1, int(views))
+            typedefs += f"struct D2vrViews {{\n  vec4 rows[{3 * k}];\n  vec4 weights[{(k + 3) // 4}];\n}};\n"
+    info.typedef_source(typedefs)
+    info.uniform_buf(0, "D2vrParams", "P")
+    slot = 0
+    if source == "PROJ":
+        if not matrix_texture:
+            info.uniform_buf(1, "D2vrViews", "V")
+        info.sampler(slot, "FLOAT_2D_ARRAY", "proj_tex")
+        slot += 1
+        if mode == "ISO":
+            info.sampler(slot, "FLOAT_2D_ARRAY", "dq_tex")
+            slot += 1
+        if matrix_texture:
+            info.sampler(slot, "FLOAT_2D", "mat_tex")
+            slot += 1
+    else:
+        info.sampler(slot, "FLOAT_3D", "grid_tex")
+        slot += 1
+    if mode == "DVR":
+        info.sampler(slot, "FLOAT_2D", "tf_tex")
+        slot += 1
+    iface = gpu.types.GPUStageInterfaceInfo("d2vr_slice_iface")
+    iface.smooth("VEC3", "p_data")
+    info.vertex_in(0, "VEC3", "pos")
+    info.vertex_out(iface)
+    info.fragment_out(0, "VEC4", "frag_color")
+    info.vertex_source(_read("d2vr_slice_vert.glsl"))
+    info.fragment_source(_read("d2vr_sampling.glsl") + "\n" + _read("d2vr_slice_frag.glsl"))
+    sh = gpu.shader.create_from_info(info)
+    _cache[key] = sh
+    return sh
+
+
+def composite_shader():
+    sh = _cache.get("composite")
+    if sh is not None:
+        return sh
+    info = gpu.types.GPUShaderCreateInfo()
+    info.push_constant("INT", "mode")
+    info.push_constant("INT", "clamp_output")
+    info.push_constant("INT", "exact")
+    info.push_constant("VEC2", "window")
+    info.sampler(0, "FLOAT_2D", "image")
+    iface = gpu.types.GPUStageInterfaceInfo("d2vr_composite_iface")
+    iface.smooth("VEC2", "uv")
+    info.vertex_in(0, "VEC2", "pos")
+    info.vertex_out(iface)
+    info.fragment_out(0, "VEC4", "frag_color")
+    info.vertex_source(_read("d2vr_composite_vert.glsl"))
+    info.fragment_source(_read("d2vr_composite_frag.glsl"))
+    sh = gpu.shader.create_from_info(info)
+    _cache["composite"] = sh
+    return sh
+
+
+def free() -> None:
+    _cache.clear()

@@ -1,0 +1,241 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The GPU slice preview against the CPU renderer (run under xvfb-run: Mesa llvmpipe OpenGL).
+
+Each case draws the preview of a scanned Marschner-Lobb phantom (K = 32 views of 32 x 32 px over
+[-1, 1] mm, so a pixel is 1/16 mm) into a GPUOffScreen through the same orthographic d2vr.Camera
+the CPU renderer uses, reads it back and compares.
+
+Aligned cases look straight down the rotation axis: every ray then enters the field's domain at
+the same depth t0 (the top of the cylinder), so slices placed at t0 + k dt sample exactly the
+points the CPU ray marcher samples. What is left is float rounding: sample positions (a few ulp
+of |x| <= 4 mm, i.e. ~1e-6 mm, moving u by ~1e-5 px), the detector coordinate u itself (ulp(32) =
+4e-6 px), and the order of the float sum over K views. Each moves a value by at most
+  K * max_i w_i * (max |dQ/du| * 2e-5 px + 8 eps * max |Q|) <= TOL_VALUE,
+a few 1e-6 here; we allow 5e-5 (fails for any half-pixel or apron mistake, which moves values by
+~|dQ/du| / 2 ~ 0.1). DVR and DRR are sums of those values weighted by at most 1, so the same
+bound holds per pixel. The isosurface differs by method: the CPU refines each crossing to
+1e-4 dt (Illinois), the shader interpolates it linearly between the two slices, so hit masks
+agree and colours differ only where the curvature over one step is visible (checked at 1e-3
+for 99 % of the hit pixels).
+
+Unaligned cases (oblique or perspective) sample different points along each ray: every CPU
+sample has a GPU sample within ds/2 along the same ray, but at the ends of a ray the nearest one
+may be up to ds away, so MIP images differ by at most L ds with L = max |grad f| (estimated
+from the field's own gradients at 20000 seeded points, +50 %).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.gpu
+
+W = H = 48
+VIEWS, DET = 32, 32
+DT = 1.0 / 32.0  # half a detector pixel
+TOL_VALUE = 5e-5
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    import d2vr
+
+    ml = d2vr.MarschnerLobb(6.0, 0.25, 1.0)
+    s = d2vr.scan(ml, d2vr.uniform_geometry(VIEWS, DET, DET, 1.0, -1.0, 1.0), DET, DET)
+    fields = {i: d2vr.ProjectionField(s, interpolation=i) for i in ("linear", "catmull-rom", "bspline", "nearest")}
+    half = d2vr.scan(ml, d2vr.uniform_geometry(VIEWS // 2, DET, DET, 1.0, -1.0, 1.0), DET, DET)
+    fields["half"] = d2vr.ProjectionField(half)
+    return ml, s, fields
+
+
+def top_camera(d2vr):
+    cam = d2vr.Camera.look_at([0.0, 0.0, 4.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0], "orthographic")
+    cam.ortho_scale, cam.resolution_x, cam.resolution_y = 2.2, W, H
+    cam.clip_start_mm, cam.clip_end_mm = 0.5, 10.0
+    return cam
+
+
+def oblique_camera(d2vr, kind="orthographic"):
+    cam = d2vr.Camera.frame_box([-1, -1, -1], [1, 1, 1], math.radians(35), math.radians(25), W, H, kind, 50.0, 1.05)
+    return cam
+
+
+def settings(d2vr, mode, **kw):
+    st = d2vr.RenderSettings(mode=mode.lower(), step_mm=DT, culling="off", early_termination=1.0)
+    st.transfer = d2vr.TransferFunction(0.0, 1.0, 8.0)
+    st.iso_value = 0.5
+    st.value_window = (0.0, 1.0)
+    for k, v in kw.items():
+        setattr(st, k, v)
+    return st
+
+
+def gpu_image(field, cam, mode, origin_mm, tf=None, source="PROJ", grid=None, stride=1, matrix_texture=None,
+              interpolation="LINEAR", spacing=DT):
+    """The preview of `field` (or of `grid`) drawn through cam into an offscreen, as (H, W, 4)."""
+    import gpu
+    from d2vr_blender.preview import renderer, resources
+
+    res = resources.Resources()
+    if source == "PROJ":
+        res.set_field(field, "test", with_derivative=(mode == "ISO"), matrix_texture=matrix_texture)
+        lo, hi = field.bounds
+    else:
+        res.set_grid(grid, "test")
+        lo, hi = grid.bounds
+    s = renderer.SliceSettings(mode=mode, source=source, spacing_mm=spacing, origin_mm=origin_mm, iso=0.5,
+                               window=(0.0, 1.0), view_stride=stride, interpolation=interpolation)
+    if tf is not None:
+        res.set_transfer(tf.table, "tf")
+        s.tf_range = (tf.vmin, tf.vmax)
+    view = renderer.camera_view(cam)
+    slices = gpu.types.GPUOffScreen(W, H, format="RGBA32F")
+    final = gpu.types.GPUOffScreen(W, H, format="RGBA32F")
+    try:
+        with slices.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            n = renderer.draw_slices(res, view, s, lo, hi)
+        with final.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            renderer.composite(slices.texture_color, s, blend="NONE", exact=True)
+            buf = fb.read_color(0, 0, W, H, 4, 0, "FLOAT")
+        buf.dimensions = W * H * 4
+        img = np.flipud(np.array(buf, dtype=np.float32).reshape(H, W, 4))  # GL rows are bottom-up
+        assert n > 0
+        return img
+    finally:
+        slices.free()
+        final.free()
+        res.free()
+
+
+def entry_depth(field, cam):
+    """Where the central ray enters the field's domain (the same for every ray of top_camera)."""
+    o, d, t_min, t_max = cam.ray(W / 2 + 0.3, H / 2 + 0.2)
+    t0, _ = field.clip_ray(o, d, t_min, t_max)
+    return t0
+
+
+@pytest.mark.parametrize("mode", ["MIP", "DVR", "DRR", "ISO"])
+def test_aligned_view_matches_cpu(phantom, d2vr, mode):
+    _, _, fields = phantom
+    f = fields["linear"]
+    cam = top_camera(d2vr)
+    st = settings(d2vr, mode)
+    cpu, _ = d2vr.render(f, cam, st)
+    gpu_img = gpu_image(f, cam, mode, entry_depth(f, cam), tf=st.transfer)
+    hit_cpu, hit_gpu = cpu[..., 3] > 0, gpu_img[..., 3] > 0
+    assert hit_cpu.sum() > 0.5 * W * H * math.pi / 4 * (2 / 2.2) ** 2
+    np.testing.assert_array_equal(hit_gpu, hit_cpu)
+    diff = np.abs(gpu_img - cpu)[hit_cpu]
+    if mode == "ISO":
+        assert np.quantile(diff, 0.99) < 1e-3, np.quantile(diff, 0.99)
+    else:
+        assert diff.max() < TOL_VALUE, diff.max()
+
+
+@pytest.mark.parametrize("interp", ["catmull-rom", "bspline", "nearest"])
+def test_aligned_view_other_kernels(phantom, d2vr, interp):
+    _, _, fields = phantom
+    f = fields[interp]
+    cam = top_camera(d2vr)
+    st = settings(d2vr, "MIP")
+    cpu, _ = d2vr.render(f, cam, st)
+    g = gpu_image(f, cam, "MIP", entry_depth(f, cam), interpolation=interp.upper().replace("-", "_"))
+    hit = cpu[..., 3] > 0
+    np.testing.assert_array_equal(g[..., 3] > 0, hit)
+    assert np.abs(g - cpu)[hit].max() < TOL_VALUE
+
+
+def test_matrix_texture_path_equals_uniform_block(phantom, d2vr):
+    _, _, fields = phantom
+    f = fields["linear"]
+    cam = top_camera(d2vr)
+    t0 = entry_depth(f, cam)
+    a = gpu_image(f, cam, "MIP", t0, matrix_texture=False)
+    b = gpu_image(f, cam, "MIP", t0, matrix_texture=True)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_view_subset_is_the_field_of_the_subset(phantom, d2vr):
+    """Every second of 32 uniform views is the uniform 16-view scan: same field, weights x 2."""
+    _, _, fields = phantom
+    cam = top_camera(d2vr)
+    half = fields["half"]
+    cpu, _ = d2vr.render(half, cam, settings(d2vr, "MIP"))
+    g = gpu_image(fields["linear"], cam, "MIP", entry_depth(half, cam), stride=2)
+    hit = cpu[..., 3] > 0
+    np.testing.assert_array_equal(g[..., 3] > 0, hit)
+    assert np.abs(g - cpu)[hit].max() < TOL_VALUE
+
+
+@pytest.mark.parametrize("mode", ["MIP", "DVR"])
+def test_grid_preview_matches_cpu_grid_render(phantom, d2vr, mode):
+    _, _, fields = phantom
+    grid = d2vr.GridField.reconstruct(fields["linear"], 32, lo=[-1, -1, -1], hi=[1, 1, 1])
+    cam = top_camera(d2vr)
+    st = settings(d2vr, mode)
+    cpu, _ = d2vr.render(grid, cam, st)
+    o, d, t_min, t_max = cam.ray(W / 2, H / 2)
+    t0, _ = grid.clip_ray(o, d, t_min, t_max)
+    g = gpu_image(None, cam, mode, t0, tf=st.transfer, source="GRID", grid=grid)
+    hit = cpu[..., 3] > 0
+    np.testing.assert_array_equal(g[..., 3] > 0, hit)
+    assert np.abs(g - cpu)[hit].max() < TOL_VALUE
+
+
+def lipschitz(field, d2vr) -> float:
+    pts = d2vr.random_points("cylinder", 0.999, -0.999, 0.999, 20000, 7)
+    g = field.gradients(pts)
+    return 1.5 * float(np.nanmax(np.linalg.norm(g, axis=1)))
+
+
+@pytest.mark.parametrize("kind", ["orthographic", "perspective"])
+def test_unaligned_mip_within_l_times_step(phantom, d2vr, kind):
+    _, _, fields = phantom
+    f = fields["linear"]
+    cam = oblique_camera(d2vr, kind)
+    cpu, _ = d2vr.render(f, cam, settings(d2vr, "MIP"))
+    g = gpu_image(f, cam, "MIP", 0.0)
+    ds = DT
+    if kind == "perspective":  # planar slices: spacing dt / cos(angle off the view axis)
+        half_diag = math.hypot(0.5 * 36.0, 0.5 * 36.0) / 50.0
+        ds = DT * math.sqrt(1.0 + half_diag ** 2)
+    tol = lipschitz(f, d2vr) * ds
+    both = (cpu[..., 3] > 0) & (g[..., 3] > 0)
+    assert both.sum() > 0.9 * (cpu[..., 3] > 0).sum()
+    # Hit masks may differ only at the silhouette (rays grazing the cylinder).
+    assert np.sum((cpu[..., 3] > 0) != (g[..., 3] > 0)) <= 0.02 * W * H
+    err = np.abs(g - cpu)[both][:, 0]
+    assert err.max() < tol, (err.max(), tol)
+    assert err.mean() < 0.25 * tol
+
+
+def test_viewport_handler_draws_and_follows_properties(d2vr):
+    """The real SpaceView3D draw handler: an imported phantom is drawn, and a property change
+    makes the next redraw render again (a new image signature)."""
+    import bpy
+    from d2vr_blender.preview import draw
+
+    bpy.ops.d2vr.add_phantom(views=16, size=16, radius_mm=1.0, mode="MIP")
+    obj = bpy.context.view_layer.objects.active
+    win = bpy.context.window_manager.windows[0]
+    area = max((a for a in win.screen.areas), key=lambda a: a.width * a.height)
+    area.type = "VIEW_3D"
+    before = draw.frames_drawn
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.wm.redraw_timer(type="DRAW_WIN", iterations=1)
+    assert draw.frames_drawn > before, draw.status_text(obj)
+    assert draw.status_text(obj).startswith("Preview:"), draw.status_text(obj)
+    n = draw.frames_drawn
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.wm.redraw_timer(type="DRAW_WIN", iterations=1)
+    assert draw.frames_drawn == n  # nothing changed: the last image is reused
+    obj.d2vr.mode = "ISO"
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.wm.redraw_timer(type="DRAW_WIN", iterations=1)
+    assert draw.frames_drawn > n, draw.status_text(obj)
