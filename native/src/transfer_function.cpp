@@ -1,10 +1,12 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
-// Transfer function LUT: construction, opacity-unit conversion and the O(1) range maximum of the
-// extinction that DVR culling asks for (a sparse table over the LUT entries).
+// Transfer function LUT: construction, opacity-unit conversion, the O(1) range maximum of the
+// extinction that DVR culling asks for (a sparse table over the LUT entries), and the exact
+// segment integrals of pre-integrated DVR.
 #include <d2vr/error.hpp>
 #include <d2vr/transfer_function.hpp>
 
 #include <algorithm>
+#include <bit>
 #include <cctype>
 #include <cmath>
 
@@ -156,10 +158,9 @@ float TransferFunction::max_sigma(float lo, float hi) const {
     // Entries with non-zero weight: floor(s) and, when s is not an entry, floor(s) + 1 = ceil(s).
     const std::size_t a = std::min(static_cast<std::size_t>(std::floor(position(lo))), m_n - 1);
     const std::size_t b = std::min(static_cast<std::size_t>(std::ceil(position(hi))), m_n - 1);
-    const std::size_t len = b - a + 1;
-    std::size_t l = 0;
-    while ((std::size_t(2) << l) <= len) ++l;
-    return std::max(m_sparse[l][a], m_sparse[l][b + 1 - (std::size_t(1) << l)]);
+    const std::size_t l = std::size_t(std::bit_width(b - a + 1)) - 1;  // 2^l <= length < 2^(l+1)
+    const std::vector<float>& t = m_sparse[l];
+    return std::max(t[a], t[b + 1 - (std::size_t(1) << l)]);
 }
 
 }  // namespace d2vr

@@ -67,6 +67,15 @@ public:
     /// Largest extinction over all values in [lo, hi] (0 means a cell in that range is invisible).
     /// Exact for the piecewise-linear LUT (max over the entries the range touches), O(1).
     float max_sigma(float lo, float hi) const;
+    /// Pre-integration of one ray segment along which the field runs linearly from `front` to
+    /// `back`: out[3] = the mean extinction over the values in [front, back] (1/mm) and out[0..2] =
+    /// the extinction-weighted mean colour, both exact integrals of the piecewise-linear LUT
+    /// (clamped outside the window as lookup() is). A segment of length ds then has opacity
+    /// 1 - exp(-out[3] ds) (exact for any ds, so thin features between two samples are not
+    /// missed) and premultiplied colour out[0..2] times that opacity. front == back is lookup();
+    /// NaN gives all zeros. Costs O(LUT entries between front and back); reads only entries
+    /// max_sigma(min, max) reads, so a range it calls invisible gives exactly 0.
+    void segment(float front, float back, float* out) const;
 
     std::size_t size() const { return m_n; }
     double vmin() const { return m_vmin; }
