@@ -28,7 +28,7 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
             self.report({"WARNING"}, "D2VR: render region (border) is ignored; rendering the whole frame")
         result = self.begin_result(0, 0, rx, ry)
         try:
-            image = self._render_image(scene, (rx, ry))
+            image = self._render_image(depsgraph, scene, (rx, ry))
         except Exception as e:  # noqa: BLE001 - user errors reported, others re-raised after end_result
             self.end_result(result, cancel=True)
             if native.is_user_error(e):
@@ -44,7 +44,7 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
         layer.rect = pixels
         self.end_result(result)
 
-    def _render_image(self, scene, resolution):
+    def _render_image(self, depsgraph, scene, resolution):
         d2vr = native.module()
         cam_obj = scene.camera
         if cam_obj is None:
@@ -58,13 +58,13 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
                 return False
             return True
 
-        objs = rendering.visible_objects(scene)
+        objs = rendering.visible_objects(scene, depsgraph.view_layer)
         if not objs:
             return np.zeros((resolution[1], resolution[0], 4), np.float32)
         self.update_stats("D2VR", f"{len(objs)} object(s), {resolution[0]}x{resolution[1]}")
         try:
             image, stats = rendering.render_scene(scene, cam_obj, resolution, progress=progress, cancel=cancel,
-                                                  objects=objs)
+                                                  objects=objs, depsgraph=depsgraph)
         except d2vr.Cancelled:
             return None
         total = sum(s["total_seconds"] for s in stats)

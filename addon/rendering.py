@@ -68,30 +68,31 @@ def render_object(obj, cam, progress=None, cancel=None, source: str = "D2VR", gr
 
 
 def visible_objects(scene, view_layer=None) -> list:
+    """D2VR objects of the scene that render (not hidden from render; in the view layer if given)."""
     objs = []
+    names = {o.name for o in view_layer.objects} if view_layer is not None else None
     for o in cache.d2vr_objects(scene):
-        if o.hide_render:
+        if o.hide_render or (names is not None and o.name not in names):
             continue
-        if view_layer is not None:
-            try:
-                if not o.visible_get(view_layer=view_layer) and o.hide_get(view_layer=view_layer):
-                    continue
-            except (RuntimeError, TypeError):
-                pass
         objs.append(o)
     return objs
 
 
-def render_scene(scene, cam_obj=None, resolution=None, progress=None, cancel=None, objects=None):
+def render_scene(scene, cam_obj=None, resolution=None, progress=None, cancel=None, objects=None, depsgraph=None):
     """Renders every visible D2VR object of `scene` through its camera; composites them.
 
-    Objects are composited front to back by the view depth of their box centres (premultiplied
-    "over"). Returns (rgba (H, W, 4), list of per-object stats dicts).
+    With a depsgraph (the render engine's), the evaluated camera and objects are used, so
+    animation (turntables, animated properties) renders as it plays. Objects are composited front
+    to back by the view depth of their box centres (premultiplied "over"). Returns (rgba (H, W, 4),
+    list of per-object stats dicts).
     """
     cam_obj = cam_obj or scene.camera
     if cam_obj is None:
         raise camera.CameraError("D2VR: the scene has no camera; add one (or set Scene > Camera)")
     objs = list(objects) if objects is not None else visible_objects(scene)
+    if depsgraph is not None:
+        cam_obj = cam_obj.evaluated_get(depsgraph)
+        objs = [o.evaluated_get(depsgraph) for o in objs]
     rx, ry = resolution or camera.render_resolution(scene)
     world_cam = camera.from_blender(cam_obj, scene, None, (rx, ry))
     order = []
