@@ -267,6 +267,7 @@ TEST(MinMaxOctree, CullingDoesNotChangeImages) {
         s.iso_value = vlo + (0.3 + 0.4 * U(rng)) * (vhi - vlo);
         s.step_mm = 0.03 + 0.04 * U(rng);
         s.dvr_shade = scene % 2 == 0;
+        s.preintegrated = scene % 4 < 2;  // its steps reach one sample into the culled runs
         s.samples_per_batch = 8 << (scene % 3);
         std::vector<std::array<float, 4>> lut(32);
         for (auto& e : lut) {
@@ -311,6 +312,7 @@ TEST(MinMaxOctree, CullingWithTightBoundsDoesNotChangeImages) {
         if (scene % 4 == 1) {
             s.mode = RenderMode::dvr;
             s.transfer = TransferFunction({{{1, 0, 0, 0}}, {{1, 1, 0, 5}}, {{0, 0, 1, 0}}, {{0, 0, 0, 0}}}, -0.5, 0.5);
+            s.preintegrated = scene % 8 == 1;
         }
         s.iso_value = tree.lo(0, 0, 0, 0) + (0.2 + 0.6 * U(rng)) * (tree.hi(0, 0, 0, 0) - tree.lo(0, 0, 0, 0));
         s.step_mm = 0.05 + 0.1 * U(rng);  // up to the leaf size (0.125)
