@@ -73,7 +73,8 @@ def remove_object(obj) -> None:
 
 
 def auto_window(obj, samples: int = 20000) -> tuple[float, float]:
-    """A value window from the field's values inside its domain (0.5th..99.5th percentile)."""
+    """A value window from the field's values inside its domain (1st..99th percentile: a small, very
+    dense part, like the bright inclusion of the Savu sample, saturates instead of washing out the rest)."""
     d2vr = native.module()
     f = cache.field(obj)
     s, _ = cache.projection_set(obj)
@@ -84,7 +85,7 @@ def auto_window(obj, samples: int = 20000) -> tuple[float, float]:
     v = v[np.isfinite(v)]
     if v.size == 0:
         return 0.0, 1.0
-    lo, hi = np.percentile(v, [0.5, 99.5])
+    lo, hi = np.percentile(v, [1.0, 99.0])
     if not hi > lo:
         hi = lo + 1.0
     return float(lo), float(hi)
@@ -104,6 +105,11 @@ def finish_import(context, obj, mode: str | None = None, preset: str = "CT_WINDO
     transfer.apply_preset(tex, preset)
     if mode:
         p.mode = mode
+    from . import preferences
+
+    prefs = preferences.get(context)
+    if prefs is not None:
+        p.show_preview = prefs.preview_default
     e = cache.entry(obj)
     report = e.report or {}
     p.info = str(report.get("summary", ""))[:1000]

@@ -24,12 +24,6 @@ class D2VR_AP_preferences(bpy.types.AddonPreferences):
         description="Show the GPU slice preview of newly imported projection sets",
         default=True,
     )
-    max_preview_views: bpy.props.IntProperty(
-        name="Views while orbiting",
-        description="Largest number of views the preview sums while the view is moving (0: all)",
-        default=32,
-        min=0,
-    )
 
     def draw(self, context):
         layout = self.layout
@@ -49,7 +43,6 @@ class D2VR_AP_preferences(bpy.types.AddonPreferences):
         m = native.module()
         layout.label(text=f"d2vr {getattr(m, '__version__', '?')} from {native.location()}", icon="CHECKMARK")
         layout.prop(self, "preview_default")
-        layout.prop(self, "max_preview_views")
 
 
 def _wrap(text: str, width: int) -> list[str]:

@@ -60,3 +60,13 @@ add_test(NAME blender_gpu_preview
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --gpu --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
           --cache ${PROJECT_BINARY_DIR}/mesa_shader_cache)
 set_tests_properties(blender_gpu_preview PROPERTIES LABELS "blender;gpu" SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL ON)
+add_test(NAME sample_blender_render
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
+          --script ${PROJECT_SOURCE_DIR}/samples/blender_render.py --
+          --phantom ml --views 16 --detector 16 --mode iso --size 24 --out ${PROJECT_BINARY_DIR}/sample_blender_render.png
+          --stats-json ${PROJECT_BINARY_DIR}/sample_blender_render.json)
+set_tests_properties(sample_blender_render PROPERTIES LABELS "samples;blender" SKIP_RETURN_CODE 77 TIMEOUT 120)
+add_test(NAME sample_blender_demo
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
+          --script ${PROJECT_SOURCE_DIR}/samples/blender_demo.py -- --quick --out ${PROJECT_BINARY_DIR}/blender_demo_quick)
+set_tests_properties(sample_blender_demo PROPERTIES LABELS "samples;blender" SKIP_RETURN_CODE 77 TIMEOUT 300)

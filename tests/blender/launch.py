@@ -10,6 +10,7 @@ runs when --cache is given, so the first GPU draw does not pay a cold shader com
 The staged add-on is linked into the temporary user scripts folder as `d2vr_blender`.
 Without --gpu: `blender -b --factory-startup` (background; GPU tests are skipped). With --gpu:
 `xvfb-run blender --factory-startup` (Mesa llvmpipe OpenGL), running only tests marked gpu.
+With --script: runs that script instead (the samples' ctest entries), same isolation.
 Exit code 77 (ctest: skipped) when blender or xvfb-run is not installed.
 """
 from __future__ import annotations
@@ -33,6 +34,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default="", help="folder to keep the Mesa shader cache in between runs")
     ap.add_argument("--timeout", type=float, default=600.0)
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
+    ap.add_argument("--script", default="", help="run this Blender Python script (with the arguments after --) "
+                                                  "instead of the tests, e.g. samples/blender_render.py")
     ap.add_argument("pytest_args", nargs="*")
     a = ap.parse_args(argv)
     if not a.blender or not os.path.exists(a.blender):
@@ -63,7 +66,7 @@ def main(argv=None) -> int:
         env["D2VR_TEST_ADDON"] = addon
         env["D2VR_TEST_GPU"] = "1" if a.gpu else "0"
         env.pop("PYTHONPATH", None)  # the add-on must find its own bundled d2vr
-        run_py = os.path.join(HERE, "run.py")
+        run_py = os.path.abspath(a.script) if a.script else os.path.join(HERE, "run.py")
         cmd = [a.blender, "--factory-startup", "-noaudio", "--python-exit-code", "1", "--python", run_py, "--"]
         if a.gpu:
             cmd = [xvfb, "-a", "-s", "-screen 0 1280x1024x24"] + cmd

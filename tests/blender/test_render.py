@@ -146,10 +146,11 @@ def test_command_line_frame_and_animation(scene, tmp_path):
     env = dict(os.environ)
     base = [bpy.app.binary_path, "-b", "--factory-startup", "-noaudio", "--addons", "d2vr_blender", blend,
             "-E", "D2VR", "-o", str(tmp_path / "frame_#")]
-    for extra in (["-f", "1"], ["-a"]):
-        r = subprocess.run(base + extra, env=env, capture_output=True, text=True, timeout=120)
-        assert r.returncode == 0, r.stdout + r.stderr
-        assert "Error" not in r.stdout, r.stdout
+    # One process (one start-up): -f 1 renders frame 1, then -a the whole range, in argument order.
+    r = subprocess.run(base + ["-f", "1", "-a"], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "Error" not in r.stdout, r.stdout
+    assert r.stdout.count("frame_1.exr") == 2, r.stdout
     frames = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("frame_"))
     assert frames == ["frame_1.exr", "frame_2.exr", "frame_3.exr"], frames
     import d2vr

@@ -1,0 +1,106 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Panels draw (against a recording layout: background mode never draws the UI), the property
+names they use exist, and the small operators of the panel work."""
+from __future__ import annotations
+
+import bpy
+import pytest
+
+from conftest import add_phantom
+
+
+class Recorder:
+    """A stand-in for UILayout: records prop() calls and checks the properties exist."""
+
+    def __init__(self, log):
+        self._log = log
+        self.active = True
+        self.alert = False
+        self.enabled = True
+
+    def prop(self, data, name, **kw):
+        assert hasattr(data, name) or name in data.bl_rna.properties, f"{type(data).__name__} has no {name}"
+        self._log.append(("prop", name))
+
+    def operator(self, idname, **kw):
+        cat, name = idname.split(".")
+        assert hasattr(getattr(bpy.ops, cat), name), idname
+        self._log.append(("operator", idname))
+        return type("OperatorProps", (), {})()
+
+    def label(self, **kw):
+        self._log.append(("label", kw.get("text", "")))
+
+    def template_color_ramp(self, data, name, **kw):
+        assert getattr(data, name) is not None
+        self._log.append(("ramp", name))
+
+    def _sub(self, *a, **kw):
+        return Recorder(self._log)
+
+    row = column = box = split = _sub
+
+
+def draw(panel_cls, context, log):
+    panel = type("Stub", (), {"layout": Recorder(log)})()
+    if hasattr(panel_cls, "draw_header"):
+        panel_cls.draw_header(panel, context)
+    panel_cls.draw(panel, context)
+
+
+@pytest.mark.parametrize("mode", ["ISO", "DVR", "MIP", "DRR"])
+def test_panels_draw_for_every_mode(scene, mode):
+    from d2vr_blender import panels
+
+    obj = add_phantom(views=8, size=8, mode=mode)
+    ctx = bpy.context
+    log = []
+    for cls in panels.classes:
+        if cls.poll(ctx) if hasattr(cls, "poll") else True:
+            draw(cls, ctx, log)
+    names = {n for k, n in log if k == "prop"}
+    assert "mode" in names and "filter" in names and "show_preview" in names
+    assert ("ramp", "color_ramp") in log if mode == "DVR" else ("ramp", "color_ramp") not in log
+    obj.d2vr.source_kind = "FILE"
+    obj.d2vr.preview_source = "GRID"
+    draw(panels.D2VR_PT_source, ctx, log)
+    draw(panels.D2VR_PT_preview, ctx, log)
+
+
+def test_main_panel_without_a_volume(scene):
+    from d2vr_blender import panels
+
+    log = []
+    draw(panels.D2VR_PT_main, bpy.context, log)
+    assert ("operator", "d2vr.import_projections") in log
+
+
+def test_presets_and_auto_window(scene):
+    obj = add_phantom(views=16, size=16, mode="DVR")
+    assert bpy.ops.d2vr.transfer_preset(preset="BONE") == {"FINISHED"}
+    ramp = obj.d2vr.transfer.color_ramp
+    assert len(ramp.elements) == 4 and ramp.elements[0].color[3] == 0.0
+    obj.d2vr.tf_vmin, obj.d2vr.tf_vmax = -5.0, 5.0
+    assert bpy.ops.d2vr.auto_window() == {"FINISHED"}
+    assert -1.0 < obj.d2vr.tf_vmin < obj.d2vr.tf_vmax < 2.0
+
+
+def test_transfer_function_follows_the_ramp(scene, d2vr):
+    obj = add_phantom(views=8, size=8, mode="DVR")
+    from d2vr_blender import rendering, transfer
+
+    p = obj.d2vr
+    p.tf_vmin, p.tf_vmax, p.tf_reference_mm = 0.0, 1.0, 0.5
+    ramp = p.transfer.color_ramp
+    transfer.apply_preset(p.transfer, "CT_WINDOW")  # alpha 0 -> 0.5 linearly
+    tf = transfer.transfer_function(obj, rendering.pixel_mm(obj))
+    sigma = tf.lookup([0.0, 0.5, 1.0])[:, 3]
+    # opacity 0.5 per 0.5 mm at the top: sigma = -ln(1 - 0.5) / 0.5
+    assert sigma[0] == pytest.approx(0.0, abs=1e-6)
+    assert sigma[2] == pytest.approx(-2.0 * __import__("math").log(0.5), rel=1e-4)
+    sig_before = transfer.ramp_signature(obj)
+    ramp.elements[1].color = (1.0, 0.0, 0.0, 1.0)
+    assert transfer.ramp_signature(obj) != sig_before
+    p.tf_vmin = p.tf_vmax
+    with pytest.raises(ValueError, match="From"):
+        transfer.transfer_function(obj, 1.0)
