@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <mutex>
 #include <sstream>
 
@@ -158,13 +159,80 @@ void accumulate_chunk(const Geometry1& g, const std::vector<ViewMatrix>& mats, c
         for (int c = 0; c < C; ++c) out[C * k + c] = miss[k] ? kNaN : static_cast<float>(total[c][k]);
 }
 
+// Values for geometries where every view maps z alone to the same row v (parallel beam): the
+// row index and weights are computed once per point instead of once per view and point.
+template <Interpolation I>
+void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatrix>& mats,
+                                  const std::vector<float>& weights, const float* p, std::size_t n, float* out) {
+    constexpr int T = I == Interpolation::nearest ? 1 : I == Interpolation::linear ? 2 : 4;
+    constexpr int first = T == 4 ? -1 : 0;
+    alignas(64) float px[kChunk], py[kChunk], acc[kChunk];
+    alignas(64) float wv[T][kChunk];
+    alignas(64) int row_base[kChunk], miss[kChunk];
+    double total[kChunk];
+    const float m6 = mats[0][6], m7 = mats[0][7];
+    const int pitch = static_cast<int>(g.pitch);
+    for (std::size_t k = 0; k < n; ++k) {
+        px[k] = p[3 * k];
+        py[k] = p[3 * k + 1];
+        const float v = m6 * p[3 * k + 2] + m7;
+        miss[k] = static_cast<int>(v < 0.0f) | static_cast<int>(v > g.rows);
+        float sv = v - 0.5f + g.apron_v;
+        if constexpr (I == Interpolation::nearest) sv += 0.5f;
+        const float fv0 = std::floor(sv);
+        float w[T];
+        detail::kernel_weights<I>(sv - fv0, w, nullptr);
+        for (int a = 0; a < T; ++a) wv[a][k] = w[a];
+        row_base[k] = std::min(std::max(static_cast<int>(fv0) + first, 0), g.max_base_v) * pitch;
+        acc[k] = 0.0f;
+        total[k] = 0.0;
+    }
+    const std::size_t views = mats.size();
+    for (std::size_t i = 0; i < views; ++i) {
+        const float m0 = mats[i][0], m1 = mats[i][1], m3 = mats[i][3];
+        const float w = weights[i];
+        const float* __restrict q = g.q + i * g.view_stride;
+        const float cols = g.cols, au = g.apron_u;
+        const int max_bu = g.max_base_u;
+        for (std::size_t k = 0; k < n; ++k) {
+            const float u = m0 * px[k] + m1 * py[k] + m3;
+            miss[k] += static_cast<int>(u < 0.0f) | static_cast<int>(u > cols);
+            float su = u - 0.5f + au;
+            if constexpr (I == Interpolation::nearest) su += 0.5f;
+            const float fu0 = std::floor(su);
+            const int base = row_base[k] + std::min(std::max(static_cast<int>(fu0) + first, 0), max_bu);
+            float wu[T];
+            detail::kernel_weights<I>(su - fu0, wu, nullptr);
+            float val = 0.0f;
+            for (int a = 0; a < T; ++a) {
+                float r = 0.0f;
+                for (int b = 0; b < T; ++b) r += wu[b] * q[base + a * pitch + b];
+                val += wv[a][k] * r;
+            }
+            acc[k] += w * val;
+        }
+        if ((i + 1) % kViewBlock == 0 || i + 1 == views)
+            for (std::size_t k = 0; k < n; ++k) total[k] += acc[k], acc[k] = 0.0f;
+    }
+    for (std::size_t k = 0; k < n; ++k) out[k] = miss[k] ? kNaN : static_cast<float>(total[k]);
+}
+
 template <int Mode>
 void accumulate(Interpolation interp, const Geometry1& g, const std::vector<ViewMatrix>& mats,
-                const std::vector<float>& weights, const float* p, std::size_t n, float* out) {
+                const std::vector<float>& weights, const float* p, std::size_t n, float* out, bool shared_rows) {
     constexpr int C = Mode == 0 ? 1 : 3;
     auto run = [&](std::size_t begin, std::size_t end) {
         for (std::size_t s = begin; s < end; s += kChunk) {
             const std::size_t m = std::min(kChunk, end - s);
+            if (Mode == 0 && shared_rows) {
+                switch (interp) {
+                    case Interpolation::nearest: accumulate_chunk_shared_rows<Interpolation::nearest>(g, mats, weights, p + 3 * s, m, out + s); break;
+                    case Interpolation::linear: accumulate_chunk_shared_rows<Interpolation::linear>(g, mats, weights, p + 3 * s, m, out + s); break;
+                    case Interpolation::catmull_rom: accumulate_chunk_shared_rows<Interpolation::catmull_rom>(g, mats, weights, p + 3 * s, m, out + s); break;
+                    case Interpolation::bspline: accumulate_chunk_shared_rows<Interpolation::bspline>(g, mats, weights, p + 3 * s, m, out + s); break;
+                }
+                continue;
+            }
             switch (interp) {
                 case Interpolation::nearest: accumulate_chunk<Interpolation::nearest, Mode>(g, mats, weights, p + 3 * s, m, out + C * s); break;
                 case Interpolation::linear: accumulate_chunk<Interpolation::linear, Mode>(g, mats, weights, p + 3 * s, m, out + C * s); break;
@@ -183,6 +251,30 @@ void accumulate(Interpolation interp, const Geometry1& g, const std::vector<View
     });
 }
 
+// f = sum_i w_i Q_i(u, v) is accumulated in float: refuse data whose filtered values (or their
+// weighted sum over views) leave float's range, instead of returning inf. The margin 16 covers
+// the kernels' overshoot (Catmull-Rom: 1.25^2; B-spline coefficients: up to 3^2 the data).
+void check_float_range(const FilteredProjections& fp, const std::vector<float>& weights) {
+    const std::size_t per_view = fp.rows * fp.pitch();
+    double q_max = 0.0, sum = 0.0;
+    for (std::size_t i = 0; i < fp.views; ++i) {
+        float m = 0.0f;
+        bool finite = true;
+        for (std::size_t k = 0; k < per_view; ++k) {
+            const float x = fp.q[i * per_view + k];
+            finite = finite && std::isfinite(x);
+            m = std::max(m, std::abs(x));
+        }
+        if (!finite) m = std::numeric_limits<float>::infinity();
+        q_max = std::max(q_max, double(m));
+        sum += double(weights[i]) * double(m);
+    }
+    const double limit = double(std::numeric_limits<float>::max()) / 16.0;
+    if (!(sum <= limit))
+        throw_error<InvalidArgument>("ProjectionField: the filtered projections overflow float: max |Q_i| = ", q_max,
+                                     ", sum_i w_i max |Q_i| = ", sum, "; expected at most ", limit,
+                                     ". Rescale the projections (the field is linear in them)");
+}
 }  // namespace
 
 ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOptions options)
@@ -202,6 +294,7 @@ ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOption
         throw_error<InvalidArgument>("ProjectionField: filter.apron is ", m_options.filter.apron,
                                      "; expected >= 3 (the cubic kernels reach 2 columns beyond the detector)");
     const FilteredProjections fp = filter_projections(set, m_options.filter);
+    check_float_range(fp, m_weights);
     build_tables(*m_tables, fp);
     if (need_du) std::call_once(m_tables->gradient_once, [] {});
     m_shares_rows = std::all_of(m_matrices.begin(), m_matrices.end(), [&](const ViewMatrix& m) {
@@ -265,7 +358,7 @@ Geometry1 flatten(const ViewTable& first, std::size_t views, std::size_t rows, s
 
 void ProjectionField::values(const float* p_world, std::size_t n, float* out) const {
     const Geometry1 g = flatten(view_table(0), m_views, m_rows, m_cols, kernel_taps(m_options.interpolation));
-    accumulate<0>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out);
+    accumulate<0>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out, m_shares_rows);
 }
 
 void ProjectionField::gradients(const float* p_world, std::size_t n, float* out) const {
@@ -285,7 +378,7 @@ void ProjectionField::gradients(const float* p_world, std::size_t n, float* out)
     }
     ensure_gradients();
     const Geometry1 g = flatten(view_table(0), m_views, m_rows, m_cols, kernel_taps(m_options.interpolation));
-    accumulate<1>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out);
+    accumulate<1>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out, false);
 }
 
 namespace {
