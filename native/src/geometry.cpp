@@ -62,7 +62,14 @@ std::vector<double> angular_weights(const std::vector<double>& angles_rad, Angul
     const double first = angles_rad[order.front()], last = angles_rad[order.back()];
     const double span = last - first;
     const double mean_gap = span / static_cast<double>(k - 1);
+    double max_gap = 0.0;
+    for (std::size_t j = 1; j < k; ++j) max_gap = std::max(max_gap, angles_rad[order[j]] - angles_rad[order[j - 1]]);
     std::vector<double> out(k);
+    // Half turn vs limited angle: the wrap-around gap pi - span is a missing wedge only when it is
+    // wider than twice the largest gap between views; otherwise it is one more (irregular) gap of
+    // a half-turn scan. (Comparing with the mean gap instead sent most random or non-uniform
+    // half-turn sets, and a uniform set with one extra view, down the limited-angle branch, with
+    // weights summing to 0.92-0.98 pi.)
     if (span + mean_gap >= 2.0 * kPi - 1e-6) {
         // Full turn: circle of circumference 2 pi, halved.
         for (std::size_t j = 0; j < k; ++j) {
@@ -70,7 +77,7 @@ std::vector<double> angular_weights(const std::vector<double>& angles_rad, Angul
             const double next = j + 1 == k ? angles_rad[order[0]] + 2.0 * kPi : angles_rad[order[j + 1]];
             out[order[j]] = 0.25 * (next - prev);
         }
-    } else if (span + mean_gap >= kPi - 1e-6) {
+    } else if (span + std::max(mean_gap, 2.0 * max_gap) >= kPi - 1e-6) {
         // Half turn (or more, up to a full one): fold onto the circle of circumference pi.
         // Views beyond 180 degrees overlap earlier ones; each view's weight is its half-gaps on
         // that circle, so an overlapping pair shares its arc.
