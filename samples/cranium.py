@@ -68,7 +68,11 @@ def main(argv=None) -> int:
     bar = (lambda label: None) if args.quiet else render_cli.ProgressBar
     os.makedirs(args.out, exist_ok=True)
 
-    hu = load_cranium()
+    try:
+        hu = load_cranium()
+    except FileNotFoundError as e:
+        print(e, file=sys.stderr)
+        return 77  # "skipped" for ctest: the package is not installed here
     mu = np.clip(0.0192 * (1.0 + bin_volume(hu, args.bin) / 1000.0), 0.0, None).astype(np.float32)
     nz, ny, nx = mu.shape
     h = [s * args.bin for s in SPACING_XYZ]
@@ -94,6 +98,7 @@ def main(argv=None) -> int:
     vmin, vmax = 0.0192 * 1.25, 0.0192 * 2.5
     settings = d2vr.RenderSettings(mode="dvr", step_mm=0.5 * min(h))
     settings.transfer = render_cli.default_transfer(vmin, vmax, 1.0, threshold=0.15)
+    settings.dvr_shade = True  # gradients from each field: projections, central differences, volume
     cam = d2vr.Camera.frame_box(lo, hi, math.radians(-60), math.radians(15), args.size, args.size, "perspective", 50.0, 1.05)
     images, times = {}, {}
     for name, field in (("truth", truth), ("d2vr", direct), ("grid", grid)):

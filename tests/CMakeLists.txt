@@ -30,6 +30,9 @@ set_tests_properties(pytest_bindings PROPERTIES LABELS python ENVIRONMENT "${D2V
 add_test(NAME sample_table1
   COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/table1.py --quick --json ${PROJECT_BINARY_DIR}/table1_quick.json)
 set_tests_properties(sample_table1 PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
+add_test(NAME sample_cranium
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/cranium.py --quick --quiet --out ${PROJECT_BINARY_DIR}/cranium_quick)
+set_tests_properties(sample_cranium PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}" SKIP_RETURN_CODE 77)
 
 add_test(NAME sample_make_sample_set
   COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/make_sample_set.py --quick --model counts --cor-offset 2.5 --overwrite --out ${PROJECT_BINARY_DIR}/sample_scan_quick)
