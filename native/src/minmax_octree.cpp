@@ -586,6 +586,11 @@ bool OctreeRayWalker::start(const MinMaxOctree& tree, const std::array<double, 3
 }
 
 void OctreeRayWalker::push_children(const Entry& e) {
+    // The children's bounds are one cache line (Morton order): ask for it now, the first child is
+    // popped right after this.
+    const MinMaxOctree::Node* kids_nodes = m_tree->level_nodes(e.level + 1) + 8 * std::size_t(e.code);
+    __builtin_prefetch(kids_nodes);
+    __builtin_prefetch(kids_nodes + 7);
     const double scale = 1.0 / double(std::size_t(1) << e.level);
     const std::uint32_t idx[3] = {e.ix, e.iy, e.iz};
     double tm[3];

@@ -1,9 +1,10 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // The ray caster. Work is organised so a D2VR sample's K look-ups stay vectorised:
 //  - tiles (tile_size^2 rays) run in parallel on TBB; inside a tile the rays advance together in
-//    "wavefront" rounds: every live ray asks for its next few samples (8, then doubling up to
-//    samples_per_batch), all requests of the tile go to ONE Field::values call, and each ray then
-//    consumes its values in order. A ray that hits early wastes at most one small request.
+//    "wavefront" rounds: every live ray asks for its next samples (about 256 / live rays of them,
+//    so one sample each while the tile is full), all requests of the tile go to ONE Field::values
+//    call (vectorised across rays), and each ray then consumes its values in order. Rays that hit
+//    or terminate waste nothing while the tile is full, and little once few rays are left.
 //  - samples sit on the fixed grid t_k = t_near + k dt (points computed in double, then rounded
 //    to float), so with or without culling a sample k is the very same float point and gives the
 //    very same value: images with and without the octree are equal, not merely close.

@@ -1,6 +1,6 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // Renderer benchmarks (not tests): the seed's scene, Marschner-Lobb (f_M = 6, alpha = 0.25) scanned
-// with 128 views of 128 x 128, rendered into 256 x 256. Frame time per mode with and without the
+// with 128 views of 128 x 128 (detector over [-1.1, 1.1] mm), rendered into 256 x 256. Frame time per mode with and without the
 // octree (the octree is per-field data, built once and timed on its own), D2VR against grid DVR
 // (128^3 FBP, reconstruction timed on its own) at equal image size, projection look-ups per second.
 // Run: build-render/tests/bench/render_bench --benchmark_repetitions=5
@@ -37,7 +37,9 @@ Scene& scene() {
         ScanOptions so;
         so.rows = so.cols = 128;
         auto t0 = std::chrono::steady_clock::now();
-        x.set = std::make_unique<ProjectionSet>(scan(ml, uniform_geometry(128, 128, 128, 1.0, -1.0, 1.0), so));
+        // The detector covers [-1.1, 1.1] mm (as samples/render.py scans): the phantom's cylinder wall
+        // at r = 1 then lies inside the field's domain and shows as a surface.
+        x.set = std::make_unique<ProjectionSet>(scan(ml, uniform_geometry(128, 128, 128, 1.1, -1.1, 1.1), so));
         x.scan_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         ProjectionFieldOptions po;
         po.interpolation = Interpolation::linear;
@@ -48,9 +50,8 @@ Scene& scene() {
         x.d2vr_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.d2vr));
         x.grid_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.grid));
         // The cylinder r <= 1, |z| <= 1 fills the view: frame the sphere around it (radius sqrt 2),
-        // i.e. the box shrunk to 0.82 of the field's box (whose sphere has radius sqrt 3).
-        Aabb view = x.d2vr->bounds();
-        for (int a = 0; a < 3; ++a) view.lo[a] *= 0.82, view.hi[a] *= 0.82;
+        // the box [-0.82, 0.82]^3 (whose bounding sphere has radius 0.82 sqrt 3 = 1.42).
+        const Aabb view{{-0.82, -0.82, -0.82}, {0.82, 0.82, 0.82}};
         x.camera = Camera::frame_box(view, 0.6, 0.45, 256, 256, CameraType::perspective, 50.0, 1.0);
         return x;
     }();

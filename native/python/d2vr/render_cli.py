@@ -110,16 +110,18 @@ def load_set(path: str, progress: Optional[Callable[[float], bool]] = None):
     return result[0] if isinstance(result, tuple) else result
 
 
-def phantom_set(name: str, views: int, detector: int, progress=None):
-    """Scan a phantom ('ml' or 'shepp-logan') with `views` views of detector x detector pixels over
-    the unit cube, radius 1 mm (the scanner's reconstruction circle covers the phantom)."""
+def phantom_set(name: str, views: int, detector: int, progress=None, margin: float = 1.1):
+    """Scan a phantom ('ml' or 'shepp-logan', both in the unit cube) with `views` views of
+    detector x detector pixels covering [-margin, margin] mm across and along z. The margin puts the
+    phantom's edges (Marschner-Lobb's cylinder wall at r = 1) inside the field's domain, so they can
+    show as surfaces; with margin 1 they would coincide with the domain boundary."""
     if name in ("ml", "marschner-lobb"):
         phantom = _d.MarschnerLobb()
     elif name in ("shepp-logan", "shepp_logan", "sl"):
         phantom = _d.shepp_logan()
     else:
         raise ValueError(f"--phantom: unknown phantom '{name}'; expected one of ml, shepp-logan")
-    geom = _d.uniform_geometry(views, detector, detector, 1.0, -1.0, 1.0)
+    geom = _d.uniform_geometry(views, detector, detector, margin, -margin, margin)
     return phantom, _d.scan(phantom, geom, detector, detector, progress=progress)
 
 
