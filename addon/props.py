@@ -44,7 +44,7 @@ PREVIEW_SOURCES = [
 ]
 PREVIEW_QUALITIES = [
     ("DRAFT", "Draft", "Few slices at quarter resolution"),
-    ("NORMAL", "Normal", "Slices at half a detector pixel, half resolution"),
+    ("NORMAL", "Normal", "Slices one detector pixel apart, half resolution"),
     ("HIGH", "High", "Slices at half a detector pixel, full resolution"),
     ("CUSTOM", "Custom", "Use the slice count and resolution below"),
 ]

@@ -25,9 +25,9 @@ from .. import cache, native, rendering, transfer
 from . import renderer
 from .resources import Resources
 
-QUALITY = {  # spacing factor (x the render step), resolution factor
+QUALITY = {  # slice spacing (x the render step, half a detector pixel), resolution factor
     "DRAFT": (4.0, 0.25),
-    "NORMAL": (1.0, 0.5),
+    "NORMAL": (2.0, 0.5),
     "HIGH": (1.0, 1.0),
 }
 #: Seconds after the last view change at which the full-quality redraw happens.
