@@ -81,7 +81,7 @@ def _set_key(obj) -> tuple:
     p = obj.d2vr
     if p.source_kind == "PHANTOM":
         return ("phantom", p.phantom, p.phantom_views, p.phantom_size, round(p.phantom_radius_mm, 9),
-                round(p.phantom_noise, 9))
+                round(p.phantom_noise, 9), round(p.phantom_margin, 9))
     return ("file", source_path(obj)) + load_options_key(p)
 
 
@@ -111,7 +111,7 @@ def _load(obj, progress: Callable[[float], Any] | None):
     p = obj.d2vr
     if p.source_kind == "PHANTOM":
         return make_phantom(p.phantom, p.phantom_views, p.phantom_size, p.phantom_radius_mm, p.phantom_noise,
-                            progress=progress)
+                            p.phantom_margin, progress=progress)
     path = source_path(obj)
     if not path:
         raise SourceMissing(f"D2VR object '{obj.name}' has no source; set Object > D2VR > Source")
@@ -138,15 +138,18 @@ def _load(obj, progress: Callable[[float], Any] | None):
     return s, dict(report)
 
 
-def make_phantom(kind: str, views: int, size: int, radius_mm: float, noise: float = 0.0, progress=None):
-    """A scanned analytic phantom: K views over 180 deg, size x size detector over [-R, R]^2."""
+def make_phantom(kind: str, views: int, size: int, radius_mm: float, noise: float = 0.0, margin: float = 1.1,
+                 progress=None):
+    """A scanned analytic phantom of half-size R: K views over 180 deg, a size x size detector over
+    [-margin R, margin R] across and along z (d2vr.render_cli.phantom_set's scan for R = 1)."""
     d2vr = native.module()
     r = float(radius_mm)
     if kind == "SHEPP_LOGAN":
         f = d2vr.shepp_logan("modified", r)
     else:
         f = d2vr.MarschnerLobb(6.0, 0.25, r)
-    g = d2vr.uniform_geometry(int(views), int(size), int(size), r, -r, r)
+    m = float(margin) * r
+    g = d2vr.uniform_geometry(int(views), int(size), int(size), m, -m, m)
     s = d2vr.scan(f, g, int(size), int(size), noise_photons=float(noise), seed=1, progress=progress)
     report = {"source": f"phantom {kind.lower()}", "format": "phantom", "shape": (int(views), int(size), int(size)),
               "summary": f"{kind.replace('_', '-').lower()} phantom, {views} views of {size}x{size}, radius {r:g} mm",

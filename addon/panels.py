@@ -82,6 +82,7 @@ class D2VR_PT_source(_D2VRPanel, bpy.types.Panel):
             col.prop(p, "phantom_size")
             col.prop(p, "phantom_radius_mm")
             col.prop(p, "phantom_noise")
+            col.prop(p, "phantom_margin")
         layout.operator("d2vr.reload", icon="FILE_REFRESH")
         if p.info:
             box = layout.box()

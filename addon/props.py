@@ -79,6 +79,10 @@ class D2VR_PG_object(bpy.types.PropertyGroup):
     phantom_radius_mm: FloatProperty(name="Radius (mm)", default=10.0, min=1e-3, update=_redraw)
     phantom_noise: FloatProperty(name="Photons", default=0.0, min=0.0, description="Poisson noise (0: none)",
                                  update=_redraw)
+    phantom_margin: FloatProperty(name="Margin", default=1.1, min=1.0, max=4.0,
+                                  description="The detector covers [-margin R, margin R] across and along z, so "
+                                              "the phantom's edges lie inside the field's domain (as samples/render.py)",
+                                  update=_redraw)
     center_mode: EnumProperty(name="Centre of rotation", items=CENTER_MODES, default="FILE", update=_redraw)
     center_px: FloatProperty(name="Centre column", default=0.0,
                              description="Centre of rotation as a raw column index (pixel centres at integers)",

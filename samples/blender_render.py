@@ -34,6 +34,8 @@ def parse_args(argv):
     ap.add_argument("--views", type=int, default=128, help="phantom: views (default 128)")
     ap.add_argument("--detector", type=int, default=128, help="phantom: detector rows = columns (default 128)")
     ap.add_argument("--radius", type=float, default=1.0, help="phantom: radius in mm (default 1, as render.py)")
+    ap.add_argument("--margin-detector", type=float, default=1.1,
+                    help="phantom: detector half-width / radius (default 1.1, as render.py)")
     ap.add_argument("--mode", choices=["iso", "dvr", "mip", "drr"], default="iso")
     ap.add_argument("--iso", type=float, default=None, help="iso value (default 0.5 for ml, else mid-window)")
     ap.add_argument("--filter", default="ram-lak", help="ram-lak, shepp-logan, cosine, hamming, hann")
@@ -80,7 +82,8 @@ def setup_scene(a):
         r = bpy.ops.d2vr.import_projections(filepath=os.path.abspath(a.set), **common, **kw)
     else:
         kind = "SHEPP_LOGAN" if a.phantom == "shepp-logan" else "MARSCHNER_LOBB"
-        r = bpy.ops.d2vr.add_phantom(phantom=kind, views=a.views, size=a.detector, radius_mm=a.radius, **common)
+        r = bpy.ops.d2vr.add_phantom(phantom=kind, views=a.views, size=a.detector, radius_mm=a.radius,
+                                     margin=a.margin_detector, **common)
     if r != {"FINISHED"}:
         raise SystemExit(f"blender_render.py: import failed: {r}")
     obj = bpy.context.view_layer.objects.active

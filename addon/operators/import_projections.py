@@ -136,6 +136,8 @@ class D2VR_OT_add_phantom(bpy.types.Operator, _VolumeOptions):
     size: IntProperty(name="Detector size", default=64, min=8, max=4096)
     radius_mm: FloatProperty(name="Radius (mm)", default=10.0, min=1e-3)
     noise: FloatProperty(name="Photons", default=0.0, min=0.0, description="Poisson noise (0: none)")
+    margin: FloatProperty(name="Margin", default=1.1, min=1.0, max=4.0,
+                          description="Detector half-width (and half-height) in units of the radius")
 
     def cleanup(self, context):
         obj = getattr(self, "_obj", None)
@@ -152,7 +154,7 @@ class D2VR_OT_add_phantom(bpy.types.Operator, _VolumeOptions):
         p = obj.d2vr
         p.source_kind = "PHANTOM"
         p.phantom, p.phantom_views, p.phantom_size = self.phantom, self.views, self.size
-        p.phantom_radius_mm, p.phantom_noise = self.radius_mm, self.noise
+        p.phantom_radius_mm, p.phantom_noise, p.phantom_margin = self.radius_mm, self.noise, self.margin
         self.copy_volume_options(obj)
         cache.field(obj)
         self.finish(context, obj)

@@ -39,7 +39,19 @@ _last_view: dict[int, tuple] = {}
 _status: dict[str, str] = {}
 _reported: set = set()
 _timer_pending = False
+_software_gl: bool | None = None
 frames_drawn = 0
+
+
+def software_gl() -> bool:
+    """Whether OpenGL is a software rasteriser (Mesa llvmpipe/softpipe/swrast): there, Normal
+    quality previews at Draft settings (the shader sums K views per fragment on the CPU).
+    Asked only from the draw callback (gpu.platform crashes in background mode)."""
+    global _software_gl
+    if _software_gl is None:
+        name = (gpu.platform.renderer_get() or "").lower()
+        _software_gl = any(k in name for k in ("llvmpipe", "softpipe", "swrast", "software"))
+    return _software_gl
 
 
 def status_text(obj) -> str:
@@ -94,7 +106,10 @@ def slice_settings(obj, fld, moving: bool) -> tuple[renderer.SliceSettings, floa
         spacing = float(np.linalg.norm(np.subtract(hi, lo))) / max(2, p.preview_slices)
         res = float(p.preview_resolution)
     else:
-        f, res = QUALITY[p.preview_quality]
+        quality = p.preview_quality
+        if quality == "NORMAL" and software_gl():
+            quality = "DRAFT"
+        f, res = QUALITY[quality]
         spacing = step * f
     stride = 1
     if moving and p.preview_orbit_views > 0 and p.preview_source == "D2VR":
@@ -180,7 +195,8 @@ def draw_object(obj, region, rv3d, moving: bool) -> None:
         dt = time.perf_counter() - t0
         views = len(range(0, res.meta.get("views", 0), s.view_stride)) if s.source == "PROJ" else 0
         what = f"{views} views" if s.source == "PROJ" else f"grid {obj.d2vr.preview_grid_size}^3"
-        _status[uid] = f"Preview: {n} slices, {what}, {ow}x{oh} px, {dt * 1000:.0f} ms (CPU side)"
+        soft = " (software GL: Normal drawn as Draft)" if software_gl() and obj.d2vr.preview_quality == "NORMAL" else ""
+        _status[uid] = f"Preview: {n} slices, {what}, {ow}x{oh} px, {dt * 1000:.0f} ms CPU side{soft}"
     renderer.composite(slot["off"].texture_color, slot["settings"], exact=(ow, oh) == (region.width, region.height))
 
 

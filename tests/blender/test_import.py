@@ -22,9 +22,9 @@ def test_phantom_object_is_a_box_at_physical_size(scene):
     obj = add_phantom(views=16, size=16, radius_mm=10.0)
     from d2vr_blender import cache
 
-    lo, hi = box_of(obj)
-    np.testing.assert_allclose(lo, [-10, -10, -10], atol=1e-5)
-    np.testing.assert_allclose(hi, [10, 10, 10], atol=1e-5)
+    lo, hi = box_of(obj)  # the detector covers the radius with a 10 % margin
+    np.testing.assert_allclose(lo, [-11, -11, -11], atol=1e-5)
+    np.testing.assert_allclose(hi, [11, 11, 11], atol=1e-5)
     # Scene in millimetres: one unit per mm, so the object's scale is 1 and lengths show in mm.
     assert scene.unit_settings.length_unit == "MILLIMETERS"
     np.testing.assert_allclose(obj.scale[:], [1, 1, 1], rtol=1e-6)
@@ -37,7 +37,7 @@ def test_phantom_object_is_a_box_at_physical_size(scene):
 
 
 def test_box_in_metres_when_scene_units_are_kept(scene):
-    bpy.ops.d2vr.add_phantom(views=8, size=8, radius_mm=10.0, set_scene_units=False)
+    bpy.ops.d2vr.add_phantom(views=8, size=8, radius_mm=10.0, margin=1.0, set_scene_units=False)
     obj = bpy.context.active_object
     assert scene.unit_settings.scale_length == 1.0
     np.testing.assert_allclose(obj.scale[:], [0.001] * 3, rtol=1e-6)

@@ -13,7 +13,7 @@ from conftest import add_phantom, set_resolution
 
 
 def test_export_vdb_volume_sits_on_the_box(scene, tmp_path, d2vr):
-    obj = add_phantom(views=16, size=16, radius_mm=10.0, mode="DVR")
+    obj = add_phantom(views=16, size=16, radius_mm=10.0, mode="DVR", margin=1.0)
     obj.location = (5.0, -3.0, 2.0)  # the Volume must follow the object
     path = str(tmp_path / "grid.vdb")
     assert bpy.ops.d2vr.export_vdb(filepath=path, resolution=16) == {"FINISHED"}
