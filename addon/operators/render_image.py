@@ -31,6 +31,57 @@ def data_camera(context, obj):
     return d2vr.Camera.frame_box(list(lo), list(hi), math.radians(35), math.radians(25), rx, ry)
 
 
+class BackgroundRender:
+    """One native render on a worker thread. Everything that reads bpy (field, settings, octree)
+    happens in the constructor, on the calling (main) thread; the worker only runs d2vr.render,
+    which releases the GIL. progress is the fraction done; cancel() stops it at the next tile."""
+
+    def __init__(self, obj, cam, source: str = "D2VR") -> None:
+        d2vr = native.module()
+        self._d2vr = d2vr
+        self.field = rendering.field_for(obj, source)
+        self.settings = rendering.settings(obj, self.field)
+        self.octree = None
+        if obj.d2vr.use_culling and self.settings.mode in ("iso", "dvr", "mip"):
+            depth = int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(self.field)
+            self.octree = cache.octree(obj, self.field, depth)
+        self.camera = cam
+        self.progress = 0.0
+        self._flag = d2vr.CancelFlag()
+        self._out = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="d2vr-render", daemon=True)
+
+    def _work(self) -> None:
+        def progress(f):
+            self.progress = float(f)
+            return True
+
+        try:
+            self._out = self._d2vr.render(self.field, self.camera, self.settings, progress=progress,
+                                          cancel=self._flag, octree=self.octree)
+        except BaseException as e:  # handed to the main thread by result()
+            self._error = e
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def cancel(self) -> None:
+        self._flag.set()
+
+    def result(self, timeout: float | None = None):
+        """(rgba, stats) once done (waits up to timeout); re-raises the worker's exception."""
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise TimeoutError("D2VR render still running")
+        if self._error is not None:
+            raise self._error
+        return self._out
+
+
 class D2VR_OT_render_active(bpy.types.Operator):
     """Render the active D2VR object with the native renderer into an image"""
 
@@ -70,36 +121,13 @@ class D2VR_OT_render_active(bpy.types.Operator):
         if bpy.app.background:
             return self.execute(context)
         obj, cam, _ = self._prepare(context)
-        d2vr = native.module()
         self._obj_name = obj.name
-        self._cancel = d2vr.CancelFlag()
-        self._progress = 0.0
-        self._result = None
-        self._error = None
-
-        def progress(f):
-            self._progress = float(f)
-            return True
-
-        # Build the field and octree here (bpy access), render on the worker.
-        fld = rendering.field_for(obj, self.source)
-        st = rendering.settings(obj, fld)
-        tree = None
-        if obj.d2vr.use_culling and st.mode in ("iso", "dvr", "mip"):
-            tree = cache.octree(obj, fld, int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(fld))
-
-        def work():
-            try:
-                self._result = d2vr.render(fld, cam, st, progress=progress, cancel=self._cancel, octree=tree)
-            except BaseException as e:  # handed to the main thread in modal()
-                self._error = e
-
-        self._thread = threading.Thread(target=work, name="d2vr-render", daemon=True)
+        self._job = BackgroundRender(obj, cam, self.source)
+        self._job.start()
         wm = context.window_manager
         wm.progress_begin(0, 100)
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.modal_handler_add(self)
-        self._thread.start()
         return {"RUNNING_MODAL"}
 
     def _stop(self, context):
@@ -109,19 +137,17 @@ class D2VR_OT_render_active(bpy.types.Operator):
 
     @reports_user_errors
     def modal(self, context, event):
+        job = self._job
         if event.type == "ESC":
-            self._cancel.set()
+            job.cancel()
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(100 * self._progress))
-        if self._thread.is_alive():
+        context.window_manager.progress_update(int(100 * job.progress))
+        if job.running():
             return {"RUNNING_MODAL"}
         self._stop(context)
-        if self._error is not None:
-            raise self._error
-        obj = bpy.data.objects.get(self._obj_name)
-        rgba, stats = self._result
-        self._finish(context, obj, rgba, stats)
+        rgba, stats = job.result()  # raises what the worker raised (Cancelled: reported)
+        self._finish(context, bpy.data.objects.get(self._obj_name), rgba, stats)
         return {"FINISHED"}
 
 
