@@ -30,6 +30,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <bit>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -224,6 +225,157 @@ MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCa
                                  "fields render without culling)");
 }
 
+// Exact per-view footprint ranges for bilinear interpolation (parallel beam). Over the footprint
+// rectangle [u_lo, u_hi] x [v_lo, v_hi] of a leaf, q(u, v) is piecewise bilinear; for fixed u it is
+// piecewise linear in v, so its minimum over [v_lo, v_hi] is attained at v_lo, v_hi or a row centre
+// in between: q(u, v) >= min_j q(u, v_j) over those "virtual rows" v_j. Each q(., v_j) is the
+// u-interpolation of the row R_j (table rows interpolated in v at v_j), and
+//   min_j ((1 - f) R_j[k] + f R_j[k+1]) >= (1 - f) E[k] + f E[k+1],  E[c] = min_j R_j[c],
+// the linear interpolant L of the envelope E, whose minimum over [u_lo, u_hi] is attained at u_lo,
+// u_hi or a column in between. So min over the rectangle >= min(L(u_lo), L(u_hi), min E over the
+// columns strictly inside), symmetrically for the maximum: a bound that excludes the table entries
+// only the kernel's outer taps would add (the taps hull is ~1 pixel wider per axis, which for
+// 1-pixel leaves more than doubles the bound's width). E per slab depends on z only, the columns
+// on (x, y) only, so slabs share their column work as in the taps path.
+void MinMaxOctree::build_bilinear_parallel_beam(const ProjectionField& field, std::size_t n, const double* h,
+                                                const double* widen, std::vector<float>& lo, std::vector<float>& hi) {
+    const Aabb box = field.bounds();
+    const std::size_t views = field.views();
+    const ViewTable tab0 = field.view_table(0);
+    const std::size_t P = tab0.pitch, R = tab0.rows_padded;
+    const double au = double(tab0.apron_u), av = double(tab0.apron_v);
+    const double cols = double(field.cols()), rows = double(field.rows());
+    std::size_t levels = 1;
+    while ((std::size_t(2) << (levels - 1)) <= P) ++levels;
+    auto edge = [&](int a, std::size_t e) { return box.lo[a] + double(e) * h[a]; };
+    constexpr std::size_t G = 8;
+    const std::size_t groups = (n + G - 1) / G;
+    tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
+        const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
+        std::vector<double> acc_lo(G * nn, 0.0), acc_hi(G * nn, 0.0);
+        std::vector<unsigned char> empty(nn, 0);
+        std::vector<float> tmin(G * levels * P, 0.0f), tmax(G * levels * P, 0.0f), emin(P), emax(P);
+        double margin[G] = {};
+        bool slab_empty[G] = {};
+        for (std::size_t g = g_count; g < G; ++g) slab_empty[g] = true;  // padding
+        for (std::size_t i = 0; i < views; ++i) {
+            const ViewMatrix& mat = field.matrices()[i];
+            const double w = field.weights()[i];
+            const ViewTable tab = field.view_table(i);
+            for (std::size_t g = 0; g < g_count; ++g) {
+                if (slab_empty[g]) continue;
+                const double zlo = edge(2, z0 + g) - widen[2], zhi = edge(2, z0 + g + 1) + widen[2];
+                double vlo = double(mat[6]) * zlo + mat[7], vhi = double(mat[6]) * zhi + mat[7];
+                if (vlo > vhi) std::swap(vlo, vhi);
+                vlo = std::max(vlo - kPixelWiden, 0.0);
+                vhi = std::min(vhi + kPixelWiden, rows);
+                if (vlo > vhi) {
+                    slab_empty[g] = true;
+                    continue;
+                }
+                // Virtual rows at v_lo, v_hi (interpolated) and the row centres between them.
+                const double s_lo = std::clamp(vlo - 0.5 + av, 0.0, double(R - 1)),
+                             s_hi = std::clamp(vhi - 0.5 + av, 0.0, double(R - 1));
+                auto virtual_row = [&](double sv, bool first) {
+                    const std::size_t r = std::min(std::size_t(std::floor(sv)), R - 2);
+                    const float f = float(sv - double(r));
+                    const float* a = tab.q + r * P;
+                    const float* b = a + P;
+                    for (std::size_t c = 0; c < P; ++c) {
+                        const float x = a[c] + f * (b[c] - a[c]);
+                        emin[c] = first ? x : std::min(emin[c], x);
+                        emax[c] = first ? x : std::max(emax[c], x);
+                    }
+                };
+                virtual_row(s_lo, true);
+                virtual_row(s_hi, false);
+                for (std::size_t r = std::size_t(std::floor(s_lo)) + 1; double(r) < s_hi; ++r) {
+                    const float* a = tab.q + r * P;
+                    for (std::size_t c = 0; c < P; ++c) {
+                        emin[c] = std::min(emin[c], a[c]);
+                        emax[c] = std::max(emax[c], a[c]);
+                    }
+                }
+                float big = 0.0f;
+                for (std::size_t c = 0; c < P; ++c) {
+                    big = std::max(big, std::max(std::abs(emin[c]), std::abs(emax[c])));
+                    tmin[c * G + g] = emin[c];
+                    tmax[c * G + g] = emax[c];
+                }
+                margin[g] += w * double(big);
+            }
+            for (std::size_t l = 1, span = 1; l < levels; ++l, span *= 2) {
+                const float* pm = tmin.data() + (l - 1) * P * G;
+                const float* pM = tmax.data() + (l - 1) * P * G;
+                float* qm = tmin.data() + l * P * G;
+                float* qM = tmax.data() + l * P * G;
+                const std::size_t count = (P + 1 - 2 * span) * G, shift = span * G;
+                for (std::size_t x = 0; x < count; ++x) {
+                    qm[x] = std::min(pm[x], pm[x + shift]);
+                    qM[x] = std::max(pM[x], pM[x + shift]);
+                }
+            }
+            // Columns: u over the leaf's (widened) x-y rectangle (u does not depend on z).
+            const double m0 = mat[0], m1 = mat[1], m3 = mat[3];
+            for (std::size_t iy = 0; iy < n; ++iy) {
+                const double y0 = edge(1, iy) - widen[1], y1 = edge(1, iy + 1) + widen[1];
+                const double uy_lo = m3 + std::min(m1 * y0, m1 * y1), uy_hi = m3 + std::max(m1 * y0, m1 * y1);
+                for (std::size_t ix = 0; ix < n; ++ix) {
+                    const std::size_t k = iy * n + ix;
+                    const double x0 = edge(0, ix) - widen[0], x1 = edge(0, ix + 1) + widen[0];
+                    const double ulo = std::max(uy_lo + std::min(m0 * x0, m0 * x1) - kPixelWiden, 0.0);
+                    const double uhi = std::min(uy_hi + std::max(m0 * x0, m0 * x1) + kPixelWiden, cols);
+                    if (ulo > uhi) {
+                        empty[k] = 1;
+                        continue;
+                    }
+                    const double su_lo = ulo - 0.5 + au, su_hi = uhi - 0.5 + au;
+                    const std::size_t k_lo = std::min(std::size_t(std::floor(su_lo)), P - 2);
+                    const std::size_t k_hi = std::min(std::size_t(std::floor(su_hi)), P - 2);
+                    const float f_lo = float(su_lo - double(k_lo)), f_hi = float(su_hi - double(k_hi));
+                    const bool inner = k_hi > k_lo;  // columns k_lo + 1 .. k_hi lie inside
+                    std::size_t ia = 0, ib = 0;
+                    if (inner) {
+                        const std::size_t len = k_hi - k_lo;
+                        const std::size_t l = std::size_t(std::bit_width(len)) - 1;
+                        ia = (l * P + k_lo + 1) * G;
+                        ib = (l * P + k_hi + 1 - (std::size_t(1) << l)) * G;
+                    }
+                    const float* a0 = tmin.data() + k_lo * G;
+                    const float* b0 = tmin.data() + k_hi * G;
+                    const float* A0 = tmax.data() + k_lo * G;
+                    const float* B0 = tmax.data() + k_hi * G;
+                    double* al = acc_lo.data() + k * G;
+                    double* ah = acc_hi.data() + k * G;
+                    for (std::size_t g = 0; g < G; ++g) {
+                        float mn = std::min(a0[g] + f_lo * (a0[G + g] - a0[g]), b0[g] + f_hi * (b0[G + g] - b0[g]));
+                        float mx = std::max(A0[g] + f_lo * (A0[G + g] - A0[g]), B0[g] + f_hi * (B0[G + g] - B0[g]));
+                        if (inner) {
+                            mn = std::min(mn, std::min(tmin[ia + g], tmin[ib + g]));
+                            mx = std::max(mx, std::max(tmax[ia + g], tmax[ib + g]));
+                        }
+                        al[g] += w * double(mn);
+                        ah[g] += w * double(mx);
+                    }
+                }
+            }
+        }
+        for (std::size_t g = 0; g < g_count; ++g)
+            for (std::size_t k = 0; k < nn; ++k) {
+                const std::size_t leaf = (z0 + g) * nn + k;
+                if (slab_empty[g] || empty[k]) {
+                    lo[leaf] = kInf;
+                    hi[leaf] = -kInf;
+                    continue;
+                }
+                // The float lerps above err by < 2 ulps of max|Q|: within the relative margin.
+                const double mg = kSumMargin * margin[g] + 1e-30;
+                lo[leaf] = down(acc_lo[k * G + g] - mg);
+                hi[leaf] = up(acc_hi[k * G + g] + mg);
+            }
+    });
+}
+
 // Work layout: one task per z-slab of leaves runs over all views, so the slab's accumulators stay
 // in cache. For parallel beam (v depends on z only, u on x and y only) a slab has one row range per
 // view: its rows are reduced column-wise and put in a 1-D sparse table; each (ix, iy) has one
@@ -273,131 +425,135 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
     std::vector<float> lo(cells), hi(cells);
 
     if (parallel_beam) {
-        // Per view and column (ix, iy): the two sparse-table entries covering its tap columns (level
-        // offset included), or a = b = kNone when the column misses the detector.
-        constexpr std::uint32_t kNone = 0xffffffffu;
-        struct Query {
-            std::uint32_t a, b;
-        };
-        std::vector<Query> queries(views * n * n);
-        tbb::parallel_for(std::size_t(0), views, [&](std::size_t i) {
-            const ViewMatrix& mat = field.matrices()[i];
-            for (std::size_t iy = 0; iy < n; ++iy)
-                for (std::size_t ix = 0; ix < n; ++ix) {
-                    const double blo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], 0.0};
-                    const double bhi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1], 0.0};
-                    double ulo, uhi;
-                    range(&mat[0], blo, bhi, ulo, uhi);
-                    ulo = std::max(ulo - kPixelWiden, 0.0);
-                    uhi = std::min(uhi + kPixelWiden, cols);
-                    Query& q = queries[(i * n + iy) * n + ix];
-                    if (ulo > uhi) {
-                        q = {kNone, kNone};
-                        continue;
-                    }
-                    long c0, c1;
-                    tap_range(ulo - 0.5 + au, uhi - 0.5 + au, interp, max_base_u, c0, c1);
-                    const std::size_t len = std::size_t(c1 - c0 + 1);
-                    std::size_t l = 0;
-                    while ((std::size_t(2) << l) <= len) ++l;
-                    q = {std::uint32_t(l * P + std::size_t(c0)), std::uint32_t(l * P + std::size_t(c1) + 1 - (std::size_t(1) << l))};
-                }
-        });
-        // Tasks take G z-slabs at once, their tables interleaved ([level][column][slab]), so each
-        // view's queries are read once per G slabs and the G accumulations are one vector op.
-        constexpr std::size_t G = 8;
-        const std::size_t groups = (n + G - 1) / G;
-        tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
-            const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
-            std::vector<double> acc_lo(G * nn, 0.0), acc_hi(G * nn, 0.0);
-            std::vector<unsigned char> empty(nn, 0);
-            std::vector<float> tmin(G * levels * P, 0.0f), tmax(G * levels * P, 0.0f), cmin(P), cmax(P);
-            double margin[G] = {};
-            bool slab_empty[G] = {};
-            for (std::size_t g = g_count; g < G; ++g) slab_empty[g] = true;  // padding
-            for (std::size_t i = 0; i < views; ++i) {
+        if (interp == Interpolation::linear) {
+            build_bilinear_parallel_beam(field, n, h, widen, lo, hi);
+        } else {
+            // Per view and column (ix, iy): the two sparse-table entries covering its tap columns (level
+            // offset included), or a = b = kNone when the column misses the detector.
+            constexpr std::uint32_t kNone = 0xffffffffu;
+            struct Query {
+                std::uint32_t a, b;
+            };
+            std::vector<Query> queries(views * n * n);
+            tbb::parallel_for(std::size_t(0), views, [&](std::size_t i) {
                 const ViewMatrix& mat = field.matrices()[i];
-                const double w = field.weights()[i];
-                const ViewTable tab = field.view_table(i);
-                for (std::size_t g = 0; g < g_count; ++g) {
-                    if (slab_empty[g]) continue;
-                    const double zlo = edge(2, z0 + g) - widen[2], zhi = edge(2, z0 + g + 1) + widen[2];
-                    double vlo = double(mat[6]) * zlo + mat[7], vhi = double(mat[6]) * zhi + mat[7];
-                    if (vlo > vhi) std::swap(vlo, vhi);
-                    vlo = std::max(vlo - kPixelWiden, 0.0);
-                    vhi = std::min(vhi + kPixelWiden, rows);
-                    if (vlo > vhi) {
-                        slab_empty[g] = true;
-                        continue;
+                for (std::size_t iy = 0; iy < n; ++iy)
+                    for (std::size_t ix = 0; ix < n; ++ix) {
+                        const double blo[3] = {edge(0, ix) - widen[0], edge(1, iy) - widen[1], 0.0};
+                        const double bhi[3] = {edge(0, ix + 1) + widen[0], edge(1, iy + 1) + widen[1], 0.0};
+                        double ulo, uhi;
+                        range(&mat[0], blo, bhi, ulo, uhi);
+                        ulo = std::max(ulo - kPixelWiden, 0.0);
+                        uhi = std::min(uhi + kPixelWiden, cols);
+                        Query& q = queries[(i * n + iy) * n + ix];
+                        if (ulo > uhi) {
+                            q = {kNone, kNone};
+                            continue;
+                        }
+                        long c0, c1;
+                        tap_range(ulo - 0.5 + au, uhi - 0.5 + au, interp, max_base_u, c0, c1);
+                        const std::size_t len = std::size_t(c1 - c0 + 1);
+                        std::size_t l = 0;
+                        while ((std::size_t(2) << l) <= len) ++l;
+                        q = {std::uint32_t(l * P + std::size_t(c0)), std::uint32_t(l * P + std::size_t(c1) + 1 - (std::size_t(1) << l))};
                     }
-                    long r0, r1;
-                    tap_range(vlo - 0.5 + av, vhi - 0.5 + av, interp, max_base_v, r0, r1);
-                    // Column-wise min/max over the slab's rows: level 0 of its table.
-                    std::copy_n(tab.q + std::size_t(r0) * P, P, cmin.data());
-                    std::copy_n(tab.q + std::size_t(r0) * P, P, cmax.data());
-                    for (long r = r0 + 1; r <= r1; ++r) {
-                        const float* row = tab.q + std::size_t(r) * P;
+            });
+            // Tasks take G z-slabs at once, their tables interleaved ([level][column][slab]), so each
+            // view's queries are read once per G slabs and the G accumulations are one vector op.
+            constexpr std::size_t G = 8;
+            const std::size_t groups = (n + G - 1) / G;
+            tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
+                const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
+                std::vector<double> acc_lo(G * nn, 0.0), acc_hi(G * nn, 0.0);
+                std::vector<unsigned char> empty(nn, 0);
+                std::vector<float> tmin(G * levels * P, 0.0f), tmax(G * levels * P, 0.0f), cmin(P), cmax(P);
+                double margin[G] = {};
+                bool slab_empty[G] = {};
+                for (std::size_t g = g_count; g < G; ++g) slab_empty[g] = true;  // padding
+                for (std::size_t i = 0; i < views; ++i) {
+                    const ViewMatrix& mat = field.matrices()[i];
+                    const double w = field.weights()[i];
+                    const ViewTable tab = field.view_table(i);
+                    for (std::size_t g = 0; g < g_count; ++g) {
+                        if (slab_empty[g]) continue;
+                        const double zlo = edge(2, z0 + g) - widen[2], zhi = edge(2, z0 + g + 1) + widen[2];
+                        double vlo = double(mat[6]) * zlo + mat[7], vhi = double(mat[6]) * zhi + mat[7];
+                        if (vlo > vhi) std::swap(vlo, vhi);
+                        vlo = std::max(vlo - kPixelWiden, 0.0);
+                        vhi = std::min(vhi + kPixelWiden, rows);
+                        if (vlo > vhi) {
+                            slab_empty[g] = true;
+                            continue;
+                        }
+                        long r0, r1;
+                        tap_range(vlo - 0.5 + av, vhi - 0.5 + av, interp, max_base_v, r0, r1);
+                        // Column-wise min/max over the slab's rows: level 0 of its table.
+                        std::copy_n(tab.q + std::size_t(r0) * P, P, cmin.data());
+                        std::copy_n(tab.q + std::size_t(r0) * P, P, cmax.data());
+                        for (long r = r0 + 1; r <= r1; ++r) {
+                            const float* row = tab.q + std::size_t(r) * P;
+                            for (std::size_t c = 0; c < P; ++c) {
+                                cmin[c] = std::min(cmin[c], row[c]);
+                                cmax[c] = std::max(cmax[c], row[c]);
+                            }
+                        }
+                        float big = 0.0f;
                         for (std::size_t c = 0; c < P; ++c) {
-                            cmin[c] = std::min(cmin[c], row[c]);
-                            cmax[c] = std::max(cmax[c], row[c]);
+                            big = std::max(big, std::max(std::abs(cmin[c]), std::abs(cmax[c])));
+                            tmin[c * G + g] = cmin[c];
+                            tmax[c * G + g] = cmax[c];
+                        }
+                        margin[g] += w * (1.0 + 2.0 * lobe) * double(big);
+                    }
+                    // Sparse levels for all G slabs at once (padding and empty slabs carry junk that
+                    // no result reads).
+                    for (std::size_t l = 1, span = 1; l < levels; ++l, span *= 2) {
+                        const float* pm = tmin.data() + (l - 1) * P * G;
+                        const float* pM = tmax.data() + (l - 1) * P * G;
+                        float* qm = tmin.data() + l * P * G;
+                        float* qM = tmax.data() + l * P * G;
+                        const std::size_t count = (P + 1 - 2 * span) * G, shift = span * G;
+                        for (std::size_t x = 0; x < count; ++x) {
+                            qm[x] = std::min(pm[x], pm[x + shift]);
+                            qM[x] = std::max(pM[x], pM[x + shift]);
                         }
                     }
-                    float big = 0.0f;
-                    for (std::size_t c = 0; c < P; ++c) {
-                        big = std::max(big, std::max(std::abs(cmin[c]), std::abs(cmax[c])));
-                        tmin[c * G + g] = cmin[c];
-                        tmax[c * G + g] = cmax[c];
-                    }
-                    margin[g] += w * (1.0 + 2.0 * lobe) * double(big);
-                }
-                // Sparse levels for all G slabs at once (padding and empty slabs carry junk that
-                // no result reads).
-                for (std::size_t l = 1, span = 1; l < levels; ++l, span *= 2) {
-                    const float* pm = tmin.data() + (l - 1) * P * G;
-                    const float* pM = tmax.data() + (l - 1) * P * G;
-                    float* qm = tmin.data() + l * P * G;
-                    float* qM = tmax.data() + l * P * G;
-                    const std::size_t count = (P + 1 - 2 * span) * G, shift = span * G;
-                    for (std::size_t x = 0; x < count; ++x) {
-                        qm[x] = std::min(pm[x], pm[x + shift]);
-                        qM[x] = std::max(pM[x], pM[x + shift]);
-                    }
-                }
-                const Query* q = queries.data() + i * nn;
-                for (std::size_t k = 0; k < nn; ++k) {
-                    if (q[k].a == kNone) {
-                        empty[k] = 1;
-                        continue;
-                    }
-                    const float* ma = tmin.data() + std::size_t(q[k].a) * G;
-                    const float* mb = tmin.data() + std::size_t(q[k].b) * G;
-                    const float* Ma = tmax.data() + std::size_t(q[k].a) * G;
-                    const float* Mb = tmax.data() + std::size_t(q[k].b) * G;
-                    double* al = acc_lo.data() + k * G;
-                    double* ah = acc_hi.data() + k * G;
-                    for (std::size_t g = 0; g < G; ++g) {
-                        const double mn = std::min(ma[g], mb[g]);
-                        const double mx = std::max(Ma[g], Mb[g]);
-                        al[g] += w * (mn - lobe * (mx - mn));
-                        ah[g] += w * (mx + lobe * (mx - mn));
+                    const Query* q = queries.data() + i * nn;
+                    for (std::size_t k = 0; k < nn; ++k) {
+                        if (q[k].a == kNone) {
+                            empty[k] = 1;
+                            continue;
+                        }
+                        const float* ma = tmin.data() + std::size_t(q[k].a) * G;
+                        const float* mb = tmin.data() + std::size_t(q[k].b) * G;
+                        const float* Ma = tmax.data() + std::size_t(q[k].a) * G;
+                        const float* Mb = tmax.data() + std::size_t(q[k].b) * G;
+                        double* al = acc_lo.data() + k * G;
+                        double* ah = acc_hi.data() + k * G;
+                        for (std::size_t g = 0; g < G; ++g) {
+                            const double mn = std::min(ma[g], mb[g]);
+                            const double mx = std::max(Ma[g], Mb[g]);
+                            al[g] += w * (mn - lobe * (mx - mn));
+                            ah[g] += w * (mx + lobe * (mx - mn));
+                        }
                     }
                 }
-            }
-            // Rounding margin: a relative kSumMargin of sum_i w_i max|Q_i| over the slab (an upper
-            // bound of the per-leaf magnitude the sampler's float sums err on).
-            for (std::size_t g = 0; g < g_count; ++g)
-                for (std::size_t k = 0; k < nn; ++k) {
-                    const std::size_t leaf = (z0 + g) * nn + k;
-                    if (slab_empty[g] || empty[k]) {
-                        lo[leaf] = kInf;
-                        hi[leaf] = -kInf;
-                        continue;
+                // Rounding margin: a relative kSumMargin of sum_i w_i max|Q_i| over the slab (an upper
+                // bound of the per-leaf magnitude the sampler's float sums err on).
+                for (std::size_t g = 0; g < g_count; ++g)
+                    for (std::size_t k = 0; k < nn; ++k) {
+                        const std::size_t leaf = (z0 + g) * nn + k;
+                        if (slab_empty[g] || empty[k]) {
+                            lo[leaf] = kInf;
+                            hi[leaf] = -kInf;
+                            continue;
+                        }
+                        const double mg = kSumMargin * margin[g] + 1e-30;
+                        lo[leaf] = down(acc_lo[k * G + g] - mg);
+                        hi[leaf] = up(acc_hi[k * G + g] + mg);
                     }
-                    const double mg = kSumMargin * margin[g] + 1e-30;
-                    lo[leaf] = down(acc_lo[k * G + g] - mg);
-                    hi[leaf] = up(acc_hi[k * G + g] + mg);
-                }
-        });
+            });
+        }
         if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
     } else {
         // General affine views: per view, per-row sparse tables, footprint rows looped.
@@ -484,6 +640,80 @@ std::vector<float> grid_bspline_coefficients(const std::vector<float>& v, const 
 }
 }  // namespace
 
+namespace {
+// Exact trilinear range over a box (grid baseline). Along one axis, for the other coordinates
+// fixed, a trilinear field is piecewise linear with breakpoints at voxel centres, so its extrema
+// over [s_lo, s_hi] are at s_lo, s_hi or a voxel centre in between: the "candidates". Reducing one
+// axis at a time - min over that axis' candidates of the values linearly interpolated there (the
+// weights are >= 0, so interpolating the reduced envelope bounds the reduced interpolants) - gives
+// a bound that excludes the voxels only the outer kernel taps would add (the hull of the taps is
+// about a voxel wider per axis).
+struct Candidates {
+    long i0[34], i1[34];  // voxel indices (clamped like GridField's taps)
+    float f[34];          // weight of i1
+    int count = 0;             // 0: too many voxel centres inside (use the taps hull instead)
+    long first = 0, last = 0;  // voxels read
+};
+
+Candidates candidates(double s_lo, double s_hi, long n_vox) {
+    Candidates c;
+    if (!(s_hi - s_lo < 30.0)) return c;
+    auto add = [&](double s) {
+        const double f0 = std::floor(s);
+        c.i0[c.count] = std::clamp(long(f0), 0L, n_vox - 1);
+        c.i1[c.count] = std::clamp(long(f0) + 1, 0L, n_vox - 1);
+        c.f[c.count] = float(s - f0);
+        ++c.count;
+    };
+    add(s_lo);
+    for (double k = std::floor(s_lo) + 1; k < s_hi; k += 1.0) add(k);
+    add(s_hi);
+    c.first = c.i0[0];
+    c.last = c.i1[c.count - 1];
+    for (int k = 0; k < c.count; ++k) c.first = std::min(c.first, c.i0[k]), c.last = std::max(c.last, c.i1[k]);
+    return c;
+}
+
+void trilinear_range(const float* data, const std::array<std::size_t, 3>& size, const Candidates& cx,
+                     const Candidates& cy, const Candidates& cz, float& mn, float& mx) {
+    const long nx = cx.last - cx.first + 1, ny = cy.last - cy.first + 1;
+    float pmin[34 * 34], pmax[34 * 34], rmin[34], rmax[34];
+    // z: for every (x, y) voxel column, min/max over the z candidates.
+    for (long y = cy.first; y <= cy.last; ++y)
+        for (long x = cx.first; x <= cx.last; ++x) {
+            float a = kInf, b = -kInf;
+            for (int k = 0; k < cz.count; ++k) {
+                const float v0 = data[(std::size_t(cz.i0[k]) * size[1] + std::size_t(y)) * size[0] + std::size_t(x)];
+                const float v1 = data[(std::size_t(cz.i1[k]) * size[1] + std::size_t(y)) * size[0] + std::size_t(x)];
+                const float v = v0 + cz.f[k] * (v1 - v0);
+                a = std::min(a, v);
+                b = std::max(b, v);
+            }
+            pmin[(y - cy.first) * nx + (x - cx.first)] = a;
+            pmax[(y - cy.first) * nx + (x - cx.first)] = b;
+        }
+    // y: per x voxel, over the y candidates of the interpolated envelopes.
+    for (long x = 0; x < nx; ++x) {
+        float a = kInf, b = -kInf;
+        for (int k = 0; k < cy.count; ++k) {
+            const long j0 = cy.i0[k] - cy.first, j1 = cy.i1[k] - cy.first;
+            a = std::min(a, pmin[j0 * nx + x] + cy.f[k] * (pmin[j1 * nx + x] - pmin[j0 * nx + x]));
+            b = std::max(b, pmax[j0 * nx + x] + cy.f[k] * (pmax[j1 * nx + x] - pmax[j0 * nx + x]));
+        }
+        rmin[x] = a;
+        rmax[x] = b;
+    }
+    (void)ny;
+    mn = kInf;
+    mx = -kInf;
+    for (int k = 0; k < cx.count; ++k) {
+        const long i0 = cx.i0[k] - cx.first, i1 = cx.i1[k] - cx.first;
+        mn = std::min(mn, rmin[i0] + cx.f[k] * (rmin[i1] - rmin[i0]));
+        mx = std::max(mx, rmax[i0] + cx.f[k] * (rmax[i1] - rmax[i0]));
+    }
+}
+}  // namespace
+
 MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const ProgressCallback& progress) {
     const auto t_start = std::chrono::steady_clock::now();
     check_depth("MinMaxOctree.build", depth);
@@ -520,6 +750,18 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
         last = std::clamp(long(std::floor(s_hi)) + off + taps - 1, 0L, top);
     };
     std::vector<float> lo(cells), hi(cells);
+    // Trilinear: the candidate positions of each leaf along each axis (see trilinear_range).
+    std::array<std::vector<Candidates>, 3> cand;
+    if (interp == Interpolation::linear)
+        for (int a = 0; a < 3; ++a) {
+            cand[a].resize(n);
+            for (std::size_t c = 0; c < n; ++c) {
+                const double c_lo = std::max(box.lo[a] + double(c) * h[a] - widen[a], box.lo[a]);
+                const double c_hi = std::min(box.lo[a] + double(c + 1) * h[a] + widen[a], box.hi[a]);
+                cand[a][c] = candidates((c_lo - box.lo[a]) / vox[a] - 0.5 - 1e-6, (c_hi - box.lo[a]) / vox[a] - 0.5 + 1e-6,
+                                        long(size[a]));
+            }
+        }
     std::atomic<std::size_t> slabs_done{0};
     tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
         long z0, z1;
@@ -532,6 +774,9 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
                 voxels(0, box.lo[0] + double(ix) * h[0] - widen[0], box.lo[0] + double(ix + 1) * h[0] + widen[0],
                        x0, x1);
                 float mn = kInf, mx = -kInf;
+                if (interp == Interpolation::linear && cand[0][ix].count && cand[1][iy].count && cand[2][iz].count) {
+                    trilinear_range(data, size, cand[0][ix], cand[1][iy], cand[2][iz], mn, mx);
+                } else {
                 for (long z = z0; z <= z1; ++z)
                     for (long y = y0; y <= y1; ++y) {
                         const float* row = data + (std::size_t(z) * size[1] + std::size_t(y)) * size[0];
@@ -540,6 +785,7 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
                             mx = std::max(mx, row[x]);
                         }
                     }
+                }
                 const double l = double(mn) - lobe * (double(mx) - double(mn));
                 const double u = double(mx) + lobe * (double(mx) - double(mn));
                 const double margin = kSumMargin * std::max(std::abs(l), std::abs(u)) + 1e-30;

@@ -88,6 +88,8 @@ public:
 private:
     MinMaxOctree() = default;
     void propagate();
+    static void build_bilinear_parallel_beam(const ProjectionField& field, std::size_t n, const double* h,
+                                             const double* widen, std::vector<float>& lo, std::vector<float>& hi);
 
     Aabb m_box;
     int m_depth = 0;
