@@ -55,7 +55,7 @@ def main(argv=None) -> int:
             for mode, extra in (("iso", ["--iso", "0.5"]), ("dvr", [])):
                 name = f"ml_{mode}_{field}"
                 cmd = [PY, render, "--phantom", "ml", "--views", views, "--detector", det, "--field", field,
-                       "--grid", det, "--mode", mode, "--size", size, "--out", os.path.join(out, name + ".png"),
+                       "--grid", det, "--mode", mode, "--size", size, "--elevation", "60", "--out", os.path.join(out, name + ".png"),
                        "--stats-json", os.path.join(out, name + ".json")] + extra
                 ok &= run(f"render {name}", cmd, env)
 
