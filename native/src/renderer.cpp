@@ -634,8 +634,21 @@ void TileRenderer::render(std::size_t x0, std::size_t y0, std::size_t x1, std::s
             const RayState& r = rays[j * tw + i];
             float* px = rgba + 4 * ((y0 + j) * W + (x0 + i));
             if (mode == RenderMode::dvr) {
-                for (int c = 0; c < 3; ++c) px[c] = r.C[c] + r.T * bg[c];
-                px[3] = (1.0f - r.T) + r.T * bg[3];
+                float C[3] = {r.C[0], r.C[1], r.C[2]}, T = r.T;
+                if (m_c.s->preintegrated && !r.terminated && r.n > 0 && r.last_k == r.n - 1) {
+                    // Pre-integration: the last sample to the domain's exit (less than a step) with
+                    // that sample's value, so the ray's whole interval is integrated (a ray with a
+                    // single sample too).
+                    const double t_last = r.t0 + double(r.n - 1) * m_c.dt;
+                    const float ds = float(std::max(0.0, r.t1 - t_last));
+                    float e[4];
+                    m_c.s->transfer.lookup(r.last_v, e);
+                    const float a = 1.0f - std::exp(-e[3] * ds);
+                    for (int c = 0; c < 3; ++c) C[c] += T * a * e[c];
+                    T *= 1.0f - a;
+                }
+                for (int c = 0; c < 3; ++c) px[c] = C[c] + T * bg[c];
+                px[3] = (1.0f - T) + T * bg[3];
                 continue;
             }
             if (!r.any) {
@@ -690,7 +703,11 @@ void TileRenderer::refine_and_shade_iso(std::vector<RayState>& rays, float* rgba
         for (std::size_t q = 0; q < br.size(); ++q) {
             Br& x = br[q];
             if (!x.active) continue;
-            if (x.tb - x.ta <= tol || x.ga == 0.0f) {
+            // (An end value exactly at the iso value is not taken as the root: on a plateau f = iso
+            // that would stop anywhere on the plateau. It counts as "above", as in the crossing
+            // test, so the bracket closes on the edge of {f >= iso}; at an ordinary root it closes
+            // on the root all the same.)
+            if (x.tb - x.ta <= tol) {
                 x.active = false;
                 continue;
             }
@@ -714,18 +731,12 @@ void TileRenderer::refine_and_shade_iso(std::vector<RayState>& rays, float* rgba
         std::size_t v = 0;
         for (std::size_t q = 0; q < br.size(); ++q) {
             Br& x = br[q];
-            if (!x.active || x.tb - x.ta <= tol || x.ga == 0.0f) continue;
+            if (!x.active || x.tb - x.ta <= tol) continue;
             const float g = vals[v++] - m_c.iso;
             const double c = tc[q], old = x.tb - x.ta;
             const int s = side_of(g);
             if (s == 0) {  // left the domain inside the bracket: stop here
                 x.ta = x.tb = c;
-                x.active = false;
-                continue;
-            }
-            if (g == 0.0f) {
-                x.ta = x.tb = c;
-                x.ga = x.gb = 0.0f;
                 x.active = false;
                 continue;
             }
@@ -745,7 +756,7 @@ void TileRenderer::refine_and_shade_iso(std::vector<RayState>& rays, float* rgba
     }
     // Final estimate: the secant of the real end values, inside the bracket.
     for (Br& x : br) {
-        if (x.ta == x.tb || x.ga == 0.0f) {
+        if (x.ta == x.tb) {
             x.t_hit = x.ta;
             continue;
         }
@@ -852,6 +863,16 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     st.mode = to_string(settings.mode);
     st.field_name = field.name();
     const double dt = settings.step_mm > 0 ? settings.step_mm : default_step_mm(field);
+    {
+        // A ray inside the field's box is at most its diagonal long: refuse steps that would put
+        // more samples on it than the per-ray limit below, rather than cut rays short.
+        const auto sz = field.bounds().size();
+        const double diag = std::sqrt(sz[0] * sz[0] + sz[1] * sz[1] + sz[2] * sz[2]);
+        if (!(diag / dt <= 1e9))
+            throw_error<InvalidArgument>("render: step_mm = ", dt, " mm puts up to ", diag / dt,
+                                         " samples on a ray across the field's box (diagonal ", diag,
+                                         " mm); expected at most 1e9. Use a larger step");
+    }
     st.step_mm = dt;
     const RenderMode mode = settings.mode;
     const auto* pfield = dynamic_cast<const ProjectionField*>(&field);
