@@ -824,6 +824,10 @@ std::string culling_skip_reason(const Field& field, const RenderSettings& settin
     const RenderMode mode = settings.mode;
     if (settings.culling == CullingPolicy::off) return "disabled";
     if (mode == RenderMode::drr) return "not useful for drr (every sample counts)";
+    // MIP culls a node only once the running maximum exceeds its upper bound, which on dense data
+    // comes late: measured on Marschner-Lobb the walk cost more than the 20% of samples it saved.
+    if (mode == RenderMode::mip && settings.culling == CullingPolicy::automatic)
+        return "not used for mip by default (culling = on enables it)";
     if (mode == RenderMode::dvr) {
         const auto& t = settings.transfer.table();
         bool any_clear = false, any_opaque = false;

@@ -30,10 +30,15 @@ def medians(path: str) -> dict:
     for b in data["benchmarks"]:
         if b.get("run_type") == "aggregate" and b.get("aggregate_name") != "median":
             continue
-        m = re.match(r"(BM_\w+)(?:/(\w+):(\d+))?", b["name"])
-        if not m:
+        parts = b["name"].split("/")
+        if not parts[0].startswith("BM_"):
             continue
-        key = (m.group(1), int(m.group(3)) if m.group(3) else None)
+        arg = None
+        for part in parts[1:]:
+            m = re.match(r"(\w+):(\d+)", part)
+            if m and m.group(1) not in ("iterations", "repeats", "threads"):
+                arg = int(m.group(2))
+        key = (parts[0], arg)
         if b.get("run_type") == "aggregate" or key not in out:
             out[key] = b
     return out, data.get("context", {})
