@@ -118,7 +118,14 @@ TransferFunction TransferFunction::from_points(const std::vector<TransferPoint>&
         const TransferPoint& a = *(it - 1);
         const TransferPoint& b = *it;
         const double f = b.value > a.value ? (v - a.value) / (b.value - a.value) : 1.0;
-        for (int c = 0; c < 4; ++c) lut[k][c] = float(a.rgba[c] + f * (b.rgba[c] - a.rgba[c]));
+        for (int c = 0; c < 4; ++c) {
+            double ya = a.rgba[c], yb = b.rgba[c];
+            if (c == 3 && unit == OpacityUnit::extinction) {  // sigma = inf: kMaxSigma, not inf - inf = NaN
+                ya = std::min(ya, double(kMaxSigma));
+                yb = std::min(yb, double(kMaxSigma));
+            }
+            lut[k][c] = float(ya + f * (yb - ya));
+        }
     }
     return TransferFunction(std::move(lut), vmin, vmax, unit, reference_step_mm);
 }

@@ -344,6 +344,21 @@ TEST(StabilityStiff, OpaqueWithinOneStepIsExactAtAnyStep) {
         }
 }
 
+TEST(StabilityStiff, InfiniteExtinctionControlPointsAreClamped) {
+    // sigma = inf at a control point means "opaque at once" (kMaxSigma): interpolating towards it
+    // must give huge finite extinctions, not inf - inf = NaN (which the LUT check then refused with
+    // "extinction must be >= 0; got -nan"). Found by the property sweep.
+    const float inf = std::numeric_limits<float>::infinity();
+    const TransferFunction tf = TransferFunction::from_points(
+        {{0.0, {0, 0, 0, 0}}, {0.5, {1, 1, 1, inf}}, {1.0, {1, 1, 1, 2}}}, 65);
+    for (std::size_t k = 0; k < tf.size(); ++k) {
+        const float sigma = tf.table()[4 * k + 3];
+        EXPECT_TRUE(sigma >= 0.0f && sigma <= TransferFunction::kMaxSigma) << k << " " << sigma;
+    }
+    EXPECT_EQ(tf.table()[4 * 32 + 3], TransferFunction::kMaxSigma);
+    EXPECT_EQ(tf.alpha(0.5f, 1e-6f), 1.0f);
+}
+
 namespace {
 
 // The Gaussian sphere exp(-r^2 / (2 0.3^2)) seen by a perspective camera from an oblique
