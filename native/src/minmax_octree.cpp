@@ -248,13 +248,17 @@ void MinMaxOctree::build_bilinear_parallel_beam(const ProjectionField& field, st
     std::size_t levels = 1;
     while ((std::size_t(2) << (levels - 1)) <= P) ++levels;
     auto edge = [&](int a, std::size_t e) { return box.lo[a] + double(e) * h[a]; };
-    constexpr std::size_t G = 8;
+    constexpr std::size_t G = 32;
     const std::size_t groups = (n + G - 1) / G;
     tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
         const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
         std::vector<double> acc_lo(G * nn, 0.0), acc_hi(G * nn, 0.0);
         std::vector<unsigned char> empty(nn, 0);
-        std::vector<float> tmin(G * levels * P, 0.0f), tmax(G * levels * P, 0.0f), emin(P), emax(P);
+        // Tables [level][column][slab] plus a sentinel block (+inf for min, -inf for max).
+        const std::size_t sentinel = G * levels * P;
+        std::vector<float> tmin(sentinel + G, 0.0f), tmax(sentinel + G, 0.0f), emin(P), emax(P);
+        std::fill(tmin.begin() + std::ptrdiff_t(sentinel), tmin.end(), kInf);
+        std::fill(tmax.begin() + std::ptrdiff_t(sentinel), tmax.end(), -kInf);
         double margin[G] = {};
         bool slab_empty[G] = {};
         for (std::size_t g = g_count; g < G; ++g) slab_empty[g] = true;  // padding
@@ -347,13 +351,16 @@ void MinMaxOctree::build_bilinear_parallel_beam(const ProjectionField& field, st
                     const float* B0 = tmax.data() + k_hi * G;
                     double* al = acc_lo.data() + k * G;
                     double* ah = acc_hi.data() + k * G;
+                    // Without inner columns the interior reads hit the sentinel (+inf / -inf).
+                    const float* ima = tmin.data() + (inner ? ia : sentinel);
+                    const float* imb = tmin.data() + (inner ? ib : sentinel);
+                    const float* iMa = tmax.data() + (inner ? ia : sentinel);
+                    const float* iMb = tmax.data() + (inner ? ib : sentinel);
                     for (std::size_t g = 0; g < G; ++g) {
                         float mn = std::min(a0[g] + f_lo * (a0[G + g] - a0[g]), b0[g] + f_hi * (b0[G + g] - b0[g]));
                         float mx = std::max(A0[g] + f_lo * (A0[G + g] - A0[g]), B0[g] + f_hi * (B0[G + g] - B0[g]));
-                        if (inner) {
-                            mn = std::min(mn, std::min(tmin[ia + g], tmin[ib + g]));
-                            mx = std::max(mx, std::max(tmax[ia + g], tmax[ib + g]));
-                        }
+                        mn = std::min(mn, std::min(ima[g], imb[g]));
+                        mx = std::max(mx, std::max(iMa[g], iMb[g]));
                         al[g] += w * double(mn);
                         ah[g] += w * double(mx);
                     }
