@@ -35,6 +35,11 @@ public:
     std::string name() const override;
 
     const std::vector<float>& data() const { return m_data; }
+    /// What the interpolation kernel weights: the prefiltered coefficients for B-splines, else the
+    /// voxels themselves (the octree bounds these, [z][y][x]).
+    const std::vector<float>& coefficients() const {
+        return m_interp == Interpolation::bspline ? m_coeff : m_data;
+    }
     std::array<std::size_t, 3> size_xyz() const { return m_size; }
     std::array<double, 3> voxel_mm() const { return m_voxel; }
     Interpolation interpolation() const { return m_interp; }
