@@ -631,21 +631,6 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
     return t;
 }
 
-namespace {
-// The B-spline coefficients GridField samples (the same separable prefilter, in the same order).
-std::vector<float> grid_bspline_coefficients(const std::vector<float>& v, const std::array<std::size_t, 3>& n) {
-    std::vector<float> c(v);
-    const std::size_t nx = n[0], ny = n[1], nz = n[2];
-    tbb::parallel_for(std::size_t(0), nz, [&](std::size_t z) {
-        for (std::size_t y = 0; y < ny; ++y) bspline_prefilter(c.data() + (z * ny + y) * nx, nx, 1);
-        for (std::size_t x = 0; x < nx; ++x) bspline_prefilter(c.data() + z * ny * nx + x, ny, nx);
-    });
-    tbb::parallel_for(std::size_t(0), ny, [&](std::size_t y) {
-        for (std::size_t x = 0; x < nx; ++x) bspline_prefilter(c.data() + y * nx + x, nz, nx * ny);
-    });
-    return c;
-}
-}  // namespace
 
 namespace {
 // Exact trilinear range over a box (grid baseline). Along one axis, for the other coordinates
@@ -733,9 +718,7 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
     const Interpolation interp = field.interpolation();
     const int taps = kernel_taps(interp), off = kernel_first_offset(interp);
     const double lobe = lobe_factor(interp, 3);
-    std::vector<float> coeff;
-    if (interp == Interpolation::bspline) coeff = grid_bspline_coefficients(field.data(), size);
-    const float* data = interp == Interpolation::bspline ? coeff.data() : field.data().data();
+    const float* data = field.coefficients().data();
     double h[3], widen[3];
     for (int a = 0; a < 3; ++a) {
         h[a] = (box.hi[a] - box.lo[a]) / double(n);
@@ -821,6 +804,8 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
 bool OctreeRayWalker::start(const MinMaxOctree& tree, const std::array<double, 3>& o,
                             const std::array<double, 3>& d, double t_min, double t_max) {
     m_tree = &tree;
+    m_depth = tree.depth();
+    for (int l = 0; l <= m_depth; ++l) m_levels[l] = tree.level_nodes(l);
     m_o = o;
     m_d = d;
     m_top = 0;
@@ -841,10 +826,10 @@ bool OctreeRayWalker::start(const MinMaxOctree& tree, const std::array<double, 3
 void OctreeRayWalker::push_children(const Entry& e) {
     // The children's bounds are one cache line (Morton order): ask for it now, the first child is
     // popped right after this.
-    const MinMaxOctree::Node* kids_nodes = m_tree->level_nodes(e.level + 1) + 8 * std::size_t(e.code);
+    const MinMaxOctree::Node* kids_nodes = m_levels[e.level + 1] + 8 * std::size_t(e.code);
     __builtin_prefetch(kids_nodes);
     __builtin_prefetch(kids_nodes + 7);
-    const double scale = 1.0 / double(std::size_t(1) << e.level);
+    const double scale = std::ldexp(1.0, -e.level);
     const std::uint32_t idx[3] = {e.ix, e.iy, e.iz};
     double tm[3];
     int bits[3];

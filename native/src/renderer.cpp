@@ -163,7 +163,7 @@ struct Context {
     const RenderSettings* s;
     const MinMaxOctree* tree;  // null: no culling
     RenderMode mode;
-    double dt;
+    double dt, inv_dt;
     float iso;
     float et_transmittance;  // stop DVR once T <= this (1 - early_termination)
     bool shade_iso, shade_dvr;
@@ -230,8 +230,8 @@ struct RayState {
         last_k = -2;
     }
 
-    std::int64_t first_at_or_after(double t, double dt) const {
-        const double x = std::ceil((t - t0) / dt);
+    std::int64_t first_at_or_after(double t, double inv_dt) const {
+        const double x = std::ceil((t - t0) * inv_dt);
         if (!(x > 0)) return 0;
         return x >= double(n) ? n : std::int64_t(x);
     }
@@ -293,10 +293,10 @@ void TileRenderer::setup_ray(RayState& r, std::size_t i, std::size_t j) {
     r.live = true;
     if (m_c.tree && r.walker.start(*m_c.tree, r.o, r.d, t0, t1)) {
         r.phase = Phase::prefix;
-        r.k_exit = r.first_at_or_after(r.walker.t_exit(), m_c.dt);
+        r.k_exit = r.first_at_or_after(r.walker.t_exit(), m_c.inv_dt);
         // Samples before the octree box (only from rounding: the domain lies inside the box).
         r.run0 = 0;
-        r.run1 = r.first_at_or_after(r.walker.t_enter(), m_c.dt);
+        r.run1 = r.first_at_or_after(r.walker.t_enter(), m_c.inv_dt);
         r.phase = Phase::walk;
     } else {
         r.phase = Phase::all;
@@ -352,8 +352,8 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                     r.phase = Phase::done;
                     return true;
                 }
-                const std::int64_t ka = r.first_at_or_after(node.t0, m_c.dt);
-                const std::int64_t kb = r.first_at_or_after(node.t1, m_c.dt);
+                const std::int64_t ka = r.first_at_or_after(node.t0, m_c.inv_dt);
+                const std::int64_t kb = r.first_at_or_after(node.t1, m_c.inv_dt);
                 if (node.culled) {
                     ++m_cnt.culled;
                     if (mode != RenderMode::isosurface) {
@@ -939,6 +939,7 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     c.tree = tree;
     c.mode = mode;
     c.dt = dt;
+    c.inv_dt = 1.0 / dt;
     c.iso = float(settings.iso_value);
     c.et_transmittance = float(1.0 - settings.early_termination);
     c.shade_iso = shade_iso;

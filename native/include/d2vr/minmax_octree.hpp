@@ -132,6 +132,8 @@ private:
     void push_children(const Entry& e);
 
     const MinMaxOctree* m_tree = nullptr;
+    const MinMaxOctree::Node* m_levels[MinMaxOctree::kMaxDepth + 1] = {};  // node arrays per level
+    int m_depth = 0;
     std::array<double, 3> m_o{}, m_d{}, m_inv{};
     std::array<double, 3> m_origin{}, m_extent{};
     double m_t_enter = 0, m_t_exit = 0;
@@ -144,10 +146,10 @@ bool OctreeRayWalker::next(Cull&& cull, Node& out, std::uint64_t& visited) {
     while (m_top > 0) {
         const Entry e = m_stack[--m_top];
         ++visited;
-        const MinMaxOctree::Node nd = m_tree->level_nodes(e.level)[e.code];
+        const MinMaxOctree::Node nd = m_levels[e.level][e.code];
         const float lo = nd.lo, hi = nd.hi;
         const bool culled = cull(lo, hi);
-        if (culled || e.level == m_tree->depth()) {
+        if (culled || e.level == m_depth) {
             out = Node{e.t0, e.t1, lo, hi, e.level, culled};
             return true;
         }
