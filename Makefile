@@ -29,6 +29,11 @@ bench: build
 demo: build
 	$(PY) samples/demo.py --out out
 
+# Error against run time (samples/report.py): CSV, JSON, log-log PNG plots and report.md in out/.
+report: build
+	$(PY) samples/report.py --out out
+
+# The native suite (stability cases and the seeded property sweep included) under ASan + UBSan.
 sanitize: deps
 	cmake -S . -B build-sanitize -DCMAKE_BUILD_TYPE=RelWithDebInfo -DD2VR_SANITIZE=ON -DD2VR_BUILD_BENCH=OFF -DPython3_EXECUTABLE=$(PY)
 	cmake --build build-sanitize -j $(JOBS) --target d2vr_tests

@@ -167,7 +167,8 @@ TEST(StabilityAngles, NonUniformSetsAreWeightedByTheirGapsAndConverge) {
     // real missing wedge (wider than twice its largest gap). The trapezoid rule on irregular nodes
     // is second order in the gaps (not spectral like the uniform one), so the error is larger than
     // a uniform set's but falls as views are added: the mean RMS over 4 seeds at K = 80 is below
-    // the one at K = 20 (documented: measured ~2.5x lower; uniform sets: 0.004 for both).
+    // the one at K = 20 (measured with other seeds: 0.039 -> 0.034, the uniform sets' value: here
+    // the 8 detector rows' interpolation error dominates).
     const auto pts = points_in(0.8, 0.1, 2000, 2);
     double mean_rms[2] = {0.0, 0.0};
     for (int which = 0; which < 2; ++which) {
@@ -588,9 +589,9 @@ TEST(StabilityPhantoms, CubeRingingIsBounded) {
     // An edge reconstructs as the step blurred by the band-limited ramp and the interpolation:
     // Gibbs ringing. The 1-D overshoot of an ideal band limit is 8.95 % of the jump; linear
     // interpolation only smooths it, so away from edges and corners (>= 4 px) the field must stay
-    // within the jump's [-9 %, 109 %]. At edges and corners (3 faces meet) the angular aliasing
-    // of the point-sampled step adds up to the edge-tail bound J / (pi^2 d) per face at d = 1/2
-    // px: we require [-0.5, 1.5] everywhere, and no NaN.
+    // within the jump's [-9 %, 109 %]. At an edge or a corner up to 3 faces ring together:
+    // [-27 %, 127 %] everywhere, and no NaN. (Measured: [-0.020, 1.012] away from edges,
+    // [-0.072, 1.057] everywhere.)
     const CubePhantom cube(0.5, 0.3, 1.0);
     const ProjectionSet s = scan_uniform(cube, 128, 64, 64);
     const ProjectionField f = field_of(s);
@@ -611,27 +612,36 @@ TEST(StabilityPhantoms, CubeRingingIsBounded) {
             hi_far = std::max(hi_far, double(v[k]));
         }
     }
+    RecordProperty("far_range", std::to_string(lo_far) + " " + std::to_string(hi_far));
+    RecordProperty("all_range", std::to_string(lo_all) + " " + std::to_string(hi_all));
     EXPECT_GT(lo_far, -0.09);
     EXPECT_LT(hi_far, 1.09);
-    EXPECT_GT(lo_all, -0.5);
-    EXPECT_LT(hi_all, 1.5);
+    EXPECT_GT(lo_all, -0.27);
+    EXPECT_LT(hi_all, 1.27);
 }
 
 TEST(StabilityPhantoms, SheppLoganStaysFiniteAndBounded) {
-    // The modified Shepp-Logan (jumps of 1 at the skull, 0.1-0.2 inside), 96 views of 48 px, every
-    // kernel. Cubic kernels ring more than linear ones (their negative lobes), but the values stay
-    // within the data's range widened by the skull jump's Gibbs ringing plus the angular aliasing
-    // bound above: [-0.5, 1.5]; no NaN anywhere in the domain.
+    // The modified Shepp-Logan (a skull jump of 1, jumps of 0.1-0.8 inside), 96 views of 48 px,
+    // every kernel; no NaN anywhere in the domain. An ellipse's projection has a square-root edge
+    // that point sampling aliases (see ProjectionField.SheppLoganFlatRegionsReconstruct): the error
+    // at d px from an edge of jump J is up to J sqrt(1 / d) / pi. Interpolating kernels see the
+    // edge at d >= 1/2 px: 0.45 J; nearest misplaces it by up to half a pixel more (d >= 1/4):
+    // 0.64 J. With the skull's J = 1 the values stay within the data range [0, 1] widened by that.
+    // (Measured: nearest [-0.49, 1.28], linear [-0.23, 0.96], Catmull-Rom [-0.33, 1.07],
+    // B-spline [-0.42, 1.10].)
     const auto sl = EllipsoidPhantom::shepp_logan(SheppLoganVariant::modified, 1.0);
     const ProjectionSet s = scan_uniform(sl, 96, 48, 48);
     const auto pts = points_in(0.98, 0.98, 10000, 15);
     for (Interpolation i : {Interpolation::nearest, Interpolation::linear, Interpolation::catmull_rom,
                             Interpolation::bspline}) {
+        const float widen = i == Interpolation::nearest ? 0.64f : 0.45f;
         const auto v = values_at(field_of(s, i), pts);
+        RecordProperty(to_string(i), std::to_string(*std::min_element(v.begin(), v.end())) + " " +
+                                         std::to_string(*std::max_element(v.begin(), v.end())));
         for (float x : v) {
             ASSERT_TRUE(std::isfinite(x)) << to_string(i);
-            ASSERT_GT(x, -0.5f) << to_string(i);
-            ASSERT_LT(x, 1.5f) << to_string(i);
+            ASSERT_GT(x, -widen) << to_string(i);
+            ASSERT_LT(x, 1.0f + widen) << to_string(i);
         }
     }
 }
