@@ -3,8 +3,9 @@
 // with 128 views of 128 x 128 (detector over [-1.1, 1.1] mm), rendered into 256 x 256. Frame time per mode with and without the
 // octree (the octree is per-field data, built once and timed on its own), D2VR against grid DVR
 // (128^3 FBP, reconstruction timed on its own) at equal image size, projection look-ups per second.
-// Run: build-render/tests/bench/render_bench --benchmark_repetitions=5
-//        --benchmark_report_aggregates_only=true   (medians are what the report quotes)
+// Run: build/tests/bench/render_bench --benchmark_repetitions=7 --benchmark_enable_random_interleaving=true
+//        --benchmark_report_aggregates_only=true   (medians are what the report quotes; interleaving
+//        spreads the load of a shared machine over all benchmarks alike)
 #include <d2vr/grid_field.hpp>
 #include <d2vr/minmax_octree.hpp>
 #include <d2vr/phantom.hpp>
@@ -14,12 +15,22 @@
 
 #include <benchmark/benchmark.h>
 
+#include <sys/resource.h>
+
 #include <chrono>
 #include <memory>
 
 using namespace d2vr;
 
 namespace {
+
+// CPU seconds of the whole process (all threads): on a shared machine the wall time swings with
+// other people's load, the CPU time much less; cpu_s / 2 is the 2-core wall time of an idle machine.
+double process_cpu_s() {
+    rusage u{};
+    getrusage(RUSAGE_SELF, &u);
+    return double(u.ru_utime.tv_sec + u.ru_stime.tv_sec) + 1e-6 * double(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
 
 struct Scene {
     std::unique_ptr<ProjectionSet> set;
@@ -82,6 +93,7 @@ void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, 
     const RenderSettings s = settings_for(mode, octree);
     RenderStats st;
     double render_s = 0;
+    const double cpu0 = process_cpu_s();
     for (auto _ : state) {
         const RenderImage img = render(field, scene().camera, s, &st, {}, nullptr, octree ? tree : nullptr);
         benchmark::DoNotOptimize(img.rgba.data());
@@ -89,6 +101,7 @@ void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, 
     }
     const double n = double(state.iterations());
     state.counters["frame_s"] = render_s / n;
+    state.counters["cpu_s"] = (process_cpu_s() - cpu0) / n;
     state.counters["samples"] = double(st.samples);
     state.counters["lookups_per_s"] = st.projection_lookups / (render_s / n);
     state.counters["samples_per_s"] = double(st.samples) / (render_s / n);
@@ -111,27 +124,33 @@ void BM_D2vrIsoDepth(benchmark::State& state) {
     const RenderSettings s = settings_for(RenderMode::isosurface, true);
     RenderStats st;
     double render_s = 0;
+    const double cpu0 = process_cpu_s();
     for (auto _ : state) {
         const RenderImage img = render(*scene().d2vr, scene().camera, s, &st, {}, nullptr, trees[depth].get());
         benchmark::DoNotOptimize(img.rgba.data());
         render_s += st.stage("render")->seconds;
     }
     state.counters["frame_s"] = render_s / double(state.iterations());
+    state.counters["cpu_s"] = (process_cpu_s() - cpu0) / double(state.iterations());
     state.counters["samples"] = double(st.samples);
     state.counters["build_s"] = trees[depth]->build_seconds();
 }
 
 void BM_OctreeBuildD2vr(benchmark::State& state) {
+    const double cpu0 = process_cpu_s();
     for (auto _ : state) {
         MinMaxOctree t = MinMaxOctree::build(*scene().d2vr, int(state.range(0)));
         benchmark::DoNotOptimize(&t);
     }
+    state.counters["cpu_s"] = (process_cpu_s() - cpu0) / double(state.iterations());
 }
 void BM_OctreeBuildGrid(benchmark::State& state) {
+    const double cpu0 = process_cpu_s();
     for (auto _ : state) {
         MinMaxOctree t = MinMaxOctree::build(*scene().grid, int(state.range(0)));
         benchmark::DoNotOptimize(&t);
     }
+    state.counters["cpu_s"] = (process_cpu_s() - cpu0) / double(state.iterations());
 }
 void BM_SceneSetup(benchmark::State& state) {
     for (auto _ : state) benchmark::DoNotOptimize(&scene());
@@ -143,14 +162,23 @@ void BM_SceneSetup(benchmark::State& state) {
 }  // namespace
 
 BENCHMARK(BM_SceneSetup)->Iterations(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrDrr)->ArgName("octree")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_GridDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrIsoDepth)->ArgName("depth")->Arg(5)->Arg(6)->Arg(7)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
-BENCHMARK(BM_OctreeBuildGrid)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_OctreeBuildGrid)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 
-BENCHMARK_MAIN();
+// The scene (scan, fields, octrees) is made before any benchmark runs, so that with
+// --benchmark_enable_random_interleaving no timed repetition pays for it.
+int main(int argc, char** argv) {
+    benchmark::Initialize(&argc, argv);
+    if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+    scene();
+    benchmark::RunSpecifiedBenchmarks();
+    benchmark::Shutdown();
+    return 0;
+}

@@ -49,15 +49,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "bench"))
     ap.add_argument("--json", default=None, help="render_bench JSON (default OUT/render_bench.json)")
     ap.add_argument("--build", default=None, help="run BUILD/tests/bench/render_bench first")
-    ap.add_argument("--repetitions", type=int, default=5)
+    ap.add_argument("--repetitions", type=int, default=7)
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     path = args.json or os.path.join(args.out, "render_bench.json")
     cmd = None
     if args.build:
         exe = os.path.join(args.build, "tests", "bench", "render_bench")
-        cmd = [exe, f"--benchmark_repetitions={args.repetitions}", "--benchmark_report_aggregates_only=true",
-               f"--benchmark_out={path}", "--benchmark_out_format=json"]
+        cmd = [exe, f"--benchmark_repetitions={args.repetitions}", "--benchmark_enable_random_interleaving=true",
+               "--benchmark_report_aggregates_only=true", f"--benchmark_out={path}", "--benchmark_out_format=json"]
         if subprocess.call(cmd) != 0:
             return 1
     if not os.path.exists(path):
@@ -74,10 +74,13 @@ def main(argv=None) -> int:
                         ("D2VR MIP", "BM_D2vrMip"), ("D2VR DRR (line integral)", "BM_D2vrDrr"),
                         ("grid 128^3 isosurface", "BM_GridIso"), ("grid 128^3 DVR", "BM_GridDvr")]:
         off, on = counter(name, 0, "frame_s"), counter(name, 1, "frame_s")
+        coff, con = counter(name, 0, "cpu_s"), counter(name, 1, "cpu_s")
         rows.append({
             "scene": label, "benchmark": name,
             "frame_s_octree_off": off, "frame_s_octree_on": on,
             "speedup": (off / on) if off and on else None,
+            "cpu_s_octree_off": coff, "cpu_s_octree_on": con,
+            "cpu_speedup": (coff / con) if coff and con else None,
             "samples_off": counter(name, 0, "samples"), "samples_on": counter(name, 1, "samples"),
             "glookups_per_s_off": (counter(name, 0, "lookups_per_s") or 0) / 1e9 or None,
             "glookups_per_s_on": (counter(name, 1, "lookups_per_s") or 0) / 1e9 or None,
@@ -90,9 +93,15 @@ def main(argv=None) -> int:
     targets = {
         "iso_frame_s": {"target": "<= 0.5", "octree_off": iso["frame_s_octree_off"], "octree_on": iso["frame_s_octree_on"]},
         "dvr_frame_s": {"target": "<= 2.0", "octree_off": dvr["frame_s_octree_off"], "octree_on": dvr["frame_s_octree_on"]},
-        "iso_octree_speedup": {"target": ">= 3", "measured": iso["speedup"]},
+        "iso_octree_speedup": {"target": ">= 3", "measured": iso["speedup"], "measured_cpu": iso["cpu_speedup"]},
     }
-    summary = {"rows": rows, "targets": targets, "scan_s": setup.get("scan_s"),
+    depth_rows = []
+    for d in range(1, 10):
+        b = med.get(("BM_D2vrIsoDepth", d))
+        if b:
+            depth_rows.append({"depth": d, "build_s": b.get("build_s"), "frame_s": b.get("frame_s"),
+                               "cpu_s": b.get("cpu_s"), "samples": b.get("samples")})
+    summary = {"rows": rows, "targets": targets, "iso_by_depth": depth_rows, "scan_s": setup.get("scan_s"),
                "grid_fbp_s": setup.get("grid_fbp_s"), "octree_depth": setup.get("octree_depth"),
                "octree_build_d2vr_s": (build_d2vr.get("real_time") or 0) / 1e3 or None,
                "octree_build_grid_s": (build_grid.get("real_time") or 0) / 1e3 or None,
@@ -101,28 +110,44 @@ def main(argv=None) -> int:
     with open(os.path.join(args.out, "render_report.json"), "w") as f:
         json.dump(summary, f, indent=2)
 
+    def half(x):
+        return None if x is None else 0.5 * x
+
     def fmt(x, spec=".3f"):
         return "-" if x is None else format(x, spec)
 
+    load = ctx.get("load_avg")
     lines = ["# Renderer figures", "",
              "Marschner-Lobb (f_M = 6, alpha = 0.25) scanned with 128 views of 128 x 128, rendered into 256 x 256",
              "(perspective, the cylinder framed), step = half a detector pixel. Medians of the benchmark",
-             f"repetitions; machine: {ctx.get('num_cpus')} CPUs, load {ctx.get('load_avg')}. The octree is per-field",
-             "data built once (time below) and reused by every frame; frame times exclude it.", "",
-             "| scene | octree off (s) | octree on (s) | speed-up | samples off | samples on | G look-ups/s (off / on) |",
-             "|---|---|---|---|---|---|---|"]
+             f"repetitions (randomly interleaved); machine: {ctx.get('num_cpus')} CPUs, load average at the end {load}.",
+             "Wall time swings with other users of the machine; CPU time (all threads) much less, and CPU / 2 is",
+             "the wall time of an idle 2-core machine. The octree is per-field data built once (time below) and",
+             "reused by every frame; frame times exclude it.", "",
+             "| scene | wall off (s) | wall on (s) | speed-up | CPU off (s) | CPU on (s) | CPU speed-up | samples off | samples on | G look-ups/s (off / on, wall) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['scene']} | {fmt(r['frame_s_octree_off'])} | {fmt(r['frame_s_octree_on'])} | "
-                     f"{fmt(r['speedup'], '.2f')} | {fmt(r['samples_off'], '.0f')} | {fmt(r['samples_on'], '.0f')} | "
+                     f"{fmt(r['speedup'], '.2f')} | {fmt(r['cpu_s_octree_off'])} | {fmt(r['cpu_s_octree_on'])} | "
+                     f"{fmt(r['cpu_speedup'], '.2f')} | {fmt(r['samples_off'], '.0f')} | {fmt(r['samples_on'], '.0f')} | "
                      f"{fmt(r['glookups_per_s_off'], '.2f')} / {fmt(r['glookups_per_s_on'], '.2f')} |")
+    if depth_rows:
+        lines += ["", "Isosurface with the octree against its depth (leaves of 2^-depth of the box; 7 = one detector pixel):",
+                  "", "| depth | build (s, once) | wall (s) | CPU (s) | samples |", "|---|---|---|---|---|"]
+        for r in depth_rows:
+            lines.append(f"| {r['depth']} | {fmt(r['build_s'])} | {fmt(r['frame_s'])} | {fmt(r['cpu_s'])} | "
+                         f"{fmt(r['samples'], '.0f')} |")
     lines += ["",
               f"Octree build (depth {fmt(summary['octree_depth'], '.0f')}, D2VR, once per field): "
               f"{fmt(summary['octree_build_d2vr_s'])} s; grid octree: {fmt(summary['octree_build_grid_s'])} s. "
               f"Scan (quadrature): {fmt(summary['scan_s'], '.1f')} s; grid FBP 128^3: {fmt(summary['grid_fbp_s'], '.2f')} s.",
-              "", "Targets (issue 3): isosurface <= 0.5 s: off "
-              f"{fmt(iso['frame_s_octree_off'])} s, on {fmt(iso['frame_s_octree_on'])} s; DVR <= 2 s: off "
-              f"{fmt(dvr['frame_s_octree_off'])} s, on {fmt(dvr['frame_s_octree_on'])} s; octree speed-up on the "
-              f"isosurface >= 3x: {fmt(iso['speedup'], '.2f')}x.", "", f"Command: `{summary['command']}`", ""]
+              "", "Targets (issue 3), wall (CPU / 2 in brackets): isosurface <= 0.5 s: off "
+              f"{fmt(iso['frame_s_octree_off'])} ({fmt(half(iso['cpu_s_octree_off']))}) s, on "
+              f"{fmt(iso['frame_s_octree_on'])} ({fmt(half(iso['cpu_s_octree_on']))}) s; DVR <= 2 s: off "
+              f"{fmt(dvr['frame_s_octree_off'])} ({fmt(half(dvr['cpu_s_octree_off']))}) s, on "
+              f"{fmt(dvr['frame_s_octree_on'])} ({fmt(half(dvr['cpu_s_octree_on']))}) s; octree speed-up on the "
+              f"isosurface >= 3x: {fmt(iso['speedup'], '.2f')}x wall, {fmt(iso['cpu_speedup'], '.2f')}x CPU.", "",
+              f"Command: `{summary['command']}`", ""]
     with open(os.path.join(args.out, "render_report.md"), "w") as f:
         f.write("\n".join(lines))
     print("\n".join(lines))
