@@ -20,7 +20,8 @@ Protocol (every figure in the outputs is measured by this script on this machine
     Shepp-Logan DVR. Marschner-Lobb is zero outside its cylinder r <= 1, a jump where the analytic
     gradient is not the surface normal: iso errors leave out the pixels whose ground-truth hit lies
     within 0.03 of that wall (the same pixels for every method).
-  * D2VR renders: interpolation x step (0.25, 0.5, 1 detector pixel) x octree on/off. Grid renders:
+  * D2VR renders: interpolation x step (0.25, 0.5, 1 detector pixel) x octree on/off; shaded iso
+    with the default spectral gradients and with the seed's finite differences of f. Grid renders:
     step half a voxel, octree on/off. Times are wall seconds, best of `repeats` runs; "render" is
     the render call alone (octree build excluded), "total" adds the one-time work a first frame
     pays: filtering (+ dQ/du for shading), the octree build, and for grids the FBP onto N^3.
@@ -277,26 +278,30 @@ def sweep(cfg: dict, seed: int, log) -> tuple[list[dict], dict]:
             base = {"phantom": name, "K": K, "U": U}
             fields = []
             for interp in cfg["interpolations"]:
-                t = now()
-                f = d2vr.ProjectionField(pset, interpolation=interp)
-                t_filter = now() - t
-                t = now()
-                if "iso" in modes_for(name):
-                    f.ensure_gradients()
-                t_derivs = now() - t
-                fields.append(("d2vr", interp, 0, f, t_filter, t_derivs, 0.0, data_errors(f, truth, pts, grads)))
-            lin = fields[0][3]
-            t_filter_lin = fields[0][4]
+                # Spectral gradients (the default), and for shaded iso also the seed's finite
+                # differences of f (they differ on data that is not band-limited: see the README).
+                for grad in ["spectral"] + (["finite-difference"] if "iso" in modes_for(name) else []):
+                    t = now()
+                    f = d2vr.ProjectionField(pset, interpolation=interp, gradient=grad)
+                    t_filter = now() - t
+                    t = now()
+                    if "iso" in modes_for(name):
+                        f.ensure_gradients()
+                    t_derivs = now() - t
+                    fields.append(("d2vr", interp, grad, 0, f, t_filter, t_derivs, 0.0,
+                                   data_errors(f, truth, pts, grads)))
+            lin = fields[0][4]
+            t_filter_lin = fields[0][5]
             for N in cfg["grids"]:
                 g = d2vr.GridField.reconstruct(lin, N, lo=[-MARGIN] * 3, hi=[MARGIN] * 3, interpolation="linear")
-                fields.append(("grid", "linear", N, g, t_filter_lin, 0.0, g.reconstruction_seconds,
-                               data_errors(g, truth, pts, grads)))
+                fields.append(("grid", "linear", "central-difference", N, g, t_filter_lin, 0.0,
+                               g.reconstruction_seconds, data_errors(g, truth, pts, grads)))
             if name == "sl" and (K, U) == max(cfg["scans"]):
                 extra["drr_consistency_shepp_logan"] = dict(drr_consistency(lin, pset, [(k * K) // 4 for k in range(cfg["drr_views"])]),
                                                             scan=f"K={K} U={U}")
-            for method, interp, N, f, t_filter, t_derivs, t_recon, derr in fields:
+            for method, interp, grad, N, f, t_filter, t_derivs, t_recon, derr in fields:
                 steps = [k * texel for k in cfg["step_texels"]] if method == "d2vr" else [MARGIN / N]
-                for mode in modes_for(name):
+                for mode in (modes_for(name) if grad != "finite-difference" else ["iso"]):
                     for step in steps:
                         key = (name, mode, round(step, 12))
                         if key not in gt_cache:
@@ -310,7 +315,7 @@ def sweep(cfg: dict, seed: int, log) -> tuple[list[dict], dict]:
                             tree, t_oct = octree_for(f, cam, s) if octree else (None, 0.0)
                             img, st, t_render = render_timed(f, cam, s, cfg["repeats"], tree)
                             setup = t_filter + (t_derivs if mode == "iso" else 0.0) + t_recon
-                            row = dict(base, mode=mode, method=method, interpolation=interp, N=N,
+                            row = dict(base, mode=mode, method=method, interpolation=interp, gradient=grad, N=N,
                                        step_mm=step, step_texels=step / texel, octree=octree,
                                        t_filter=t_filter, t_derivs=t_derivs if mode == "iso" else 0.0,
                                        t_recon=t_recon, t_octree=t_oct, t_render=t_render,
@@ -318,11 +323,12 @@ def sweep(cfg: dict, seed: int, log) -> tuple[list[dict], dict]:
                                        t_data_total=t_filter + t_recon + derr["t_eval_1m"],
                                        samples=st["samples"], lookups=st["projection_lookups"], **derr,
                                        **image_errors(img, ref, keep))
-                            label = f"d2vr {interp}" if method == "d2vr" else f"grid {N}^3"
+                            label = (f"d2vr {interp}{' fd-gradient' if grad == 'finite-difference' else ''}"
+                                     if method == "d2vr" else f"grid {N}^3")
                             row["config"] = (f"{label}, K={K} U={U}, step {row['step_texels']:.2g} px"
                                              f"{', octree' if octree else ''}")
                             rows.append(row)
-                log(f"  {method} {interp} N={N}: data RMS {derr['data_rms']:.4f}; "
+                log(f"  {method} {interp} {grad} N={N}: data RMS {derr['data_rms']:.4f}; "
                     f"last image RMS {rows[-1]['img_rms']:.4f} in {rows[-1]['t_render']:.3f} s")
     return rows, extra
 
@@ -375,7 +381,7 @@ def savu(cfg: dict, folder: str, log) -> dict:
 
 # ---- outputs ---------------------------------------------------------------------------------
 
-CSV_COLUMNS = ["phantom", "mode", "K", "U", "method", "interpolation", "N", "step_mm", "step_texels", "octree",
+CSV_COLUMNS = ["phantom", "mode", "K", "U", "method", "interpolation", "gradient", "N", "step_mm", "step_texels", "octree",
                "t_filter", "t_derivs", "t_recon", "t_octree", "t_render", "t_total", "t_eval_1m", "t_data_total",
                "data_rms", "data_max", "grad_mean_deg", "grad_p95_deg", "img_rms", "img_max", "img_ssim",
                "samples", "lookups", "config"]
@@ -419,7 +425,7 @@ def write_outputs(out: str, cfg: dict, rows: list[dict], extra: dict, savu_res: 
         # Data error: one point per field (the first mode's octree-on rows carry the field's errors).
         seen, sel = set(), []
         for r in rows:
-            k = (r["K"], r["U"], r["method"], r["interpolation"], r["N"])
+            k = (r["K"], r["U"], r["method"], r["interpolation"], r["gradient"], r["N"])
             if r["phantom"] == name and k not in seen:
                 seen.add(k)
                 sel.append(r)
@@ -432,6 +438,27 @@ def write_outputs(out: str, cfg: dict, rows: list[dict], extra: dict, savu_res: 
         p = os.path.join(out, f"error_vs_time_{name}_data.png")
         rp.plot_error_vs_time(p, panels, f"{names[name]}: field error vs time")
         plots.append(os.path.basename(p))
+    # Amortisation on the largest scan: D2VR (linear, half-pixel step, octree) against each grid:
+    # the number of frames after which the grid's one-time FBP has paid for itself.
+    amort: dict = {}
+    K, U = max(cfg["scans"])
+    for name in ("ml", "sl"):
+        for mode in modes_for(name):
+            sel = [r for r in rows if r["phantom"] == name and r["mode"] == mode and r["K"] == K and r["U"] == U
+                   and r["octree"]]
+            d = [r for r in sel if r["method"] == "d2vr" and r["interpolation"] == "linear"
+                 and r["gradient"] == "spectral" and abs(r["step_texels"] - 0.5) < 1e-9]
+            if not d:
+                continue
+            d = d[0]
+            entries = []
+            for g in (r for r in sel if r["method"] == "grid"):
+                once = (g["t_total"] - g["t_render"]) - (d["t_total"] - d["t_render"])
+                per_frame = d["t_render"] - g["t_render"]
+                entries.append({"grid": g["config"], "grid_img_rms": g["img_rms"], "d2vr_img_rms": d["img_rms"],
+                                "grid_extra_setup_s": once, "d2vr_extra_per_frame_s": per_frame,
+                                "break_even_frames": 0.0 if once <= 0 else once / per_frame if per_frame > 0 else math.inf})
+            amort[f"{name}_{mode}"] = {"d2vr": d["config"], "grids": entries}
     summary = {
         "protocol": __doc__.split("Outputs in")[0].strip(),
         "config": {k: v for k, v in cfg.items() if k != "out"},
@@ -442,6 +469,7 @@ def write_outputs(out: str, cfg: dict, rows: list[dict], extra: dict, savu_res: 
         "plots": plots,
         "pareto_fronts": fronts,
         "best_per_budget": budgets_all,
+        "amortisation": amort,
         "scan_seconds": extra["scan_seconds"],
         "drr_consistency_shepp_logan": extra["drr_consistency_shepp_logan"],
         "savu": savu_res,
@@ -472,14 +500,26 @@ def write_markdown(out: str, rows: list[dict], summary: dict) -> None:
         lines.append(rp.markdown_table(tab, [("budget", "budget (s)", ".3f"), ("d2vr", "best D2VR RMS", ".4f"),
                                              ("grid", "best grid RMS", ".4f"), ("winner", "winner", "")]))
         lines.append("")
+    # Amortisation.
+    lines += ["## When does a grid pay for its FBP? (largest scan, octree on)", ""]
+    for key, a in summary["amortisation"].items():
+        name, mode = key.split("_")
+        lines += [f"{names[name]} {mode}, against {a['d2vr']}:", ""]
+        lines.append(rp.markdown_table(a["grids"], [("grid", "grid", ""), ("grid_img_rms", "grid image RMS", ".4f"),
+                                                    ("d2vr_img_rms", "D2VR image RMS", ".4f"),
+                                                    ("grid_extra_setup_s", "extra one-time (s)", ".3f"),
+                                                    ("d2vr_extra_per_frame_s", "D2VR extra per frame (s)", ".3f"),
+                                                    ("break_even_frames", "break-even frames", ".1f")]))
+        lines.append("")
     # Field errors.
     lines += ["## Data error at random points (per field)", ""]
     seen, sel = set(), []
     for r in rows:
-        k = (r["phantom"], r["K"], r["U"], r["method"], r["interpolation"], r["N"])
+        k = (r["phantom"], r["K"], r["U"], r["method"], r["interpolation"], r["gradient"], r["N"])
         if k not in seen:
             seen.add(k)
-            sel.append(dict(r, field=(f"d2vr {r['interpolation']}" if r["method"] == "d2vr" else f"grid {r['N']}^3"),
+            sel.append(dict(r, field=(f"d2vr {r['interpolation']} ({r['gradient']} gradient)" if r["method"] == "d2vr"
+                                      else f"grid {r['N']}^3"),
                             phantom_name=names[r["phantom"]]))
     lines.append(rp.markdown_table(sel, [("phantom_name", "phantom", ""), ("K", "K", "d"), ("U", "U", "d"),
                                          ("field", "field", ""), ("data_rms", "RMS", ".4f"), ("data_max", "max", ".3f"),

@@ -380,8 +380,9 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                     // Pre-integrated DVR integrates steps k -> k+1, so a visible leaf needs the
                     // samples on both sides of it too (even a leaf no sample falls in: the step
                     // across it). r.run0 is where the previous run ended. Steps between two
-                    // culled samples stay invisible: the field is continuous along the ray, so
-                    // their value range lies within the (transparent) bounds of their nodes.
+                    // culled samples stay invisible: consecutive culled nodes along the ray share
+                    // a boundary point, whose value lies in both nodes' (conservative) bounds, so
+                    // their transparent ranges overlap and cover the step's [f_k, f_k+1].
                     k0 = std::max(ka - 1, r.run0);
                     k1 = std::min(kb + 1, r.n);
                 }

@@ -558,8 +558,9 @@ TEST(TransferFunctionSegment, InvisibleRangesAreExactlyZeroAndExtremesStayFinite
 TEST(StabilityPreintegration, CullingDoesNotChangePreintegratedImages) {
     // Pre-integration reads the samples on both sides of each step, so the renderer widens every
     // visible run by one sample each side; steps between two culled samples stay invisible
-    // because the field is continuous along the ray (their value range lies in their nodes'
-    // transparent bounds). Images with and without the octree must be equal bit for bit, for a
+    // because consecutive culled nodes share a boundary point whose value lies in both nodes'
+    // bounds: their transparent ranges overlap and cover the step's value range (for any kernel,
+    // nearest included). Images with and without the octree must be equal bit for bit, for a
     // D2VR field and its grid, with a thin-shell TF (the hardest: transparent almost everywhere).
     ScanOptions so;
     so.rows = 20;

@@ -86,7 +86,8 @@ def test_tiny_report_csv_has_both_methods_and_sane_errors(tiny_report):
     # Octree on/off give the same image (culling is exact): identical image errors per pair.
     by_key = {}
     for r in rows:
-        by_key.setdefault((r["phantom"], r["mode"], r["method"], r["interpolation"], r["N"], r["step_mm"]), []).append(r)
+        by_key.setdefault((r["phantom"], r["mode"], r["method"], r["interpolation"], r["gradient"], r["N"], r["step_mm"]),
+                          []).append(r)
     for pair in by_key.values():
         assert len(pair) == 2
         assert pair[0]["img_rms"] == pair[1]["img_rms"]
