@@ -713,7 +713,7 @@ void TileRenderer::refine_and_shade_iso(std::vector<RayState>& rays, float* rgba
                 continue;
             }
             double c;
-            if (x.stall >= 2) {
+            if (x.stall >= 4) {  // rarely: Illinois already halves a stuck end
                 c = 0.5 * (x.ta + x.tb);
                 x.stall = 0;
             } else {
