@@ -190,6 +190,10 @@ struct RayState {
     bool pend = false;
     int pend_side = 0;
     std::int64_t pend0 = 0, pend1 = 0;
+    // iso: a culled run's last sample, evaluated only if the sample after it is on the other side
+    bool defer = false, verify = false;
+    int defer_side = 0;
+    std::int64_t defer_k = 0;
     // iso
     bool has_prev = false, hit = false;
     int prev_side = 0;
@@ -216,6 +220,9 @@ struct RayState {
         pend = false;
         pend_side = 0;
         pend0 = pend1 = 0;
+        defer = verify = false;
+        defer_side = 0;
+        defer_k = 0;
         has_prev = hit = false;
         prev_side = 0;
         prev_k = 0;
@@ -262,7 +269,7 @@ private:
         m_b.ray.push_back(id);
         ++got;
     }
-    void flush_pending(RayState& r, std::uint32_t id, std::size_t& got);
+    void flush_pending(RayState& r, std::uint32_t id, std::size_t& got, bool may_defer);
     void consume_iso(RayState& r, const float* v, const std::int64_t* k, std::size_t n);
     void consume_mip(RayState& r, const float* v, std::size_t n);
     void consume_drr(RayState& r, const float* v, const std::int64_t* k, std::size_t n);
@@ -303,7 +310,7 @@ void TileRenderer::setup_ray(RayState& r, std::size_t i, std::size_t j) {
     }
 }
 
-void TileRenderer::flush_pending(RayState& r, std::uint32_t id, std::size_t& got) {
+void TileRenderer::flush_pending(RayState& r, std::uint32_t id, std::size_t& got, bool may_defer) {
     if (!r.pend) return;
     r.pend = false;
     const std::int64_t len = r.pend1 - r.pend0;
@@ -314,8 +321,22 @@ void TileRenderer::flush_pending(RayState& r, std::uint32_t id, std::size_t& got
     const bool prev_known = r.has_prev && r.prev_k + 1 == r.pend0 && r.prev_side * r.pend_side >= 0;
     const bool need_first = !(prev_known && len >= 2);
     if (need_first) emit(r, id, r.pend0, got), ++m_cnt.boundary;
-    if (len >= 2) emit(r, id, r.pend1 - 1, got), ++m_cnt.boundary;
-    m_cnt.skipped += std::uint64_t(len - (need_first ? 1 : 0) - (len >= 2 ? 1 : 0));
+    // The last sample is only needed to test the pair (pend1 - 1, pend1). When the next sample to
+    // be emitted is pend1 itself (a visible run or the end of the walk follows, not another culled
+    // run), it is deferred: consume_iso asks for it only if pend1 lands on the other side.
+    bool emitted_last = false;
+    if (len >= 2) {
+        if (may_defer && !r.defer) {
+            r.defer = true;
+            r.defer_k = r.pend1 - 1;
+            r.defer_side = r.pend_side;
+        } else {
+            emit(r, id, r.pend1 - 1, got);
+            ++m_cnt.boundary;
+            emitted_last = true;
+        }
+    }
+    m_cnt.skipped += std::uint64_t(len - (need_first ? 1 : 0) - (emitted_last ? 1 : 0));
 }
 
 bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
@@ -345,7 +366,7 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                                        m_cnt.visited);
                 }
                 if (!ok) {
-                    flush_pending(r, id, got);
+                    flush_pending(r, id, got, true);
                     // (Pre-integrated DVR: also the sample before, for the step into this run.)
                     r.run0 = pre ? std::max(r.k_exit - 1, r.run0) : r.k_exit;
                     r.run1 = r.n;
@@ -366,7 +387,7 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                         r.pend1 = kb;
                         if (r.pend_side == 0) r.pend_side = side;
                     } else {
-                        flush_pending(r, id, got);
+                        flush_pending(r, id, got, false);
                         r.pend = true;
                         r.pend_side = side;
                         r.pend0 = ka;
@@ -387,7 +408,7 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                     k1 = std::min(kb + 1, r.n);
                 }
                 if (k1 <= k0) continue;
-                flush_pending(r, id, got);
+                flush_pending(r, id, got, true);
                 r.run0 = k0;
                 r.run1 = k1;
                 return true;
@@ -401,11 +422,21 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
 
 void TileRenderer::generate(RayState& r, std::uint32_t id, std::size_t want) {
     std::size_t got = 0;
+    if (r.verify) {  // the deferred last sample of a culled run, asked for by consume_iso
+        emit(r, id, r.defer_k, got);
+        ++m_cnt.boundary;
+        return;
+    }
     while (got < want) {
         if (r.run0 < r.run1) {
-            const std::int64_t take = std::min<std::int64_t>(r.run1 - r.run0, std::int64_t(want - got));
+            std::int64_t take = std::min<std::int64_t>(r.run1 - r.run0, std::int64_t(want - got));
+            // The sample that decides a deferred sample ends the round's request: if it asks for
+            // the deferred one, nothing after it may have been consumed yet.
+            const bool decides = r.defer && r.run0 <= r.defer_k + 1 && r.defer_k + 1 < r.run0 + take;
+            if (decides) take = r.defer_k + 1 - r.run0 + 1;
             for (std::int64_t q = 0; q < take; ++q) emit(r, id, r.run0 + q, got);
             r.run0 += take;
+            if (decides) break;
             continue;
         }
         if (!next_run(r, id, got)) {
@@ -417,9 +448,35 @@ void TileRenderer::generate(RayState& r, std::uint32_t id, std::size_t want) {
 }
 
 void TileRenderer::consume_iso(RayState& r, const float* v, const std::int64_t* k, std::size_t n) {
+    if (r.verify) {  // v[0] is the deferred sample defer_k; prev is sample defer_k + 1
+        r.verify = false;
+        const float g = v[0] - m_c.iso;
+        if (side_of(g) * r.prev_side < 0) {
+            r.hit = true;
+            r.prev_k = r.defer_k;
+            r.hit_ga = g;
+            r.hit_gb = r.prev_g;
+            r.live = false;
+        }
+        return;
+    }
     for (std::size_t q = 0; q < n; ++q) {
         const float g = v[q] - m_c.iso;
         const int side = side_of(g);
+        if (r.defer && k[q] == r.defer_k + 1) {
+            // Sample defer_k's side is the run's side or NaN: the pair can cross only if this
+            // sample is on the other side; then evaluate defer_k next round (generate() made this
+            // the ray's last sample of the round).
+            r.defer = false;
+            if (side * r.defer_side < 0) {
+                r.verify = true;
+                r.has_prev = true;
+                r.prev_k = k[q];
+                r.prev_side = side;
+                r.prev_g = g;
+                return;
+            }
+        }
         if (r.has_prev && r.prev_k + 1 == k[q] && r.prev_side * side < 0) {
             r.hit = true;
             r.hit_ga = r.prev_g;
@@ -489,7 +546,7 @@ void TileRenderer::render(std::size_t x0, std::size_t y0, std::size_t x1, std::s
         for (std::uint32_t id : live) {
             RayState& r = rays[id];
             if (!r.live) continue;
-            if (r.gen_done) {
+            if (r.gen_done && !r.verify) {
                 r.live = false;
                 continue;
             }
