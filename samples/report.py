@@ -395,6 +395,15 @@ def write_outputs(out: str, cfg: dict, rows: list[dict], extra: dict, savu_res: 
             w.writerow(r)
     names = {"ml": "Marschner-Lobb", "sl": "Shepp-Logan"}
     plots = []
+    # The summary figure (the README's): image RMS against setup + render time for every scene.
+    tk = [("t_total", "setup + render", True), ("t_render", "render only", False)]
+    panels = [{"title": f"{names[n]} {m}: image RMS vs analytic render",
+               "rows": [r for r in rows if r["phantom"] == n and r["mode"] == m], "err_key": "img_rms",
+               "err_label": "image RMS error", "time_keys": tk} for n in ("ml", "sl") for m in modes_for(n)]
+    p = os.path.join(out, "error_vs_time_summary.png")
+    rp.plot_error_vs_time(p, panels, "D2VR vs grid DVR: image error against wall time (same projections, camera, "
+                                     "TF, step; grids include their FBP in the filled markers)", dpi=90)
+    plots.append(os.path.basename(p))
     budgets_all: dict = {}
     fronts: dict = {}
     for name in ("ml", "sl"):

@@ -59,7 +59,7 @@ def crossover_table(rows: list[dict], time_key: str, err_key: str, budgets: list
     return out
 
 
-def plot_error_vs_time(path: str, panels: list[dict], title: str) -> None:
+def plot_error_vs_time(path: str, panels: list[dict], title: str, dpi: int = 110) -> None:
     """One figure, one panel per dict: {'title', 'rows', 'err_key', 'err_label', 'time_keys'}.
     time_keys: [(key, label, filled)] -- several times per row (e.g. render only, recon + render)
     are drawn as filled / hollow markers of the row's colour; the Pareto front is taken over the
@@ -118,7 +118,7 @@ def plot_error_vs_time(path: str, panels: list[dict], title: str) -> None:
         ax.legend(handles=handles, fontsize=7, loc="best")
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
 
 

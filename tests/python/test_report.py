@@ -63,7 +63,7 @@ def test_tiny_report_writes_every_output(tiny_report):
     for n in ("report.csv", "report.json", "report.md"):
         assert n in names
     plots = [n for n in names if n.startswith("error_vs_time_") and n.endswith(".png")]
-    assert len(plots) == 6  # per phantom: image RMS, 1 - SSIM, data
+    assert len(plots) == 7  # the summary, and per phantom: image RMS, 1 - SSIM, data
     for p in plots:
         with open(os.path.join(tiny_report, p), "rb") as fh:
             assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
