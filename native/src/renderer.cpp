@@ -358,7 +358,9 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                     ok = r.walker.next([iso](float lo, float hi) { return !(lo <= iso && iso <= hi); }, node,
                                        m_cnt.visited);
                 } else if (mode == RenderMode::dvr) {
-                    ok = r.walker.next([&tf](float lo, float hi) { return tf.max_sigma(lo, hi) == 0.0f; }, node,
+                    // A node whose whole range has extinction has no invisible part: no descent.
+                    ok = r.walker.next([&tf](float lo, float hi) { return tf.max_sigma(lo, hi) == 0.0f; },
+                                       [&tf](float lo, float hi) { return tf.min_sigma(lo, hi) > 0.0f; }, node,
                                        m_cnt.visited);
                 } else {  // mip: nothing in the node can raise the maximum found so far
                     const float m = r.vmax;
@@ -395,7 +397,7 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                     }
                     continue;
                 }
-                ++m_cnt.leaves;
+                ++m_cnt.leaves;  // (a visible leaf, or a node whose subtree is all visible)
                 std::int64_t k0 = ka, k1 = kb;
                 if (pre) {
                     // Pre-integrated DVR integrates steps k -> k+1, so a visible leaf needs the

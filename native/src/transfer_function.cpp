@@ -134,16 +134,23 @@ void TransferFunction::finish() {
     m_vmin_f = float(m_vmin);
     m_inv_width = float(double(m_n - 1) / (m_vmax - m_vmin));
     m_last = float(m_n - 1);
-    // Sparse table: m_sparse[l][i] = max sigma over entries i .. i + 2^l - 1.
+    // Sparse tables: m_sparse[l][i] = max (m_sparse_min: min) sigma over entries i .. i + 2^l - 1.
     m_sparse.clear();
+    m_sparse_min.clear();
     std::vector<float> level(m_n);
     for (std::size_t k = 0; k < m_n; ++k) level[k] = m_table[4 * k + 3];
     m_sparse.push_back(level);
+    m_sparse_min.push_back(level);
     for (std::size_t span = 1; 2 * span <= m_n; span *= 2) {
         const std::vector<float>& prev = m_sparse.back();
-        std::vector<float> next(m_n - 2 * span + 1);
-        for (std::size_t i = 0; i < next.size(); ++i) next[i] = std::max(prev[i], prev[i + span]);
+        const std::vector<float>& prev_min = m_sparse_min.back();
+        std::vector<float> next(m_n - 2 * span + 1), next_min(m_n - 2 * span + 1);
+        for (std::size_t i = 0; i < next.size(); ++i) {
+            next[i] = std::max(prev[i], prev[i + span]);
+            next_min[i] = std::min(prev_min[i], prev_min[i + span]);
+        }
         m_sparse.push_back(std::move(next));
+        m_sparse_min.push_back(std::move(next_min));
     }
 }
 
@@ -151,6 +158,21 @@ float TransferFunction::alpha(float v, float ds_mm) const {
     float e[4];
     lookup(v, e);
     return 1.0f - std::exp(-e[3] * ds_mm);
+}
+
+float TransferFunction::min_sigma(float lo, float hi) const {
+    if (!(lo <= hi)) return 0.0f;
+    auto position = [&](float v) {
+        const float s = (v - m_vmin_f) * m_inv_width;
+        return s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
+    };
+    // Interpolation between entries stays above their minimum: the entries floor(s(lo)) ..
+    // ceil(s(hi)) bound every value in the range from below.
+    const std::size_t a = std::min(static_cast<std::size_t>(std::floor(position(lo))), m_n - 1);
+    const std::size_t b = std::min(static_cast<std::size_t>(std::ceil(position(hi))), m_n - 1);
+    const std::size_t l = std::size_t(std::bit_width(b - a + 1)) - 1;
+    const std::vector<float>& t = m_sparse_min[l];
+    return std::min(t[a], t[b + 1 - (std::size_t(1) << l)]);
 }
 
 float TransferFunction::max_sigma(float lo, float hi) const {

@@ -113,10 +113,16 @@ public:
     /// Starts a walk of o + t d over [t_min, t_max] ∩ the octree box; false if they do not meet.
     bool start(const MinMaxOctree& tree, const std::array<double, 3>& o, const std::array<double, 3>& d,
                double t_min, double t_max);
-    /// The next node; `cull(lo, hi)` says whether a node with those bounds may be skipped.
-    /// Returns false when the ray has left the box. `visited` counts the nodes examined.
+    /// The next node; `cull(lo, hi)` says whether a node with those bounds may be skipped, and
+    /// `whole(lo, hi)` (optional) that no descendant of such a node could be culled, so the walk
+    /// yields it as a visible node without descending. Returns false when the ray has left the
+    /// box. `visited` counts the nodes examined.
     template <class Cull>
-    bool next(Cull&& cull, Node& out, std::uint64_t& visited);
+    bool next(Cull&& cull, Node& out, std::uint64_t& visited) {
+        return next(cull, [](float, float) { return false; }, out, visited);
+    }
+    template <class Cull, class Whole>
+    bool next(Cull&& cull, Whole&& whole, Node& out, std::uint64_t& visited);
     /// The ray interval inside the box (valid after a successful start).
     double t_enter() const { return m_t_enter; }
     double t_exit() const { return m_t_exit; }
@@ -141,15 +147,15 @@ private:
     int m_top = 0;
 };
 
-template <class Cull>
-bool OctreeRayWalker::next(Cull&& cull, Node& out, std::uint64_t& visited) {
+template <class Cull, class Whole>
+bool OctreeRayWalker::next(Cull&& cull, Whole&& whole, Node& out, std::uint64_t& visited) {
     while (m_top > 0) {
         const Entry e = m_stack[--m_top];
         ++visited;
         const MinMaxOctree::Node nd = m_levels[e.level][e.code];
         const float lo = nd.lo, hi = nd.hi;
         const bool culled = cull(lo, hi);
-        if (culled || e.level == m_depth) {
+        if (culled || e.level == m_depth || whole(lo, hi)) {
             out = Node{e.t0, e.t1, lo, hi, e.level, culled};
             return true;
         }

@@ -67,6 +67,9 @@ public:
     /// Largest extinction over all values in [lo, hi] (0 means a cell in that range is invisible).
     /// Exact for the piecewise-linear LUT (max over the entries the range touches), O(1).
     float max_sigma(float lo, float hi) const;
+    /// Smallest extinction over all values in [lo, hi] (> 0 means no sub-range of it is invisible,
+    /// so an octree walk need not look below a node with that range). O(1).
+    float min_sigma(float lo, float hi) const;
     /// Pre-integration of one ray segment along which the field runs linearly from `front` to
     /// `back`: out[3] = the mean extinction over the values in [front, back] (1/mm) and out[0..2] =
     /// the extinction-weighted mean colour, both exact integrals of the piecewise-linear LUT
@@ -90,6 +93,7 @@ private:
     float m_vmin_f = 0, m_inv_width = 1, m_last = 1;
     std::vector<float> m_table;             // N x 4: r, g, b, sigma
     std::vector<std::vector<float>> m_sparse;  // range-max table of sigma: level l covers 2^l entries
+    std::vector<std::vector<float>> m_sparse_min;  // the same for the minimum
 };
 
 }  // namespace d2vr
