@@ -84,13 +84,14 @@ TEST(TransferFunction, MaxSigmaIsExactOverRanges) {
     for (int trial = 0; trial < 300; ++trial) {
         float a = U(rng), b = U(rng);
         if (a > b) std::swap(a, b);
-        const float m = tf.max_sigma(a, b);
+        const float m = tf.max_sigma(a, b), lo = tf.min_sigma(a, b);
         float seen = 0;
         for (int s = 0; s <= 2000; ++s) {
             float e[4];
             tf.lookup(a + (b - a) * float(s) / 2000.0f, e);
             seen = std::max(seen, e[3]);
             ASSERT_LE(e[3], m * (1 + 1e-6f)) << a << " " << b;
+            ASSERT_GE(e[3], lo * (1 - 1e-6f)) << a << " " << b;  // min_sigma bounds from below
         }
         if (m == 0.0f) {
             EXPECT_EQ(seen, 0.0f);
