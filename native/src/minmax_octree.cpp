@@ -103,19 +103,6 @@ void tap_range(double s_lo, double s_hi, Interpolation interp, long max_base, lo
     last = b1 + taps - 1;
 }
 
-double texel_of(const Field& field) {
-    if (const auto* pf = dynamic_cast<const ProjectionField*>(&field)) {
-        const ViewMatrix& m = pf->matrices().front();
-        const double gu = std::sqrt(double(m[0]) * m[0] + double(m[1]) * m[1] + double(m[2]) * m[2]);
-        const double gv = std::sqrt(double(m[4]) * m[4] + double(m[5]) * m[5] + double(m[6]) * m[6]);
-        return std::min(gu > 0 ? 1.0 / gu : 1e300, gv > 0 ? 1.0 / gv : 1e300);
-    }
-    if (const auto* gf = dynamic_cast<const GridField*>(&field)) {
-        const auto v = gf->voxel_mm();
-        return std::min({v[0], v[1], v[2]});
-    }
-    return 0.0;
-}
 
 void check_depth(const char* where, int depth) {
     if (depth < 0 || depth > MinMaxOctree::kMaxDepth)
@@ -207,7 +194,7 @@ bool MinMaxOctree::supports(const Field& field) {
 }
 
 int MinMaxOctree::automatic_depth(const Field& field, double leaf_texels) {
-    const double texel = texel_of(field);
+    const double texel = field.sampling_pitch_mm();
     if (!(texel > 0) || !std::isfinite(texel)) return 5;
     if (!(leaf_texels > 0)) leaf_texels = dynamic_cast<const ProjectionField*>(&field) ? 1.0 : 4.0;
     const auto s = field.bounds().size();

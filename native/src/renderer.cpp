@@ -98,26 +98,8 @@ void RenderSettings::validate() const {
                                      value_window[1], "]");
 }
 
-namespace {
-
-double texel_mm(const Field& field) {
-    if (const auto* pf = dynamic_cast<const ProjectionField*>(&field)) {
-        const ViewMatrix& m = pf->matrices().front();
-        const double gu = std::sqrt(double(m[0]) * m[0] + double(m[1]) * m[1] + double(m[2]) * m[2]);
-        const double gv = std::sqrt(double(m[4]) * m[4] + double(m[5]) * m[5] + double(m[6]) * m[6]);
-        return std::min(gu > 0 ? 1.0 / gu : 1e300, gv > 0 ? 1.0 / gv : 1e300);
-    }
-    if (const auto* gf = dynamic_cast<const GridField*>(&field)) {
-        const auto v = gf->voxel_mm();
-        return std::min({v[0], v[1], v[2]});
-    }
-    return 0.0;
-}
-
-}  // namespace
-
 double default_step_mm(const Field& field) {
-    const double t = texel_mm(field);
+    const double t = field.sampling_pitch_mm();
     if (t > 0 && std::isfinite(t)) return 0.5 * t;
     const auto s = field.bounds().size();
     const double diag = std::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);

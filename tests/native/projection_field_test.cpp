@@ -296,7 +296,9 @@ TEST(ProjectionField, SliceBackProjectionMatchesPointSampler) {
         f.values(pts.data(), nx * ny, pv.data());
         for (std::size_t k = 0; k < nx * ny; ++k) {
             ASSERT_EQ(std::isnan(slice[k]), std::isnan(pv[k])) << k;
-            if (!std::isnan(pv[k])) EXPECT_NEAR(slice[k], pv[k], 2e-5) << d2vr::to_string(interp) << " " << k;
+            if (!std::isnan(pv[k])) {
+                EXPECT_NEAR(slice[k], pv[k], 2e-5) << d2vr::to_string(interp) << " " << k;
+            }
         }
     }
 }

@@ -43,6 +43,9 @@ public:
                           double& t0, double& t1) const;
     /// Projection look-ups (texel fetches) per value sample: K*taps for D2VR, 8 for trilinear.
     virtual double lookups_per_value() const { return 0.0; }
+    /// Finest sampling pitch of the data (mm): a detector pixel for D2VR, a voxel for grids,
+    /// 0 for analytic fields (no natural step).
+    virtual double sampling_pitch_mm() const { return 0.0; }
     /// Human-readable name for reports ("d2vr linear K=64", "grid 64^3 trilinear", ...).
     virtual std::string name() const = 0;
 };

@@ -11,6 +11,7 @@
 
 #include <d2vr/progress.hpp>
 
+#include <algorithm>
 #include <array>
 #include <vector>
 
@@ -32,6 +33,7 @@ public:
     void gradients(const float* p_world, std::size_t n, float* out) const override;
     Aabb bounds() const override { return m_box; }
     double lookups_per_value() const override;
+    double sampling_pitch_mm() const override { return std::min({m_voxel[0], m_voxel[1], m_voxel[2]}); }
     std::string name() const override;
 
     const std::vector<float>& data() const { return m_data; }

@@ -12,6 +12,7 @@
 #include <d2vr/interpolation.hpp>
 #include <d2vr/projection_set.hpp>
 
+#include <algorithm>
 #include <memory>
 #include <vector>
 
@@ -53,6 +54,7 @@ public:
     bool clip_ray(const std::array<double, 3>& o, const std::array<double, 3>& d, double& t0,
                   double& t1) const override;
     double lookups_per_value() const override;
+    double sampling_pitch_mm() const override { return std::min(m_du_mm, m_dv_mm); }
     std::string name() const override;
 
     /// Whether every view maps z alone to the same detector row v (parallel beam about z): then
