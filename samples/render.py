@@ -44,6 +44,7 @@ def parse_args(argv=None):
     ap.add_argument("--camera", choices=["perspective", "orthographic"], default="perspective")
     ap.add_argument("--azimuth", type=float, default=35.0, help="degrees about z from +x (default 35)")
     ap.add_argument("--elevation", type=float, default=25.0, help="degrees above the xy plane (default 25)")
+    ap.add_argument("--zoom", type=float, default=1.0, help="> 1 frames a smaller part of the volume (default 1)")
     ap.add_argument("--step", type=float, default=0.0, help="ray step in mm (default half a texel)")
     ap.add_argument("--culling", choices=["auto", "on", "off"], default="auto", help="min-max octree")
     ap.add_argument("--out", default="render.png", help="output image (.png or .exr)")
@@ -80,8 +81,16 @@ def main(argv=None) -> int:
     extra["field"] = field.name
 
     lo, hi = field.bounds
+    # Frame the phantom itself (the scan's detector has a margin around it), or the field's box.
+    flo, fhi = phantom.bounds if phantom is not None else (lo, hi)
+    if not args.zoom > 0:
+        print("render.py: --zoom must be positive", file=sys.stderr)
+        return 2
+    mid = [0.5 * (a + b) for a, b in zip(flo, fhi)]
+    flo = [m + (a - m) / args.zoom for a, m in zip(flo, mid)]
+    fhi = [m + (b - m) / args.zoom for b, m in zip(fhi, mid)]
     w, h = (args.size[0], args.size[0]) if len(args.size) == 1 else args.size
-    camera = d2vr.Camera.frame_box(lo, hi, math.radians(args.azimuth), math.radians(args.elevation), w, h,
+    camera = d2vr.Camera.frame_box(flo, fhi, math.radians(args.azimuth), math.radians(args.elevation), w, h,
                                    args.camera, 50.0, 1.05)
     settings = d2vr.RenderSettings(mode=args.mode, step_mm=args.step, culling=args.culling)
     vmin, vmax = render_cli.value_range(field)

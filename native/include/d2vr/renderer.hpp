@@ -121,7 +121,7 @@ double default_step_mm(const Field& field);
 /// InvalidArgument for culling = on with a field that has no octree and none given.
 std::string culling_skip_reason(const Field& field, const RenderSettings& settings, bool have_octree = false);
 /// The octree depth render() builds for this scene: settings.octree_depth, or the field's
-/// automatic depth limited to about 4 leaves per pixel (so building costs a few samples a pixel).
+/// automatic depth limited to 32 leaves per pixel (so building costs ~10 samples a pixel).
 int render_octree_depth(const Field& field, const Camera& camera, const RenderSettings& settings);
 
 }  // namespace d2vr
