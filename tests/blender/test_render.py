@@ -50,7 +50,7 @@ def test_engine_matches_samples_render_py(scene, tmp_path, d2vr):
     (float64) by ~1e-7 relative (4e-7 mm at the 4 mm camera distance). A sample moves by that
     much, a value by |grad f| 4e-7 < 1e-5, and an iso hit (refined to 1e-4 of the step) by far
     less than a pixel: images agree to 1e-4 except at most a few silhouette pixels."""
-    lo, hi = [-1.1] * 3, [1.1] * 3  # render_cli.phantom_set: the detector covers 1.1 x the radius
+    lo, hi = [-1.0] * 3, [1.0] * 3  # render.py frames the phantom's own bounds (ML: the unit cube)
     w, h = 40, 32
     data_cam = d2vr.Camera.frame_box(lo, hi, math.radians(35), math.radians(25), w, h, "perspective", 50.0, 1.05)
     obj = add_phantom(views=24, size=24, radius_mm=1.0, mode="ISO")
