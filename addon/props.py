@@ -30,8 +30,10 @@ INTERPOLATIONS = [
     ("BSPLINE", "B-spline", "Bicubic B-spline on prefiltered coefficients (C2)"),
 ]
 GRADIENTS = [
-    ("SPECTRAL", "Spectral", "dQ/du from the frequency domain, dQ/dv from the kernel derivative"),
-    ("FINITE_DIFFERENCE", "Finite difference", "Central differences of f (the seed's method)"),
+    ("FINITE_DIFFERENCE", "Finite difference",
+     "Central differences of f, one detector pixel each way (the seed's method; clean normals at edges)"),
+    ("SPECTRAL", "Spectral",
+     "dQ/du from the frequency domain, dQ/dv from the kernel derivative (exact on smooth data, rings at edges)"),
 ]
 CENTER_MODES = [
     ("FILE", "From file", "Use the centre of rotation the manifest gives (or the detector middle)"),
@@ -103,7 +105,7 @@ class D2VR_PG_object(bpy.types.PropertyGroup):
     cutoff: FloatProperty(name="Cut-off", default=1.0, min=0.01, max=1.0,
                           description="Cut-off frequency as a fraction of Nyquist", update=_redraw)
     interpolation: EnumProperty(name="Interpolation", items=INTERPOLATIONS, default="LINEAR", update=_redraw)
-    gradient: EnumProperty(name="Gradient", items=GRADIENTS, default="SPECTRAL", update=_redraw)
+    gradient: EnumProperty(name="Gradient", items=GRADIENTS, default="FINITE_DIFFERENCE", update=_redraw)
 
     # Rendering
     mode: EnumProperty(name="Mode", items=MODES, default="DVR", update=_redraw)

@@ -21,7 +21,7 @@ Protocol (every figure in the outputs is measured by this script on this machine
     gradient is not the surface normal: iso errors leave out the pixels whose ground-truth hit lies
     within 0.03 of that wall (the same pixels for every method).
   * D2VR renders: interpolation x step (0.25, 0.5, 1 detector pixel) x octree on/off; shaded iso
-    with the default spectral gradients and with the seed's finite differences of f. Grid renders:
+    with the default finite differences of f (the seed's) and with spectral gradients. Grid renders:
     step half a voxel, octree on/off. Times are wall seconds, best of `repeats` runs; "render" is
     the render call alone (octree build excluded), "total" adds the one-time work a first frame
     pays: filtering (+ dQ/du for shading), the octree build, and for grids the FBP onto N^3.
@@ -278,9 +278,9 @@ def sweep(cfg: dict, seed: int, log) -> tuple[list[dict], dict]:
             base = {"phantom": name, "K": K, "U": U}
             fields = []
             for interp in cfg["interpolations"]:
-                # Spectral gradients (the default), and for shaded iso also the seed's finite
-                # differences of f (they differ on data that is not band-limited: see the README).
-                for grad in ["spectral"] + (["finite-difference"] if "iso" in modes_for(name) else []):
+                # Finite differences of f (the default), and for shaded iso also the spectral
+                # gradients (they differ on data that is not band-limited: see the README).
+                for grad in ["finite-difference"] + (["spectral"] if "iso" in modes_for(name) else []):
                     t = now()
                     f = d2vr.ProjectionField(pset, interpolation=interp, gradient=grad)
                     t_filter = now() - t
@@ -301,7 +301,7 @@ def sweep(cfg: dict, seed: int, log) -> tuple[list[dict], dict]:
                                                             scan=f"K={K} U={U}")
             for method, interp, grad, N, f, t_filter, t_derivs, t_recon, derr in fields:
                 steps = [k * texel for k in cfg["step_texels"]] if method == "d2vr" else [MARGIN / N]
-                for mode in (modes_for(name) if grad != "finite-difference" else ["iso"]):
+                for mode in (modes_for(name) if grad != "spectral" else ["iso"]):
                     for step in steps:
                         key = (name, mode, round(step, 12))
                         if key not in gt_cache:
@@ -323,7 +323,7 @@ def sweep(cfg: dict, seed: int, log) -> tuple[list[dict], dict]:
                                        t_data_total=t_filter + t_recon + derr["t_eval_1m"],
                                        samples=st["samples"], lookups=st["projection_lookups"], **derr,
                                        **image_errors(img, ref, keep))
-                            label = (f"d2vr {interp}{' fd-gradient' if grad == 'finite-difference' else ''}"
+                            label = (f"d2vr {interp}{' spectral-gradient' if grad == 'spectral' else ''}"
                                      if method == "d2vr" else f"grid {N}^3")
                             row["config"] = (f"{label}, K={K} U={U}, step {row['step_texels']:.2g} px"
                                              f"{', octree' if octree else ''}")
@@ -456,7 +456,7 @@ def write_outputs(out: str, cfg: dict, rows: list[dict], extra: dict, savu_res: 
             sel = [r for r in rows if r["phantom"] == name and r["mode"] == mode and r["K"] == K and r["U"] == U
                    and r["octree"]]
             d = [r for r in sel if r["method"] == "d2vr" and r["interpolation"] == "linear"
-                 and r["gradient"] == "spectral" and abs(r["step_texels"] - 0.5) < 1e-9]
+                 and r["gradient"] == "finite-difference" and abs(r["step_texels"] - 0.5) < 1e-9]
             if not d:
                 continue
             d = d[0]

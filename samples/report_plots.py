@@ -12,8 +12,8 @@ COLOURS = {
     "d2vr linear": "#1f77b4",
     "d2vr catmull-rom": "#2ca02c",
     "d2vr bspline": "#17becf",
-    "d2vr linear fd-gradient": "#9467bd",
-    "d2vr catmull-rom fd-gradient": "#8c564b",
+    "d2vr linear spectral-gradient": "#9467bd",
+    "d2vr catmull-rom spectral-gradient": "#8c564b",
     "grid linear": "#d62728",
     "grid catmull-rom": "#ff7f0e",
 }
@@ -21,8 +21,8 @@ GRID_MARKERS = {16: "v", 32: "s", 48: "p", 64: "D", 128: "^", 256: "o"}
 
 
 def family(row: dict) -> str:
-    fd = " fd-gradient" if row.get("gradient") == "finite-difference" else ""
-    return f"{row['method']} {row['interpolation']}{fd}"
+    spectral = " spectral-gradient" if row.get("gradient") == "spectral" else ""
+    return f"{row['method']} {row['interpolation']}{spectral}"
 
 
 def pareto_front(points: Iterable[tuple[float, float, dict]]) -> list[tuple[float, float, dict]]:

@@ -111,7 +111,8 @@ void d2vr_kernel(float f, out vec4 w, out vec4 dw)
 #endif
 }
 
-/* Q_i at index-space position s (and, with grad, dQ/du from dq_tex and dQ/dv from the kernel). */
+/* Q_i at index-space position s (and, with grad, dQ/du from dq_tex and dQ/dv from the kernel;
+ * D2VR_GRADIENT_SPECTRAL shaders only, the others have no dq_tex). */
 float d2vr_table(int i, vec2 s, bool grad, out vec2 dq)
 {
   dq = vec2(0.0);
@@ -119,14 +120,14 @@ float d2vr_table(int i, vec2 s, bool grad, out vec2 dq)
   float layer = float(i);
 #if defined(D2VR_INTERP_NEAREST)
   ivec2 b = clamp(ivec2(floor(s + 0.5)), ivec2(0), ivec2(size) - 1);
-#ifdef D2VR_MODE_ISO
+#ifdef D2VR_GRADIENT_SPECTRAL
   if (grad) {
     dq.x = texelFetch(dq_tex, ivec3(b, i), 0).r;
   }
 #endif
   return texelFetch(proj_tex, ivec3(b, i), 0).r;
 #elif defined(D2VR_INTERP_LINEAR)
-#ifdef D2VR_MODE_ISO
+#ifdef D2VR_GRADIENT_SPECTRAL
   if (grad) {
     /* dQ/du: the dQ/du table, bilinear; dQ/dv: the linear kernel's derivative (row b+1 minus
      * row b, each interpolated along u only, i.e. sampled at exact texel-centre rows). */
@@ -151,7 +152,7 @@ float d2vr_table(int i, vec2 s, bool grad, out vec2 dq)
     for (int c = 0; c < 4; c++) {
       ivec3 t = ivec3(b.x + c, b.y + a, i);
       r += wu[c] * texelFetch(proj_tex, t, 0).r;
-#ifdef D2VR_MODE_ISO
+#ifdef D2VR_GRADIENT_SPECTRAL
       if (grad) {
         dr += wu[c] * texelFetch(dq_tex, t, 0).r;
       }
@@ -186,7 +187,7 @@ bool d2vr_value(vec3 x, out float value)
   return true;
 }
 
-#ifdef D2VR_MODE_ISO
+#ifdef D2VR_GRADIENT_SPECTRAL
 /* grad f(x) = sum_i w_i (dQ_i/du grad u_i + dQ_i/dv grad v_i) (parallel beam: the matrix rows). */
 vec3 d2vr_gradient(vec3 x)
 {
@@ -200,6 +201,33 @@ vec3 d2vr_gradient(vec3 x)
     g += d2vr_weight(i) * (dq.x * d2vr_row(i, 0).xyz + dq.y * d2vr_row(i, 1).xyz);
   }
   return g * P.table.z;
+}
+#elif defined(D2VR_MODE_ISO)
+/* ProjectionField::gradients with finite differences: central differences of f, steps
+ * P.grid_size.xyz mm (one detector pixel), one-sided where a side leaves the domain. */
+vec3 d2vr_gradient(vec3 x)
+{
+  vec3 g = vec3(0.0);
+  float c = 0.0;
+  bool have_c = d2vr_value(x, c);
+  for (int a = 0; a < 3; a++) {
+    float h = P.grid_size[a];
+    vec3 xp = x, xm = x;
+    xp[a] += h;
+    xm[a] -= h;
+    float fp, fm;
+    bool ok_p = d2vr_value(xp, fp), ok_m = d2vr_value(xm, fm);
+    if (ok_p && ok_m) {
+      g[a] = (fp - fm) / (2.0 * h);
+    }
+    else if (have_c && ok_p) {
+      g[a] = (fp - c) / h;
+    }
+    else if (have_c && ok_m) {
+      g[a] = (c - fm) / h;
+    }
+  }
+  return g;
 }
 #endif
 

@@ -118,7 +118,7 @@ def slice_settings(obj, fld, moving: bool) -> tuple[renderer.SliceSettings, floa
         mode=p.mode, source="PROJ" if p.preview_source == "D2VR" else "GRID", spacing_mm=spacing, origin_mm=0.0,
         iso=float(p.iso_value), shade=bool(p.shade), surface_color=tuple(p.surface_color),
         window=(float(p.window[0]), float(p.window[1])), tf_range=(float(p.tf_vmin), float(p.tf_vmax)),
-        view_first=0, view_stride=stride, interpolation=p.interpolation, clamp_output=True)
+        view_first=0, view_stride=stride, interpolation=p.interpolation, gradient=p.gradient, clamp_output=True)
     return s, res
 
 
@@ -129,7 +129,7 @@ def prepare(obj, s: renderer.SliceSettings):
     res = resources_for(obj)
     lo, hi = fld.bounds
     if s.source == "PROJ":
-        res.set_field(fld, (e.generation, e.field_key), with_derivative=(s.mode == "ISO" and s.shade))
+        res.set_field(fld, (e.generation, e.field_key), with_derivative=(s.mode == "ISO" and s.shade and s.gradient == "SPECTRAL"))
     else:
         size = int(obj.d2vr.preview_grid_size)
         g = cache.grid(obj, size)

@@ -50,6 +50,7 @@ class SliceSettings:
     view_first: int = 0
     view_stride: int = 1
     interpolation: str = "LINEAR"
+    gradient: str = "FINITE_DIFFERENCE"  # PROJ iso normals: FINITE_DIFFERENCE or SPECTRAL (dQ/du)
     matrix_texture: bool = False
     clamp_output: bool = False      # composite: clamp MIP/DRR grey to [0, 1] (viewport)
     stats: dict = dc_field(default_factory=dict)
@@ -182,6 +183,8 @@ def params_block(view: View, res, s: SliceSettings, box_lo, box_hi, spacing: flo
     out[14] = s.shading
     if s.source == "GRID":
         out[15, :3] = res.grid_meta["size"]
+    else:
+        out[15, :3] = m["fd_steps_mm"]
     return out.ravel()
 
 
@@ -194,7 +197,7 @@ def draw_slices(res, view: View, s: SliceSettings, box_lo, box_hi) -> int:
         return 0
     if s.source == "PROJ":
         views = res.meta["views"]
-        sh = shaders.slice_shader("PROJ", s.mode, s.interpolation, views, res.meta["matrix_texture"])
+        sh = shaders.slice_shader("PROJ", s.mode, s.interpolation, views, res.meta["matrix_texture"], s.gradient)
     else:
         sh = shaders.slice_shader("GRID", s.mode, "", 0, False)
     block = res.params(params_block(view, res, s, box_lo, box_hi, spacing))
@@ -203,7 +206,7 @@ def draw_slices(res, view: View, s: SliceSettings, box_lo, box_hi) -> int:
     sh.uniform_block("P", block)
     if s.source == "PROJ":
         sh.uniform_sampler("proj_tex", res.proj_tex)
-        if s.mode == "ISO":
+        if s.mode == "ISO" and s.gradient == "SPECTRAL":
             sh.uniform_sampler("dq_tex", res.dq_tex)
         if res.meta["matrix_texture"]:
             sh.uniform_sampler("mat_tex", res.mat_tex)

@@ -7,7 +7,7 @@ Resources of the slice shader:
   uniform block 1 "V" (D2vrViews): per-view 3x4 matrices as vec4 rows and weights (K <= 300);
     for more views the same numbers come from a 4 x K RGBA32F texture (D2VR_MATRIX_TEXTURE);
   samplers: proj_tex (filtered projections, 2-D array: pitch x rows_padded x K, R32F), dq_tex
-    (dQ/du, iso shading), grid_tex (3-D FBP grid), tf_tex (N x 1 RGBA32F transfer function),
+    (dQ/du, iso shading with spectral gradients), grid_tex (3-D FBP grid), tf_tex (N x 1 RGBA32F transfer function),
     mat_tex (matrices, many views).
 """
 from __future__ import annotations
@@ -37,7 +37,7 @@ struct D2vrParams {
   vec4 tf;         /* vmin, vmax, entries (DVR) / value window (MIP) */
   vec4 surface;    /* iso: rgb colour, w: shade */
   vec4 shading;    /* ambient, diffuse, specular, shininess */
-  vec4 grid_size;  /* nx, ny, nz */
+  vec4 grid_size;  /* GRID: nx, ny, nz; PROJ: finite-difference steps x, y, z (mm) */
 };
 """
 
@@ -57,10 +57,14 @@ def _read(name: str) -> str:
         return f.read()
 
 
-def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_texture: bool):
+def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_texture: bool,
+                 gradient: str = "FINITE_DIFFERENCE"):
     """The slice shader of a variant: source 'PROJ'/'GRID', mode 'ISO'/'DVR'/'MIP'/'DRR',
-    interpolation 'NEAREST'/'LINEAR'/'CATMULL_ROM'/'BSPLINE' (PROJ only), K views."""
-    key = ("slice", source, mode, interpolation if source == "PROJ" else "", int(views), bool(matrix_texture))
+    interpolation 'NEAREST'/'LINEAR'/'CATMULL_ROM'/'BSPLINE' (PROJ only), K views, gradient
+    'FINITE_DIFFERENCE'/'SPECTRAL' (PROJ iso only)."""
+    spectral = source == "PROJ" and mode == "ISO" and gradient == "SPECTRAL"
+    key = ("slice", source, mode, interpolation if source == "PROJ" else "", int(views), bool(matrix_texture),
+           spectral)
     sh = _cache.get(key)
     if sh is not None:
         return sh
@@ -71,6 +75,8 @@ def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_
     if source == "PROJ":
         info.define(f"D2VR_INTERP_{interpolation}", "1")
         info.define("D2VR_VIEWS", str(int(views)))
+        if spectral:
+            info.define("D2VR_GRADIENT_SPECTRAL", "1")
         if matrix_texture:
             info.define("D2VR_MATRIX_TEXTURE", "1")
         else:
@@ -84,7 +90,7 @@ def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_
             info.uniform_buf(1, "D2vrViews", "V")
         info.sampler(slot, "FLOAT_2D_ARRAY", "proj_tex")
         slot += 1
-        if mode == "ISO":
+        if spectral:
             info.sampler(slot, "FLOAT_2D_ARRAY", "dq_tex")
             slot += 1
         if matrix_texture:

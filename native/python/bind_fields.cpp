@@ -96,7 +96,7 @@ void bind_fields(py::module_& m) {
                  return std::make_shared<ProjectionField>(set, o);
              }),
              py::arg("set"), py::arg("interpolation") = "linear", py::arg("filter") = "ram-lak", py::arg("cutoff") = 1.0,
-             py::arg("gradient") = "spectral", py::arg("with_gradients") = false)
+             py::arg("gradient") = "finite-difference", py::arg("with_gradients") = false)
         .def(
             "coverage",
             [](const ProjectionField& f, const FloatArray& p) {
@@ -111,6 +111,8 @@ void bind_fields(py::module_& m) {
         .def_property_readonly("cols", &ProjectionField::cols)
         .def_property_readonly("interpolation", [](const ProjectionField& f) { return to_string(f.options().interpolation); })
         .def_property_readonly("gradient_method", [](const ProjectionField& f) { return to_string(f.options().gradient); })
+        .def_property_readonly("finite_difference_steps_mm", &ProjectionField::finite_difference_steps_mm,
+                               "Steps (x, y, z) in mm of the finite-difference gradient.")
         .def_property_readonly("has_gradients", &ProjectionField::has_gradients)
         .def("ensure_gradients", [](const ProjectionField& f) {
             py::gil_scoped_release nogil;

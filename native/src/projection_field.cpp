@@ -363,16 +363,34 @@ void ProjectionField::values(const float* p_world, std::size_t n, float* out) co
 
 void ProjectionField::gradients(const float* p_world, std::size_t n, float* out) const {
     if (m_options.gradient == GradientMethod::finite_difference) {
-        // The seed's estimate: central differences of f itself, one detector pixel each way.
-        const float h[3] = {static_cast<float>(m_du_mm), static_cast<float>(m_du_mm), static_cast<float>(m_dv_mm)};
-        std::vector<float> shifted(3 * n), fp(n), fm(n);
+        // The seed's estimate: central differences of f itself, one detector pixel each way. Where
+        // one side leaves the domain (NaN) the difference is one-sided, as GridField clamps its
+        // stencil into the box, so surfaces touching the edge of coverage still get normals.
+        const auto steps = finite_difference_steps_mm();
+        std::vector<float> shifted(3 * n), fp(n), fm(n), f0;
         for (int a = 0; a < 3; ++a) {
+            const float h = static_cast<float>(steps[a]);
             std::copy_n(p_world, 3 * n, shifted.data());
-            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] += h[a];
+            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] += h;
             values(shifted.data(), n, fp.data());
-            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] -= 2.0f * h[a];
+            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] -= 2.0f * h;
             values(shifted.data(), n, fm.data());
-            for (std::size_t k = 0; k < n; ++k) out[3 * k + a] = (fp[k] - fm[k]) / (2.0f * h[a]);
+            for (std::size_t k = 0; k < n; ++k) {
+                const bool p_ok = !std::isnan(fp[k]), m_ok = !std::isnan(fm[k]);
+                if (p_ok && m_ok) {
+                    out[3 * k + a] = (fp[k] - fm[k]) / (2.0f * h);
+                    continue;
+                }
+                if (f0.empty()) {  // rare: only rays at the edge of coverage pay for f(x)
+                    f0.resize(n);
+                    values(p_world, n, f0.data());
+                }
+                const float c = f0[k];
+                out[3 * k + a] = std::isnan(c)  ? c
+                                 : p_ok         ? (fp[k] - c) / h
+                                 : m_ok         ? (c - fm[k]) / h
+                                                : 0.0f;
+            }
         }
         return;
     }

@@ -45,6 +45,7 @@ def phantom():
     ml = d2vr.MarschnerLobb(6.0, 0.25, 1.0)
     s = d2vr.scan(ml, d2vr.uniform_geometry(VIEWS, DET, DET, 1.0, -1.0, 1.0), DET, DET)
     fields = {i: d2vr.ProjectionField(s, interpolation=i) for i in ("linear", "catmull-rom", "bspline", "nearest")}
+    fields["spectral"] = d2vr.ProjectionField(s, gradient="spectral")
     half = d2vr.scan(ml, d2vr.uniform_geometry(VIEWS // 2, DET, DET, 1.0, -1.0, 1.0), DET, DET)
     fields["half"] = d2vr.ProjectionField(half)
     return ml, s, fields
@@ -73,20 +74,22 @@ def settings(d2vr, mode, **kw):
 
 
 def gpu_image(field, cam, mode, origin_mm, tf=None, source="PROJ", grid=None, stride=1, matrix_texture=None,
-              interpolation="LINEAR", spacing=DT):
+              interpolation="LINEAR", spacing=DT, gradient="FINITE_DIFFERENCE"):
     """The preview of `field` (or of `grid`) drawn through cam into an offscreen, as (H, W, 4)."""
     import gpu
     from d2vr_blender.preview import renderer, resources
 
     res = resources.Resources()
     if source == "PROJ":
-        res.set_field(field, "test", with_derivative=(mode == "ISO"), matrix_texture=matrix_texture)
+        res.set_field(field, "test", with_derivative=(mode == "ISO" and gradient == "SPECTRAL"),
+                      matrix_texture=matrix_texture)
         lo, hi = field.bounds
     else:
         res.set_grid(grid, "test")
         lo, hi = grid.bounds
     s = renderer.SliceSettings(mode=mode, source=source, spacing_mm=spacing, origin_mm=origin_mm, iso=0.5,
-                               window=(0.0, 1.0), view_stride=stride, interpolation=interpolation)
+                               window=(0.0, 1.0), view_stride=stride, interpolation=interpolation,
+                               gradient=gradient)
     if tf is not None:
         res.set_transfer(tf.table, "tf")
         s.tf_range = (tf.vmin, tf.vmax)
@@ -120,14 +123,16 @@ def entry_depth(field, cam):
     return t0
 
 
-@pytest.mark.parametrize("mode", ["MIP", "DVR", "DRR", "ISO"])
-def test_aligned_view_matches_cpu(phantom, d2vr, mode):
+@pytest.mark.parametrize("mode, gradient", [("MIP", ""), ("DVR", ""), ("DRR", ""), ("ISO", "FINITE_DIFFERENCE"),
+                                            ("ISO", "SPECTRAL")])
+def test_aligned_view_matches_cpu(phantom, d2vr, mode, gradient):
     _, _, fields = phantom
-    f = fields["linear"]
+    f = fields["spectral" if gradient == "SPECTRAL" else "linear"]
+    assert mode != "ISO" or f.gradient_method == gradient.lower().replace("_", "-")
     cam = top_camera(d2vr)
     st = settings(d2vr, mode)
     cpu, _ = d2vr.render(f, cam, st)
-    gpu_img = gpu_image(f, cam, mode, entry_depth(f, cam), tf=st.transfer)
+    gpu_img = gpu_image(f, cam, mode, entry_depth(f, cam), tf=st.transfer, gradient=gradient or "FINITE_DIFFERENCE")
     hit_cpu, hit_gpu = cpu[..., 3] > 0, gpu_img[..., 3] > 0
     assert hit_cpu.sum() > 0.5 * W * H * math.pi / 4 * (2 / 2.2) ** 2
     np.testing.assert_array_equal(hit_gpu, hit_cpu)

@@ -243,6 +243,36 @@ TEST(ProjectionField, PointsOutsideCoverageAreNaN) {
     EXPECT_TRUE(std::isfinite(g[0]) && std::isfinite(g[3]));
 }
 
+TEST(ProjectionField, FiniteDifferencesAreOneSidedAtTheEdgeOfCoverage) {
+    // 16 views of 16 px over r <= 1: h = du = 0.125 mm. At x = 0.95 the point x + h lies outside
+    // the covered cylinder (NaN), so the x-derivative must be the backward quotient
+    // (f(x) - f(x - h)) / h; y and z stay central. A point whose both x-neighbours are inside
+    // keeps the central quotient.
+    const auto s = scan_blobs(16, 16);
+    const auto f = make_field(s, d2vr::Interpolation::linear, d2vr::GradientMethod::finite_difference);
+    const auto h = f.finite_difference_steps_mm();
+    ASSERT_DOUBLE_EQ(h[0], 0.125);
+    const float x = 0.95f, hx = static_cast<float>(h[0]), hz = static_cast<float>(h[2]);
+    const float q[] = {x, 0, 0, x - hx, 0, 0, x + hx, 0, 0, x, 0, hz, x, 0, -hz, 0.5f, 0, 0, 0.5f + hx, 0, 0,
+                       0.5f - hx, 0, 0};
+    std::vector<float> v(8), g(6);
+    f.values(q, 8, v.data());
+    ASSERT_TRUE(std::isnan(v[2]));
+    ASSERT_TRUE(std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[3]) && std::isfinite(v[4]));
+    const float p[] = {x, 0, 0, 0.5f, 0, 0};
+    f.gradients(p, 2, g.data());
+    // Batches of different sizes may sum the views in another order: allow a few float
+    // roundings of the values, divided by the step (far below the one-sided/central gap).
+    const auto tol = [&](float a, float b, float step) {
+        return 16.0f * std::numeric_limits<float>::epsilon() * (std::abs(a) + std::abs(b)) / step;
+    };
+    EXPECT_NEAR(g[0], (v[0] - v[1]) / hx, tol(v[0], v[1], hx));
+    EXPECT_NEAR(g[2], (v[3] - v[4]) / (2.0f * hz), tol(v[3], v[4], hz));
+    EXPECT_NEAR(g[3], (v[6] - v[7]) / (2.0f * hx), tol(v[6], v[7], hx));
+    // The slope is far above the rounding allowance, so a wrong quotient (say over 2h) fails.
+    EXPECT_GT(std::abs(g[0]), 100.0f * tol(v[0], v[1], hx));
+}
+
 TEST(ProjectionField, ClippedRaysStayInsideTheDomain) {
     const auto s = scan_blobs(32, 32);
     const auto f = make_field(s, d2vr::Interpolation::linear);

@@ -315,11 +315,24 @@ TEST(Renderer, DemandDrivenGradientsForProjectionField) {
     EXPECT_EQ(st.gradient_evaluations, 0u);
     s.shade = true;
     render(field, ortho_down_z(8, 1.5), s, &st);
-    EXPECT_TRUE(field.has_gradients());
-    EXPECT_FALSE(st.stage("derivative projections")->skipped);
+    // The default finite differences shade from f alone: still no derivative projections.
+    EXPECT_FALSE(field.has_gradients());
+    EXPECT_TRUE(st.stage("derivative projections")->skipped);
     EXPECT_EQ(st.gradient_evaluations, st.iso_hits);
     EXPECT_GT(st.iso_hits, 0u);
     EXPECT_DOUBLE_EQ(st.projection_lookups, double(st.samples) * field.lookups_per_value());
+    // Spectral gradients make dQ/du once, for a shaded iso only.
+    ProjectionFieldOptions spectral;
+    spectral.gradient = GradientMethod::spectral;
+    const ProjectionField sfield(set, spectral);
+    s.shade = false;
+    render(sfield, ortho_down_z(8, 1.5), s, &st);
+    EXPECT_FALSE(sfield.has_gradients());
+    s.shade = true;
+    render(sfield, ortho_down_z(8, 1.5), s, &st);
+    EXPECT_TRUE(sfield.has_gradients());
+    EXPECT_FALSE(st.stage("derivative projections")->skipped);
+    EXPECT_EQ(st.gradient_evaluations, st.iso_hits);
 }
 
 TEST(Renderer, CancelFlagRaisesCancelled) {

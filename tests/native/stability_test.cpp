@@ -121,6 +121,7 @@ TEST(StabilityViews, ManyViewsGradientsMatchDoubleReference) {
     const std::size_t K = 4096, V = 4, U = 64;
     const ProjectionSet s = scan_uniform(blob(), K, V, U);
     ProjectionFieldOptions o;
+    o.gradient = GradientMethod::spectral;
     o.with_gradients = true;
     const ProjectionField f(s, o);
     const double eps = std::numeric_limits<float>::epsilon();

@@ -1,9 +1,13 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #pragma once
 // D2VR: the field f(x) = sum_i w_i Q_i(M_i x) evaluated straight from the filtered projections,
-// with gradients from the projections' derivatives,
-//   grad f(x) = sum_i w_i (dQ_i/du grad u_i + dQ_i/dv grad v_i)   (spectral, the default), or
-// central differences of f itself (the seed's Newton quotients, kept as a baseline).
+// with gradients either as central differences of f itself, one detector pixel each way (the
+// seed's Newton quotients, the default), or from the projections' derivatives,
+//   grad f(x) = sum_i w_i (dQ_i/du grad u_i + dQ_i/dv grad v_i)   (spectral).
+// The spectral form is exact for band-limited data but rings along the whole detector row at
+// edges (the ramp times i2 pi nu is cut off hard at Nyquist); on Marschner-Lobb, whose cylinder
+// wall is a jump, its normals are 13-17 deg off against 1.8-2.5 deg for finite differences, so
+// finite differences are the default (docs/error_vs_time.md).
 // Domain: the points every view sees (u in [0, U], v in [0, V] on every detector); outside it the
 // value and gradient are NaN. Sums over views run in float blocks flushed into double, so large K
 // stays accurate (tested against a double reference at K = 4096).
@@ -21,7 +25,7 @@ namespace d2vr {
 /// How ProjectionField computes gradients.
 enum class GradientMethod {
     spectral,           ///< dQ/du exact in frequency domain, dQ/dv from the kernel's derivative
-    finite_difference,  ///< central differences of f with a step of one detector pixel (seed)
+    finite_difference,  ///< central differences of f, one detector pixel each way (seed; default)
 };
 GradientMethod parse_gradient_method(const std::string& name);
 std::string to_string(GradientMethod g);
@@ -30,7 +34,7 @@ std::string to_string(GradientMethod g);
 struct ProjectionFieldOptions {
     FilterOptions filter;                         ///< window and cut-off (derivative set as needed)
     Interpolation interpolation = Interpolation::linear;
-    GradientMethod gradient = GradientMethod::spectral;
+    GradientMethod gradient = GradientMethod::finite_difference;
     bool with_gradients = false;  ///< make dQ/du now; otherwise gradients() makes it on first use
 };
 
@@ -55,6 +59,9 @@ public:
                   double& t1) const override;
     double lookups_per_value() const override;
     double sampling_pitch_mm() const override { return std::min(m_du_mm, m_dv_mm); }
+    /// Steps of the finite-difference gradient along x, y, z in mm (one detector column, column,
+    /// row), so the GPU preview takes the same differences.
+    std::array<double, 3> finite_difference_steps_mm() const { return {m_du_mm, m_du_mm, m_dv_mm}; }
     std::string name() const override;
 
     /// Whether every view maps z alone to the same detector row v (parallel beam about z): then
