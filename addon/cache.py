@@ -92,6 +92,8 @@ def load_options(p) -> dict:
         kw["center_of_rotation_px"] = float(p.center_px)
     elif p.center_mode == "ESTIMATE":
         kw["estimate_center"] = True
+    if p.rotation != "FILE":
+        kw["clockwise"] = p.rotation == "CLOCKWISE"
     if p.use_crop:
         kw["crop_rows"] = (int(p.crop_rows[0]), int(p.crop_rows[1]))
         kw["crop_cols"] = (int(p.crop_cols[0]), int(p.crop_cols[1]))

@@ -67,6 +67,7 @@ class D2VR_PT_source(_D2VRPanel, bpy.types.Panel):
             col.prop(p, "center_mode")
             if p.center_mode == "MANUAL":
                 col.prop(p, "center_px")
+            col.prop(p, "rotation")
             col.prop(p, "use_crop")
             if p.use_crop:
                 col.prop(p, "crop_rows")

@@ -35,6 +35,11 @@ GRADIENTS = [
     ("SPECTRAL", "Spectral",
      "dQ/du from the frequency domain, dQ/dv from the kernel derivative (exact on smooth data, rings at edges)"),
 ]
+ROTATIONS = [
+    ("FILE", "From file", "The manifest's angles.direction (counterclockwise unless it says otherwise)"),
+    ("COUNTERCLOCKWISE", "Counterclockwise", "Take the angles as they are (u = x cos t + y sin t)"),
+    ("CLOCKWISE", "Clockwise", "The scanner turns the other way: negate the angles (else the volume is mirrored)"),
+]
 CENTER_MODES = [
     ("FILE", "From file", "Use the centre of rotation the manifest gives (or the detector middle)"),
     ("ESTIMATE", "Estimate", "Estimate it from opposite views (mirror match)"),
@@ -86,6 +91,7 @@ class D2VR_PG_object(bpy.types.PropertyGroup):
                                               "the phantom's edges lie inside the field's domain (as samples/render.py)",
                                   update=_redraw)
     center_mode: EnumProperty(name="Centre of rotation", items=CENTER_MODES, default="FILE", update=_redraw)
+    rotation: EnumProperty(name="Rotation", items=ROTATIONS, default="FILE", update=_redraw)
     center_px: FloatProperty(name="Centre column", default=0.0,
                              description="Centre of rotation as a raw column index (pixel centres at integers)",
                              update=_redraw)

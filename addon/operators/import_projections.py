@@ -52,6 +52,7 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
 
     center_mode: EnumProperty(name="Centre of rotation", items=props.CENTER_MODES, default="FILE")
     center_px: FloatProperty(name="Centre column", default=0.0)
+    rotation: EnumProperty(name="Rotation", items=props.ROTATIONS, default="FILE")
     use_crop: BoolProperty(name="Crop", default=False)
     crop_rows: IntVectorProperty(name="Rows", size=2, default=(0, 0), min=0)
     crop_cols: IntVectorProperty(name="Columns", size=2, default=(0, 0), min=0)
@@ -68,6 +69,7 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         box.prop(self, "center_mode")
         if self.center_mode == "MANUAL":
             box.prop(self, "center_px")
+        box.prop(self, "rotation")
         box.prop(self, "use_crop")
         if self.use_crop:
             box.prop(self, "crop_rows")
@@ -111,7 +113,7 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         p = obj.d2vr
         p.source_kind = "FILE"
         p.source = bpy.path.relpath(path) if self.relative_path and bpy.data.filepath else path
-        p.center_mode, p.center_px = self.center_mode, self.center_px
+        p.center_mode, p.center_px, p.rotation = self.center_mode, self.center_px, self.rotation
         p.use_crop, p.crop_rows, p.crop_cols = self.use_crop, self.crop_rows, self.crop_cols
         p.bin = self.bin
         p.use_pixel_size, p.pixel_size_mm = self.use_pixel_size, self.pixel_size_mm

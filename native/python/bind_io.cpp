@@ -53,6 +53,7 @@ py::dict report_dict(const LoadReport& r) {
     d["format"] = r.format;
     d["model"] = r.model;
     d["angle_source"] = r.angle_source;
+    d["angles_negated"] = r.angles_negated;
     d["raw_shape"] = py::make_tuple(r.raw_shape[0], r.raw_shape[1], r.raw_shape[2]);
     d["shape"] = py::make_tuple(r.shape[0], r.shape[1], r.shape[2]);
     d["crop_rows"] = py::make_tuple(r.crop_rows[0], r.crop_rows[1]);
@@ -131,9 +132,10 @@ void bind_io(py::module_& m) {
            std::optional<std::array<std::size_t, 2>> crop_cols, py::object bin,
            std::optional<std::array<double, 2>> pixel_size_mm, const std::string& hdf5_angle_unit,
            double max_bad_pixel_fraction, std::optional<std::array<std::size_t, 2>> center_rows,
-           double center_tolerance_deg, double memory_limit_bytes, py::object base_dir) {
+           double center_tolerance_deg, double memory_limit_bytes, py::object base_dir, std::optional<bool> clockwise) {
             LoadOptions o;
             o.angles_rad = angles_arg(angles_rad, angles_deg, "load_projection_set");
+            o.clockwise = clockwise;
             o.center_of_rotation_px = center_of_rotation_px;
             o.estimate_center = estimate_center;
             o.crop_rows = crop_rows;
@@ -173,9 +175,11 @@ void bind_io(py::module_& m) {
         py::arg("pixel_size_mm") = py::none(), py::arg("hdf5_angle_unit") = "deg",
         py::arg("max_bad_pixel_fraction") = 0.01, py::arg("center_rows") = py::none(),
         py::arg("center_tolerance_deg") = 1.0, py::arg("memory_limit_bytes") = 0.0, py::arg("base_dir") = py::none(),
+        py::arg("clockwise") = py::none(),
         "Loads a scan: a manifest file, a folder with manifest.json, an HDF5 Data Exchange file, or a manifest dict\n"
         "(relative paths against base_dir). Options override the manifest. center_of_rotation_px is a raw column\n"
-        "index (pixel centres at integers). Returns (ProjectionSet, report dict).");
+        "index (pixel centres at integers). clockwise=True negates the angles (a scanner turning the other way;\n"
+        "the manifest's angles.direction otherwise). Returns (ProjectionSet, report dict).");
 
     m.def(
         "save_projection_set",

@@ -156,9 +156,11 @@ std::vector<double> read_angle_text(const Reader& r, const fs::path& file, const
 }
 
 void parse_angles(const Reader& r, const json& a, Manifest& m) {
-    r.check_keys(a, "angles", {"unit", "list", "start", "step", "count", "file", "lines", "dataset"});
+    r.check_keys(a, "angles", {"unit", "list", "start", "step", "count", "file", "lines", "dataset", "direction"});
     if (!a.contains("unit")) r.fail("angles", "has no 'unit'; expected \"unit\": \"deg\" or \"rad\"");
     m.angles_unit = r.choice(a["unit"], "angles.unit", {"deg", "rad"});
+    if (a.contains("direction"))
+        m.angles_clockwise = r.choice(a["direction"], "angles.direction", {"counterclockwise", "clockwise"}) == "clockwise";
     const double to_rad = m.angles_unit == "deg" ? kPi / 180.0 : 1.0;
     m.angle_unit_to_rad = to_rad;
     const bool has_list = a.contains("list"), has_ssc = a.contains("start") || a.contains("step") || a.contains("count");
@@ -642,6 +644,7 @@ std::string manifest_to_json(const Manifest& m) {
     root["beam"] = m.beam;
     ordered a;
     a["unit"] = m.angles_unit;
+    if (m.angles_clockwise) a["direction"] = "clockwise";
     if (!m.angles_dataset.empty()) {
         a["dataset"] = m.angles_dataset;
         a["file"] = relative_to(m.angles_file, m.base_dir);

@@ -187,6 +187,12 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
         rep.angle_source = "hdf5 " + m.angles_dataset + " (" + m.angles_unit + ")";
         validate_angles(angles, where, "angles.dataset " + m.angles_dataset);
     }
+    // A clockwise scanner: u = x cos(-t) + y sin(-t). Negation keeps the angles monotonic.
+    rep.angles_negated = opt.clockwise.value_or(m.angles_clockwise);
+    if (rep.angles_negated) {
+        for (double& a : angles) a = -a;
+        rep.angle_source += ", negated (clockwise)";
+    }
     if (angles.size() != K)
         throw_error<ShapeError>(where, ": images has ", K, " frames but angles has ", angles.size(),
                                 "; expected one angle per image, got ", angles.size(), " (angles from ", rep.angle_source, ")");

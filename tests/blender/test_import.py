@@ -91,6 +91,27 @@ def test_import_tooth_h5(scene, shared_data):
     assert (s.views, s.rows, s.cols) == (181, 2, 640)
 
 
+def test_rotation_direction_negates_the_angles_and_reloads(scene, tmp_path, d2vr):
+    """Import with Rotation = Clockwise: the loaded angles are the file's, negated; switching the
+    object's property back to From file reloads the set as recorded."""
+    geom = d2vr.uniform_geometry(6, 4, 12, 1.0, -0.5, 0.5)
+    s = d2vr.scan(d2vr.GaussianPhantom([d2vr.Gaussian((0.3, -0.2, 0.0), 0.2, 1.0)], (-1, -1, -1), (1, 1, 1)),
+                  geom, 4, 12)
+    folder = str(tmp_path / "scan")
+    d2vr.save_projection_set(s, folder)
+    assert bpy.ops.d2vr.import_projections(filepath=folder, rotation="CLOCKWISE") == {"FINISHED"}
+    obj = bpy.context.active_object
+    from d2vr_blender import cache
+
+    s_cw, report = cache.projection_set(obj)
+    assert report["angles_negated"]
+    np.testing.assert_allclose(s_cw.geometry.angles_rad, -np.asarray(s.geometry.angles_rad), atol=1e-12)
+    obj.d2vr.rotation = "FILE"
+    s_file, report = cache.projection_set(obj)
+    assert not report["angles_negated"]
+    np.testing.assert_allclose(s_file.geometry.angles_rad, s.geometry.angles_rad, atol=1e-12)
+
+
 @pytest.mark.parametrize("kind", ["missing", "bad_json", "bad_manifest", "not_a_set"])
 def test_bad_files_give_an_error_report_not_a_traceback(scene, tmp_path, kind):
     path = tmp_path / "x.json"

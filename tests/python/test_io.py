@@ -98,6 +98,31 @@ def test_save_and_load_round_trip(tmp_path, fmt, model):
     assert not rep["center_estimated"]
 
 
+def test_clockwise_scanner_angles_are_negated(tmp_path):
+    """A scanner turning the other way records t where our convention has -t: the manifest's
+    angles.direction "clockwise" (or clockwise=True) negates them, so the blob at (0.3, -0.2)
+    reconstructs there and not at its mirror image (0.3, 0.2)."""
+    s = small_set()
+    d2vr.save_projection_set(s, str(tmp_path / "scan"))
+    path = tmp_path / "scan" / "manifest.json"
+    m = json.loads(path.read_text())
+    theta = np.asarray(s.geometry.angles_rad)
+    m["angles"] = {"unit": "rad", "list": list(-theta), "direction": "clockwise"}
+    path.write_text(json.dumps(m))
+    s2, rep = d2vr.load_projection_set(str(path))
+    assert rep["angles_negated"] and "clockwise" in rep["angle_source"]
+    np.testing.assert_allclose(s2.geometry.angles_rad, theta, atol=1e-15, rtol=0)
+    # As recorded, without the negation, the volume is the mirror image y -> -y.
+    s3, rep3 = d2vr.load_projection_set(str(path), clockwise=False)
+    assert not rep3["angles_negated"]
+    p = np.array([[0.3, -0.2, 0.0], [0.3, 0.2, 0.0]], np.float32)
+    right, mirrored = d2vr.ProjectionField(s2).values(p), d2vr.ProjectionField(s3).values(p)
+    assert right[0] > 0.5 and abs(right[1]) < 0.1, right
+    assert mirrored[1] > 0.5 and abs(mirrored[0]) < 0.1, mirrored
+    # The writer keeps the direction.
+    assert json.loads(d2vr.validate_manifest(str(path)))["angles"]["direction"] == "clockwise"
+
+
 def write_image(path, a, oiio_type, pages=None):
     """One image (rows, cols) or the pages of a multi-page TIFF, single channel."""
     oiio = pytest.importorskip("OpenImageIO")
@@ -207,6 +232,8 @@ def good_body(tmp_path) -> dict:
     (lambda b: b["images"].update({"directory": "nowhere"}), d2vr.IoError, OSError, ["nowhere", "not a folder"]),
     (lambda b: b.update({"images": {"format": "raw", "file": "x.raw", "dtype": "uint12", "shape": [4, 4, 40]}}),
      d2vr.InvalidArgument, ValueError, ["images.dtype", "'uint12'"]),
+    (lambda b: b["angles"].update({"direction": "cw"}), d2vr.InvalidArgument, ValueError,
+     ["angles.direction", "'cw'", "clockwise"]),
 ])
 def test_bad_manifests_raise_one_line_python_errors(tmp_path, edit, exc, builtin, parts):
     body = good_body(tmp_path)

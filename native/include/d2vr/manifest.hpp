@@ -78,6 +78,9 @@ struct Manifest {
     std::filesystem::path angles_file;      ///< text or HDF5 file the angles came from ("" if inline)
     double angle_unit_to_rad = 1.0;         ///< for a dataset: factor from its unit to radians
     std::string angles_unit = "deg";        ///< as written ("deg" or "rad")
+    /// The scanner's sense of rotation: false (counterclockwise) takes the angles as they are,
+    /// u = x cos t + y sin t; true (clockwise) negates them on load, else the volume is mirrored.
+    bool angles_clockwise = false;
 
     std::array<double, 2> pixel_size_mm{1.0, 1.0};   ///< [du (columns), dv (rows)]
     std::optional<double> center_of_rotation_px;     ///< raw column index; nullopt = estimate

@@ -24,6 +24,9 @@ namespace d2vr {
 /// Caller overrides of what the manifest (or the HDF5 file) says. Unset = take the manifest's.
 struct LoadOptions {
     std::optional<std::vector<double>> angles_rad;        ///< replaces the angles (one per view)
+    /// Overrides the manifest's angles.direction: true negates the angles (a clockwise scanner),
+    /// false takes them as they are. Applies to every angle source, overrides included.
+    std::optional<bool> clockwise;
     std::optional<double> center_of_rotation_px;          ///< raw column index (pixel centres at integers)
     bool estimate_center = false;                         ///< estimate even if the manifest gives one
     std::optional<std::array<std::size_t, 2>> crop_rows;  ///< [first, end) raw rows
@@ -44,6 +47,7 @@ struct LoadReport {
     std::string format;                          ///< folder, multipage-tiff, raw, hdf5
     std::string model;                           ///< counts or line-integral
     std::string angle_source;                    ///< "manifest list", "hdf5 /exchange/theta", "override", ...
+    bool angles_negated = false;                 ///< clockwise scanner: the angles were negated
     std::array<std::size_t, 3> raw_shape{0, 0, 0};  ///< views, rows, cols as stored
     std::array<std::size_t, 3> shape{0, 0, 0};      ///< views, rows, cols of the ProjectionSet
     std::array<std::size_t, 2> crop_rows{0, 0}, crop_cols{0, 0};  ///< [first, end) actually kept
