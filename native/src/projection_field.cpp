@@ -423,8 +423,11 @@ void accumulate_slice_view(const float* __restrict row, int max_base, float apro
         }
         lo[j] = std::max(lo[j], static_cast<std::int32_t>(std::max(i0, -1.0)));
         hi[j] = std::min(hi[j], static_cast<std::int32_t>(std::min(i1, double(nx))));
+        // Voxels outside the interval every view so far sees come out NaN whatever they hold:
+        // skip them (a square slice over the covered circle saves ~21 %).
         float* a = acc + j * nx;
-        for (std::size_t i = 0; i < nx; ++i) {
+        const std::size_t i_end = hi[j] < lo[j] ? 0 : static_cast<std::size_t>(hi[j]) + 1;
+        for (std::size_t i = static_cast<std::size_t>(std::max<std::int32_t>(lo[j], 0)); i < i_end; ++i) {
             const float u = uj + static_cast<float>(i) * du_di;
             float su = u - 0.5f + apron;
             if constexpr (I == Interpolation::nearest) su += 0.5f;
