@@ -5,6 +5,7 @@
 Steps (each a script a user can also run alone; a step whose script is absent is skipped):
   1. samples/table1.py           the seed's Table 1 row (grid DVR vs D2VR data error)
   2. samples/render.py           Marschner-Lobb iso and DVR, D2VR beside grid DVR (PNG)
+     samples/preintegration.py   a thin-shell TF: slab artefacts, and pre-integration removing them
      samples/cranium.py          Debian's Cranium CT volume scanned, rendered as truth/D2VR/grid
   3. samples/report.py           error against run time (CSV, JSON, PNG plots, Markdown)
   4. samples/blender_demo.py     headless Blender: import, render D2VR and grid DVR (Cycles)
@@ -58,6 +59,11 @@ def main(argv=None) -> int:
                        "--grid", det, "--mode", mode, "--size", size, "--elevation", "60", "--out", os.path.join(out, name + ".png"),
                        "--stats-json", os.path.join(out, name + ".json")] + extra
                 ok &= run(f"render {name}", cmd, env)
+
+    pre = os.path.join(HERE, "preintegration.py")
+    if os.path.exists(pre):
+        ok &= run("slab artefacts: point sampling vs pre-integration", [PY, pre, "--out", out]
+                  + (["--quick"] if args.quick else []), env)
 
     cranium = [PY, os.path.join(HERE, "cranium.py"), "--out", out] + (["--quick"] if args.quick else [])
     if subprocess.call([PY, "-c", "import os,sys; sys.exit(0 if os.path.exists("
