@@ -104,6 +104,18 @@ void tap_range(double s_lo, double s_hi, Interpolation interp, long max_base, lo
 }
 
 
+// Detector rows [v_lo, v_hi] a parallel-beam view sees for the z-slab [z_lo, z_hi] (v depends on
+// z alone), widened against rounding and clipped to the detector; false if the slab misses it.
+bool slab_rows(const ViewMatrix& mat, double z_lo, double z_hi, double rows, double& v_lo, double& v_hi) {
+    v_lo = double(mat[6]) * z_lo + mat[7];
+    v_hi = double(mat[6]) * z_hi + mat[7];
+    if (v_lo > v_hi) std::swap(v_lo, v_hi);
+    v_lo = std::max(v_lo - kPixelWiden, 0.0);
+    v_hi = std::min(v_hi + kPixelWiden, rows);
+    return v_lo <= v_hi;
+}
+
+
 void check_depth(const char* where, int depth) {
     if (depth < 0 || depth > MinMaxOctree::kMaxDepth)
         throw_error<InvalidArgument>(where, ": depth out of range; expected 0..", MinMaxOctree::kMaxDepth,
@@ -255,12 +267,8 @@ void MinMaxOctree::build_bilinear_parallel_beam(const ProjectionField& field, st
             const ViewTable tab = field.view_table(i);
             for (std::size_t g = 0; g < g_count; ++g) {
                 if (slab_empty[g]) continue;
-                const double zlo = edge(2, z0 + g) - widen[2], zhi = edge(2, z0 + g + 1) + widen[2];
-                double vlo = double(mat[6]) * zlo + mat[7], vhi = double(mat[6]) * zhi + mat[7];
-                if (vlo > vhi) std::swap(vlo, vhi);
-                vlo = std::max(vlo - kPixelWiden, 0.0);
-                vhi = std::min(vhi + kPixelWiden, rows);
-                if (vlo > vhi) {
+                double vlo, vhi;
+                if (!slab_rows(mat, edge(2, z0 + g) - widen[2], edge(2, z0 + g + 1) + widen[2], rows, vlo, vhi)) {
                     slab_empty[g] = true;
                     continue;
                 }
@@ -470,12 +478,9 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
                     const ViewTable tab = field.view_table(i);
                     for (std::size_t g = 0; g < g_count; ++g) {
                         if (slab_empty[g]) continue;
-                        const double zlo = edge(2, z0 + g) - widen[2], zhi = edge(2, z0 + g + 1) + widen[2];
-                        double vlo = double(mat[6]) * zlo + mat[7], vhi = double(mat[6]) * zhi + mat[7];
-                        if (vlo > vhi) std::swap(vlo, vhi);
-                        vlo = std::max(vlo - kPixelWiden, 0.0);
-                        vhi = std::min(vhi + kPixelWiden, rows);
-                        if (vlo > vhi) {
+                        double vlo, vhi;
+                        if (!slab_rows(mat, edge(2, z0 + g) - widen[2], edge(2, z0 + g + 1) + widen[2], rows, vlo,
+                                       vhi)) {
                             slab_empty[g] = true;
                             continue;
                         }
