@@ -8,6 +8,22 @@ from . import cache
 from .operators.common import active_volume
 
 
+def draw_preprocessing(layout, owner) -> None:
+    """The pre-processing settings of the import operator or of an object (props.PREPROCESSING)."""
+    layout.prop(owner, "center_mode")
+    if owner.center_mode == "MANUAL":
+        layout.prop(owner, "center_px")
+    layout.prop(owner, "rotation")
+    layout.prop(owner, "use_crop")
+    if owner.use_crop:
+        layout.prop(owner, "crop_rows")
+        layout.prop(owner, "crop_cols")
+    layout.prop(owner, "bin")
+    layout.prop(owner, "use_pixel_size")
+    if owner.use_pixel_size:
+        layout.prop(owner, "pixel_size_mm")
+
+
 class _D2VRPanel:
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
@@ -63,19 +79,7 @@ class D2VR_PT_source(_D2VRPanel, bpy.types.Panel):
         layout.prop(p, "source_kind", expand=True)
         if p.source_kind == "FILE":
             layout.prop(p, "source", text="")
-            col = layout.column()
-            col.prop(p, "center_mode")
-            if p.center_mode == "MANUAL":
-                col.prop(p, "center_px")
-            col.prop(p, "rotation")
-            col.prop(p, "use_crop")
-            if p.use_crop:
-                col.prop(p, "crop_rows")
-                col.prop(p, "crop_cols")
-            col.prop(p, "bin")
-            col.prop(p, "use_pixel_size")
-            if p.use_pixel_size:
-                col.prop(p, "pixel_size_mm")
+            draw_preprocessing(layout.column(), p)
         else:
             col = layout.column()
             col.prop(p, "phantom")

@@ -35,6 +35,10 @@ GRADIENTS = [
     ("SPECTRAL", "Spectral",
      "dQ/du from the frequency domain, dQ/dv from the kernel derivative (exact on smooth data, rings at edges)"),
 ]
+#: Pre-processing settings, with the same names on the import operator and on Object.d2vr.
+PREPROCESSING = ("center_mode", "center_px", "rotation", "use_crop", "crop_rows", "crop_cols", "bin",
+                 "use_pixel_size", "pixel_size_mm")
+
 ROTATIONS = [
     ("FILE", "From file", "The manifest's angles.direction (counterclockwise unless it says otherwise)"),
     ("COUNTERCLOCKWISE", "Counterclockwise", "Take the angles as they are (u = x cos t + y sin t)"),

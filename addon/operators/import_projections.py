@@ -66,18 +66,9 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         layout = self.layout
         box = layout.box()
         box.label(text="Pre-processing")
-        box.prop(self, "center_mode")
-        if self.center_mode == "MANUAL":
-            box.prop(self, "center_px")
-        box.prop(self, "rotation")
-        box.prop(self, "use_crop")
-        if self.use_crop:
-            box.prop(self, "crop_rows")
-            box.prop(self, "crop_cols")
-        box.prop(self, "bin")
-        box.prop(self, "use_pixel_size")
-        if self.use_pixel_size:
-            box.prop(self, "pixel_size_mm")
+        from ..panels import draw_preprocessing  # panels imports the operators' package
+
+        draw_preprocessing(box, self)
         box = layout.box()
         box.label(text="Reconstruction")
         box.prop(self, "filter")
@@ -113,10 +104,8 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         p = obj.d2vr
         p.source_kind = "FILE"
         p.source = bpy.path.relpath(path) if self.relative_path and bpy.data.filepath else path
-        p.center_mode, p.center_px, p.rotation = self.center_mode, self.center_px, self.rotation
-        p.use_crop, p.crop_rows, p.crop_cols = self.use_crop, self.crop_rows, self.crop_cols
-        p.bin = self.bin
-        p.use_pixel_size, p.pixel_size_mm = self.use_pixel_size, self.pixel_size_mm
+        for name in props.PREPROCESSING:
+            setattr(p, name, getattr(self, name))
         self.copy_volume_options(obj)
         cache.field(obj)  # load + filter now, so errors are reported here
         self.finish(context, obj)

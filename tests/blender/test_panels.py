@@ -104,3 +104,30 @@ def test_transfer_function_follows_the_ramp(scene, d2vr):
     p.tf_vmin = p.tf_vmax
     with pytest.raises(ValueError, match="From"):
         transfer.transfer_function(obj, 1.0)
+
+
+def test_import_dialog_draws_the_same_preprocessing_as_the_panel(scene):
+    """The import operator and the object panel share draw_preprocessing; every pre-processing
+    name exists on both (the import copies them by name onto Object.d2vr)."""
+    from d2vr_blender import panels, props
+    from d2vr_blender.operators.import_projections import D2VR_OT_import_projections as Op
+
+    annotations = {}
+    for cls in reversed(Op.__mro__):
+        annotations.update(getattr(cls, "__annotations__", {}))
+    obj = add_phantom(views=8, size=8)
+    for name in props.PREPROCESSING:
+        assert name in annotations, name
+        assert name in obj.d2vr.bl_rna.properties, name
+    # Draw the dialog on a stand-in that has the pre-processing values set as a user might.
+    values = {n: getattr(obj.d2vr, n) for n in props.PREPROCESSING}
+    values.update(center_mode="MANUAL", use_crop=True, use_pixel_size=True)
+    log = []
+    stub = type("Stub", (), {"layout": Recorder(log), **values,
+                             **{k: None for k in annotations if k not in values}})()
+    Op.draw(stub, bpy.context)
+    drawn = [n for k, n in log if k == "prop"]
+    assert set(props.PREPROCESSING) <= set(drawn), set(props.PREPROCESSING) - set(drawn)
+    log.clear()
+    panels.draw_preprocessing(Recorder(log), obj.d2vr)  # defaults: no centre column, no crop fields
+    assert [n for _, n in log] == ["center_mode", "rotation", "use_crop", "bin", "use_pixel_size"]
