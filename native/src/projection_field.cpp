@@ -367,14 +367,21 @@ void ProjectionField::gradients(const float* p_world, std::size_t n, float* out)
         // one side leaves the domain (NaN) the difference is one-sided, as GridField clamps its
         // stencil into the box, so surfaces touching the edge of coverage still get normals.
         const auto steps = finite_difference_steps_mm();
-        std::vector<float> shifted(3 * n), fp(n), fm(n), f0;
+        // All six neighbours in one batch (x+h, x-h, y+h, y-h, z+h, z-h; n points each): one pass
+        // over the views instead of six.
+        std::vector<float> shifted(18 * n), f6(6 * n), f0;
+        for (int a = 0; a < 3; ++a)
+            for (int side = 0; side < 2; ++side) {
+                float* dst = shifted.data() + 3 * n * (2 * a + side);
+                std::copy_n(p_world, 3 * n, dst);
+                const float d = side == 0 ? static_cast<float>(steps[a]) : -static_cast<float>(steps[a]);
+                for (std::size_t k = 0; k < n; ++k) dst[3 * k + a] += d;
+            }
+        values(shifted.data(), 6 * n, f6.data());
         for (int a = 0; a < 3; ++a) {
             const float h = static_cast<float>(steps[a]);
-            std::copy_n(p_world, 3 * n, shifted.data());
-            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] += h;
-            values(shifted.data(), n, fp.data());
-            for (std::size_t k = 0; k < n; ++k) shifted[3 * k + a] -= 2.0f * h;
-            values(shifted.data(), n, fm.data());
+            const float* fp = f6.data() + n * (2 * a);
+            const float* fm = fp + n;
             for (std::size_t k = 0; k < n; ++k) {
                 const bool p_ok = !std::isnan(fp[k]), m_ok = !std::isnan(fm[k]);
                 if (p_ok && m_ok) {
