@@ -24,6 +24,13 @@ class _VolumeOptions:
     frame_camera: BoolProperty(name="Frame with camera", default=False,
                                description="Add (or move) the scene camera to frame the box")
 
+    def cleanup(self, context):
+        """After an error (reports_user_errors): remove the half-made object (self._obj)."""
+        obj = getattr(self, "_obj", None)
+        if obj is not None:
+            objects.remove_object(obj)
+            self._obj = None
+
     def copy_volume_options(self, obj) -> None:
         p = obj.d2vr
         p.filter, p.cutoff, p.interpolation = self.filter, self.cutoff, self.interpolation
@@ -79,12 +86,6 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         layout.prop(self, "frame_camera")
         layout.prop(self, "relative_path")
 
-    def cleanup(self, context):
-        obj = getattr(self, "_obj", None)
-        if obj is not None:
-            objects.remove_object(obj)
-            self._obj = None
-
     @reports_user_errors
     def execute(self, context):
         path = self.filepath
@@ -129,12 +130,6 @@ class D2VR_OT_add_phantom(bpy.types.Operator, _VolumeOptions):
     noise: FloatProperty(name="Photons", default=0.0, min=0.0, description="Poisson noise (0: none)")
     margin: FloatProperty(name="Margin", default=1.1, min=1.0, max=4.0,
                           description="Detector half-width (and half-height) in units of the radius")
-
-    def cleanup(self, context):
-        obj = getattr(self, "_obj", None)
-        if obj is not None:
-            objects.remove_object(obj)
-            self._obj = None
 
     @reports_user_errors
     def execute(self, context):
