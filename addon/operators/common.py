@@ -48,3 +48,11 @@ def active_volume(context):
     if obj is not None and getattr(obj, "d2vr", None) is not None and obj.d2vr.is_volume:
         return obj
     return None
+
+
+class OnActiveVolume:
+    """Mixin of the operators that act on the active D2VR object: unavailable without one."""
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None

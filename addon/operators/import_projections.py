@@ -9,7 +9,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProp
 from bpy_extras.io_utils import ImportHelper
 
 from .. import cache, objects, props
-from .common import active_volume, reports_user_errors
+from .common import OnActiveVolume, active_volume, reports_user_errors
 
 
 class _VolumeOptions:
@@ -148,16 +148,12 @@ class D2VR_OT_add_phantom(bpy.types.Operator, _VolumeOptions):
         return {"FINISHED"}
 
 
-class D2VR_OT_reload(bpy.types.Operator):
+class D2VR_OT_reload(OnActiveVolume, bpy.types.Operator):
     """Forget the cached projections of the active D2VR object and load them again from its source"""
 
     bl_idname = "d2vr.reload"
     bl_label = "Reload projections"
     bl_options = {"REGISTER"}
-
-    @classmethod
-    def poll(cls, context):
-        return active_volume(context) is not None
 
     @reports_user_errors
     def execute(self, context):

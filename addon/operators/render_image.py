@@ -14,7 +14,7 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from .. import cache, camera, images, native, props, rendering
-from .common import active_volume, reports_user_errors
+from .common import OnActiveVolume, active_volume, reports_user_errors
 
 
 def data_camera(context, obj):
@@ -82,7 +82,7 @@ class BackgroundRender:
         return self._out
 
 
-class D2VR_OT_render_active(bpy.types.Operator):
+class D2VR_OT_render_active(OnActiveVolume, bpy.types.Operator):
     """Render the active D2VR object with the native renderer into an image"""
 
     bl_idname = "d2vr.render_active"
@@ -91,10 +91,6 @@ class D2VR_OT_render_active(bpy.types.Operator):
 
     source: EnumProperty(name="Field", items=props.PREVIEW_SOURCES, default="D2VR")
     image_name: StringProperty(name="Image", default="D2VR Render")
-
-    @classmethod
-    def poll(cls, context):
-        return active_volume(context) is not None
 
     def _prepare(self, context):
         obj = active_volume(context)

@@ -14,7 +14,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from .. import cache, camera, images, native, props, rendering, volume_material
-from .common import active_volume, reports_user_errors
+from .common import OnActiveVolume, active_volume, reports_user_errors
 
 FILTER_ITEMS = [("OBJECT", "As object", "The object's own filter")] + props.FILTERS
 
@@ -59,7 +59,7 @@ def default_vdb_path(obj) -> str:
     return os.path.join(base, f"{bpy.path.clean_name(obj.name)}.vdb")
 
 
-class D2VR_OT_export_vdb(bpy.types.Operator, ExportHelper):
+class D2VR_OT_export_vdb(OnActiveVolume, bpy.types.Operator, ExportHelper):
     """Reconstruct the FBP grid of the active D2VR object, write it as OpenVDB and show it as a Volume"""
 
     bl_idname = "d2vr.export_vdb"
@@ -71,10 +71,6 @@ class D2VR_OT_export_vdb(bpy.types.Operator, ExportHelper):
     resolution: IntProperty(name="Resolution", default=128, min=8, max=1024, description="Voxels per axis")
     filter: EnumProperty(name="Filter", items=FILTER_ITEMS, default="OBJECT")
     import_volume: BoolProperty(name="Import as Volume", default=True)
-
-    @classmethod
-    def poll(cls, context):
-        return active_volume(context) is not None
 
     def invoke(self, context, event):
         obj = active_volume(context)
@@ -211,7 +207,7 @@ def compare(context, obj, resolution: int, use_cycles: bool = True, samples: int
     return result
 
 
-class D2VR_OT_compare(bpy.types.Operator):
+class D2VR_OT_compare(OnActiveVolume, bpy.types.Operator):
     """Render D2VR and grid DVR (Cycles, and the native renderer on the grid) for the scene camera;
     show the difference image and the RMS and time of each"""
 
@@ -222,10 +218,6 @@ class D2VR_OT_compare(bpy.types.Operator):
     resolution: IntProperty(name="Grid resolution", default=128, min=8, max=1024)
     use_cycles: BoolProperty(name="Cycles", default=True, description="Also render the grid with Cycles (DVR mode)")
     samples: IntProperty(name="Cycles samples", default=16, min=1)
-
-    @classmethod
-    def poll(cls, context):
-        return active_volume(context) is not None
 
     def invoke(self, context, event):
         obj = active_volume(context)

@@ -6,10 +6,10 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from .. import camera, objects, transfer
-from .common import active_volume, reports_user_errors
+from .common import OnActiveVolume, active_volume, reports_user_errors
 
 
-class D2VR_OT_transfer_preset(bpy.types.Operator):
+class D2VR_OT_transfer_preset(OnActiveVolume, bpy.types.Operator):
     """Replace the transfer function's ramp by a preset (over the current From..To window)"""
 
     bl_idname = "d2vr.transfer_preset"
@@ -18,10 +18,6 @@ class D2VR_OT_transfer_preset(bpy.types.Operator):
 
     preset: EnumProperty(name="Preset", items=transfer.PRESET_ITEMS, default="CT_WINDOW")
 
-    @classmethod
-    def poll(cls, context):
-        return active_volume(context) is not None
-
     def execute(self, context):
         obj = active_volume(context)
         transfer.apply_preset(transfer.ensure_texture(obj), self.preset)
@@ -29,16 +25,12 @@ class D2VR_OT_transfer_preset(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class D2VR_OT_auto_window(bpy.types.Operator):
+class D2VR_OT_auto_window(OnActiveVolume, bpy.types.Operator):
     """Set the transfer function's From..To and the MIP/DRR window from the data's value range"""
 
     bl_idname = "d2vr.auto_window"
     bl_label = "Window from data"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return active_volume(context) is not None
 
     @reports_user_errors
     def execute(self, context):
@@ -51,7 +43,7 @@ class D2VR_OT_auto_window(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class D2VR_OT_frame_camera(bpy.types.Operator):
+class D2VR_OT_frame_camera(OnActiveVolume, bpy.types.Operator):
     """Point the scene camera (made if there is none) at the active D2VR object's box"""
 
     bl_idname = "d2vr.frame_camera"
@@ -61,10 +53,6 @@ class D2VR_OT_frame_camera(bpy.types.Operator):
     azimuth_deg: FloatProperty(name="Azimuth", default=35.0)
     elevation_deg: FloatProperty(name="Elevation", default=25.0)
     ortho: BoolProperty(name="Orthographic", default=False)
-
-    @classmethod
-    def poll(cls, context):
-        return active_volume(context) is not None
 
     @reports_user_errors
     def execute(self, context):

@@ -131,3 +131,12 @@ def test_import_dialog_draws_the_same_preprocessing_as_the_panel(scene):
     log.clear()
     panels.draw_preprocessing(Recorder(log), obj.d2vr)  # defaults: no centre column, no crop fields
     assert [n for _, n in log] == ["center_mode", "rotation", "use_crop", "bin", "use_pixel_size"]
+
+
+def test_volume_operators_need_an_active_volume(scene):
+    """OnActiveVolume.poll: the operators on the active D2VR object are unavailable without one."""
+    ops = [bpy.ops.d2vr.export_vdb, bpy.ops.d2vr.compare, bpy.ops.d2vr.transfer_preset, bpy.ops.d2vr.auto_window,
+           bpy.ops.d2vr.frame_camera, bpy.ops.d2vr.render_active, bpy.ops.d2vr.reload]
+    assert not any(op.poll() for op in ops)
+    add_phantom(views=8, size=8)
+    assert all(op.poll() for op in ops)
