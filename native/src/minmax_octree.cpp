@@ -116,6 +116,29 @@ bool slab_rows(const ViewMatrix& mat, double z_lo, double z_hi, double rows, dou
 }
 
 
+// Writes the leaf bounds of G z-slabs from their accumulated per-view sums (interleaved
+// [column][slab]), widened by the rounding margin (kSumMargin of sum_i w_i max|Q_i| over the slab,
+// an upper bound of the magnitude the sampler's float sums err on); empty slabs or columns get
+// the empty range [+inf, -inf].
+template <std::size_t G>
+void store_slab_leaves(std::size_t z0, std::size_t g_count, std::size_t nn, const bool (&slab_empty)[G],
+                       const std::vector<unsigned char>& empty, const std::vector<double>& acc_lo,
+                       const std::vector<double>& acc_hi, const double (&margin)[G], std::vector<float>& lo,
+                       std::vector<float>& hi) {
+    for (std::size_t g = 0; g < g_count; ++g)
+        for (std::size_t k = 0; k < nn; ++k) {
+            const std::size_t leaf = (z0 + g) * nn + k;
+            if (slab_empty[g] || empty[k]) {
+                lo[leaf] = kInf;
+                hi[leaf] = -kInf;
+                continue;
+            }
+            const double mg = kSumMargin * margin[g] + 1e-30;
+            lo[leaf] = down(acc_lo[k * G + g] - mg);
+            hi[leaf] = up(acc_hi[k * G + g] + mg);
+        }
+}
+
 void check_depth(const char* where, int depth) {
     if (depth < 0 || depth > MinMaxOctree::kMaxDepth)
         throw_error<InvalidArgument>(where, ": depth out of range; expected 0..", MinMaxOctree::kMaxDepth,
@@ -362,19 +385,8 @@ void MinMaxOctree::build_bilinear_parallel_beam(const ProjectionField& field, st
                 }
             }
         }
-        for (std::size_t g = 0; g < g_count; ++g)
-            for (std::size_t k = 0; k < nn; ++k) {
-                const std::size_t leaf = (z0 + g) * nn + k;
-                if (slab_empty[g] || empty[k]) {
-                    lo[leaf] = kInf;
-                    hi[leaf] = -kInf;
-                    continue;
-                }
-                // The float lerps above err by < 2 ulps of max|Q|: within the relative margin.
-                const double mg = kSumMargin * margin[g] + 1e-30;
-                lo[leaf] = down(acc_lo[k * G + g] - mg);
-                hi[leaf] = up(acc_hi[k * G + g] + mg);
-            }
+        // The float lerps above err by < 2 ulps of max|Q|: within the relative margin.
+        store_slab_leaves(z0, g_count, nn, slab_empty, empty, acc_lo, acc_hi, margin, lo, hi);
     });
 }
 
@@ -537,20 +549,7 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
                         }
                     }
                 }
-                // Rounding margin: a relative kSumMargin of sum_i w_i max|Q_i| over the slab (an upper
-                // bound of the per-leaf magnitude the sampler's float sums err on).
-                for (std::size_t g = 0; g < g_count; ++g)
-                    for (std::size_t k = 0; k < nn; ++k) {
-                        const std::size_t leaf = (z0 + g) * nn + k;
-                        if (slab_empty[g] || empty[k]) {
-                            lo[leaf] = kInf;
-                            hi[leaf] = -kInf;
-                            continue;
-                        }
-                        const double mg = kSumMargin * margin[g] + 1e-30;
-                        lo[leaf] = down(acc_lo[k * G + g] - mg);
-                        hi[leaf] = up(acc_hi[k * G + g] + mg);
-                    }
+                store_slab_leaves(z0, g_count, nn, slab_empty, empty, acc_lo, acc_hi, margin, lo, hi);
             });
         }
         if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
