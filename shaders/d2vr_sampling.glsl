@@ -209,7 +209,7 @@ vec3 d2vr_gradient(vec3 x)
 {
   vec3 g = vec3(0.0);
   float c = 0.0;
-  bool have_c = d2vr_value(x, c);
+  int have_c = -1; /* f(x) only at the edge of coverage, as C++: -1 not yet, 0 outside, 1 known */
   for (int a = 0; a < 3; a++) {
     float h = P.grid_size[a];
     vec3 xp = x, xm = x;
@@ -219,11 +219,15 @@ vec3 d2vr_gradient(vec3 x)
     bool ok_p = d2vr_value(xp, fp), ok_m = d2vr_value(xm, fm);
     if (ok_p && ok_m) {
       g[a] = (fp - fm) / (2.0 * h);
+      continue;
     }
-    else if (have_c && ok_p) {
+    if (have_c < 0) {
+      have_c = d2vr_value(x, c) ? 1 : 0;
+    }
+    if (have_c == 1 && ok_p) {
       g[a] = (fp - c) / h;
     }
-    else if (have_c && ok_m) {
+    else if (have_c == 1 && ok_m) {
       g[a] = (c - fm) / h;
     }
   }
