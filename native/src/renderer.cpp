@@ -1032,8 +1032,11 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
             Counters cnt;
             TileRenderer tr(c, cnt);
             tr.render(x0, y0, x1, y1, img.rgba.data(), img.depth.empty() ? nullptr : img.depth.data());
-            const std::size_t now_done = done.fetch_add(1) + 1;
+            // Count under the lock that orders the callbacks, so the fractions reported rise
+            // monotonically and the last one is 1 (counted outside it, a tile finishing just
+            // before the last could report after it).
             std::lock_guard<std::mutex> lock(mtx);
+            const std::size_t now_done = done.fetch_add(1) + 1;
             total.add(cnt);
             if (progress && !stop.load()) {
                 if (!progress(double(now_done) / double(ntiles))) {
