@@ -17,6 +17,13 @@ option(D2VR_NATIVE_ARCH "Tune for this CPU (-march=native)" ON)
 option(D2VR_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(D2VR_BUILD_BENCH "Build Google Benchmark binaries" ON)
 
+# ccache, when present, makes rebuilds (CI reruns, several work trees) cheap; results are unchanged.
+find_program(D2VR_CCACHE ccache)
+if(D2VR_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_CXX_COMPILER_LAUNCHER "${D2VR_CCACHE}")
+  set(CMAKE_C_COMPILER_LAUNCHER "${D2VR_CCACHE}")
+endif()
+
 # Debian's python3 is the interpreter Blender embeds; never pick up a pyenv one.
 set(Python3_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python used for the module and tests")
 find_package(Python3 3.11 REQUIRED COMPONENTS Interpreter Development.Module)
