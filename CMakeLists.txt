@@ -16,6 +16,7 @@ list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake"
 option(D2VR_NATIVE_ARCH "Tune for this CPU (-march=native)" ON)
 option(D2VR_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(D2VR_BUILD_BENCH "Build Google Benchmark binaries" ON)
+option(D2VR_FUZZ "Build the libFuzzer targets (clang; `make fuzz`)" OFF)
 
 # ccache, when present, makes rebuilds (CI reruns, several work trees) cheap; results are unchanged.
 find_program(D2VR_CCACHE ccache)
@@ -51,7 +52,18 @@ if(D2VR_SANITIZE)
   target_link_options(d2vr_warnings INTERFACE -fsanitize=address,undefined)
 endif()
 
+if(D2VR_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "D2VR_FUZZ needs clang++ (libFuzzer); got ${CMAKE_CXX_COMPILER_ID}")
+  endif()
+  target_compile_options(d2vr_warnings INTERFACE -fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  target_link_options(d2vr_warnings INTERFACE -fsanitize=address,undefined)
+endif()
+
 add_subdirectory(native)
 
 enable_testing()
 add_subdirectory(tests)
+if(D2VR_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 PY := /usr/bin/python3
 export PYTHONPATH := $(CURDIR)/$(BUILD)/python
 
-.PHONY: all deps configure build test bench demo report sanitize addon clean
+.PHONY: all deps configure build test bench demo report sanitize fuzz addon clean
 
 all: build
 
@@ -39,8 +39,15 @@ sanitize: deps
 	cmake --build build-sanitize -j $(JOBS) --target d2vr_tests
 	cd build-sanitize && ctest --output-on-failure -L native -j $(JOBS)
 
+# libFuzzer on the manifest parser and the frame readers (clang, ASan + UBSan), FUZZ_SECONDS each.
+FUZZ_SECONDS ?= 120
+fuzz: deps
+	CC=clang CXX=clang++ cmake -S . -B build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DD2VR_FUZZ=ON -DD2VR_BUILD_BENCH=OFF -DPython3_EXECUTABLE=$(PY)
+	cmake --build build-fuzz -j $(JOBS) --target manifest_fuzz frame_reader_fuzz
+	FUZZ_SECONDS=$(FUZZ_SECONDS) bash tests/fuzz/run_fuzz.sh build-fuzz
+
 clean:
-	rm -rf $(BUILD) build-sanitize out
+	rm -rf $(BUILD) build-sanitize build-fuzz out
 
 # The Blender add-on as an installable zip (Edit > Preferences > Add-ons > Install...).
 addon: build

@@ -5,7 +5,7 @@
 set -euo pipefail
 
 PACKAGES=(
-  build-essential cmake pkg-config ccache
+  build-essential cmake pkg-config ccache clang libclang-rt-14-dev
   libopenvdb-dev libboost-iostreams-dev python3-openvdb
   libglm-dev
   libopenimageio-dev python3-openimageio openimageio-tools
