@@ -74,7 +74,9 @@ def source_path(obj) -> str:
     p = obj.d2vr
     if p.source_kind != "FILE":
         return ""
-    return os.path.normpath(bpy.path.abspath(p.source)) if p.source else ""
+    # Resolved once: "//" against the .blend's folder (bpy.path.abspath), anything else relative
+    # against the current folder (os.path.abspath); the loader then resolves the manifest's paths.
+    return os.path.abspath(bpy.path.abspath(p.source)) if p.source else ""
 
 
 def _set_key(obj) -> tuple:
@@ -121,22 +123,8 @@ def _load(obj, progress: Callable[[float], Any] | None):
         raise SourceMissing(
             f"D2VR: the source of '{obj.name}' is not found at '{path}' (moved or deleted?); "
             f"set Object > D2VR > Source to where it is now")
-    source = path
-    if os.path.isdir(path) and not os.path.exists(os.path.join(path, "manifest.json")):
-        # A folder without a manifest: Savu's image_test layout is recognised (d2vr.render_cli).
-        manifest = None
-        try:
-            from d2vr import render_cli
-            manifest = render_cli.savu_manifest(path)
-        except ImportError:
-            pass
-        if manifest is None:
-            raise SourceMissing(f"D2VR: folder '{path}' has no manifest.json (see docs/manifest.md)")
-        source = manifest
-    kw = load_options(p)
-    if isinstance(source, dict):
-        kw["base_dir"] = path
-    s, report = d2vr.load_projection_set(source, **kw)
+    # The loader recognises folders without manifest.json (Savu's layout) itself; `path` is absolute.
+    s, report = d2vr.load_projection_set(path, **load_options(p))
     return s, dict(report)
 
 

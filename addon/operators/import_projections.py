@@ -48,7 +48,7 @@ class _VolumeOptions:
 
 
 class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOptions):
-    """Import a CT projection set (manifest, folder with manifest.json, or HDF5 Data Exchange file)"""
+    """Import a CT projection set (manifest, folder with manifest.json or Savu's layout, or HDF5 Data Exchange file)"""
 
     bl_idname = "d2vr.import_projections"
     bl_label = "Import CT projection set"
@@ -92,7 +92,9 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         if not path:
             self.report({"ERROR"}, "D2VR import: no file or folder given")
             return {"CANCELLED"}
-        path = os.path.normpath(bpy.path.abspath(path))
+        # Resolved once, to an absolute path ("//" against the .blend, else the current folder);
+        # d2vr.load_projection_set takes it from there (layout detection included).
+        path = os.path.abspath(bpy.path.abspath(path))
         if not os.path.exists(path):
             self.report({"ERROR"}, f"D2VR import: '{path}' does not exist")
             return {"CANCELLED"}

@@ -67,6 +67,7 @@ py::dict report_dict(const LoadReport& r) {
     d["cor_offset_px"] = r.cor_offset_px;
     d["center_estimated"] = r.center_estimated;
     d["center_estimate"] = r.center_estimate ? py::object(center_dict(*r.center_estimate)) : py::object(py::none());
+    d["views"] = r.views;
     d["notes"] = r.notes;
     d["seconds"] = r.seconds;
     d["summary"] = r.summary();
@@ -132,9 +133,11 @@ void bind_io(py::module_& m) {
            std::optional<std::array<std::size_t, 2>> crop_cols, py::object bin,
            std::optional<std::array<double, 2>> pixel_size_mm, const std::string& hdf5_angle_unit,
            double max_bad_pixel_fraction, std::optional<std::array<std::size_t, 2>> center_rows,
-           double center_tolerance_deg, double memory_limit_bytes, py::object base_dir, std::optional<bool> clockwise) {
+           double center_tolerance_deg, double memory_limit_bytes, py::object base_dir, std::optional<bool> clockwise, bool angle_unit_check) {
             LoadOptions o;
             o.angles_rad = angles_arg(angles_rad, angles_deg, "load_projection_set");
+            o.angles_override_unit = angles_deg.is_none() ? "rad" : "deg";
+            o.angle_unit_check = angle_unit_check;
             o.clockwise = clockwise;
             o.center_of_rotation_px = center_of_rotation_px;
             o.estimate_center = estimate_center;
@@ -175,7 +178,7 @@ void bind_io(py::module_& m) {
         py::arg("pixel_size_mm") = py::none(), py::arg("hdf5_angle_unit") = "deg",
         py::arg("max_bad_pixel_fraction") = 0.01, py::arg("center_rows") = py::none(),
         py::arg("center_tolerance_deg") = 1.0, py::arg("memory_limit_bytes") = 0.0, py::arg("base_dir") = py::none(),
-        py::arg("clockwise") = py::none(),
+        py::arg("clockwise") = py::none(), py::arg("angle_unit_check") = true,
         "Loads a scan: a manifest file, a folder with manifest.json, an HDF5 Data Exchange file, or a manifest dict\n"
         "(relative paths against base_dir). Options override the manifest. center_of_rotation_px is a raw column\n"
         "index (pixel centres at integers). clockwise=True negates the angles (a scanner turning the other way;\n"

@@ -48,6 +48,10 @@ bool is_uniform_half_turn(const std::vector<double>& angles_rad) {
 std::vector<double> angular_weights(const std::vector<double>& angles_rad, AngularWeighting w) {
     const std::size_t k = angles_rad.size();
     if (k == 0) throw_error<GeometryError>("angular_weights: angles is empty; expected at least 1 view, got 0");
+    for (std::size_t i = 0; i < k; ++i)  // a NaN would poison the sort and every weight after it
+        if (!std::isfinite(angles_rad[i]))
+            throw_error<GeometryError>("angular_weights: angles_rad[", i, "] is ", angles_rad[i],
+                                       "; expected finite angles (radians)");
     if (w == AngularWeighting::automatic)
         w = is_uniform_half_turn(angles_rad) ? AngularWeighting::uniform : AngularWeighting::gaps;
     if (w == AngularWeighting::uniform || k == 1)

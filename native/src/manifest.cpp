@@ -2,16 +2,20 @@
 // Manifest parsing and writing. Every object is checked against its list of accepted keys, so a
 // typo is an error naming the key instead of a silently ignored setting.
 #include <d2vr/error.hpp>
+#include <d2vr/file_checks.hpp>
 #include <d2vr/manifest.hpp>
 
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <bit>
 #include <cctype>
 #include <cmath>
 #include <fstream>
 #include <initializer_list>
+#include <set>
 #include <sstream>
+#include <utility>
 
 namespace d2vr {
 
@@ -32,16 +36,117 @@ std::string join(std::initializer_list<const char*> names) {
     return s;
 }
 
+/// At most `max` bytes of `s` for a message, printable ASCII only (anything else becomes '?'),
+/// with "..." when cut: a message never carries control bytes, invalid UTF-8 or a whole file.
+std::string printable(const std::string& s, std::size_t max) {
+    std::string out;
+    for (std::size_t i = 0; i < s.size() && i < max; ++i) {
+        const unsigned char c = static_cast<unsigned char>(s[i]);
+        out += (c >= 0x20 && c < 0x7f) ? static_cast<char>(c) : '?';
+    }
+    if (s.size() > max) out += "...";
+    return out;
+}
+
+/// Appends a short rendering of v to out from a bounded walk (two levels, ~60 characters): never
+/// serialises a whole value, which for a huge or deeply nested one is slow or overflows the stack.
+void snippet(const json& v, std::string& out, int depth) {
+    constexpr std::size_t kBudget = 60;
+    switch (v.type()) {
+        case json::value_t::object:
+        case json::value_t::array: {
+            const bool obj = v.is_object();
+            if (depth >= 2 || v.empty()) {
+                out += obj ? (v.empty() ? "{}" : "{...}") : (v.empty() ? "[]" : "[...]");
+                return;
+            }
+            out += obj ? "{" : "[";
+            bool first = true;
+            for (auto it = v.begin(); it != v.end(); ++it) {
+                if (out.size() > kBudget) {
+                    out += ", ...";
+                    break;
+                }
+                if (!first) out += ", ";
+                first = false;
+                if (obj) out += "\"" + printable(it.key(), 24) + "\": ";
+                snippet(it.value(), out, depth + 1);
+            }
+            out += obj ? "}" : "]";
+            return;
+        }
+        case json::value_t::string: out += "\"" + printable(v.get_ref<const std::string&>(), 40) + "\""; return;
+        default: out += v.dump(); return;  // a number, true/false or null: short
+    }
+}
+
 std::string short_dump(const json& v) {
-    std::string s = v.dump();
+    std::string s;
+    snippet(v, s, 0);
     if (s.size() > 60) s = s.substr(0, 57) + "...";
     return s;
 }
 
-std::string type_name(const json& v) {
-    if (v.is_number()) return "number " + v.dump();
-    if (v.is_string()) return "string " + v.dump();
-    return std::string(v.type_name()) + " " + short_dump(v);
+std::string type_name(const json& v) { return std::string(v.type_name()) + " " + short_dump(v); }
+
+/// nlohmann's message without its "[json.exception...]" prefix, printable and bounded.
+std::string json_message(const std::exception& e) {
+    std::string what = e.what();
+    if (auto p = what.find("] "); p != std::string::npos && what.rfind("[json.exception", 0) == 0) what = what.substr(p + 2);
+    return printable(what, 200);
+}
+
+/// Parses JSON text, refusing nesting deeper than kManifestMaxDepth (before it is built: deep values
+/// overflow the stack of every recursive consumer) and duplicate keys (JSON leaves them undefined;
+/// nlohmann keeps the last silently, so a repeated setting would win unseen).
+json parse_json_text(const std::string& text, const std::string& source) {
+    struct Open {
+        std::set<std::string> keys;
+        std::string current;  // the key whose value is being parsed
+    };
+    std::vector<Open> open;  // one per object being parsed
+    auto field = [&]() {
+        std::string f;
+        for (const auto& o : open)
+            if (!o.current.empty()) {
+                if (!f.empty()) f += '.';
+                f += printable(o.current, 40);
+            }
+        return f.empty() ? std::string("(top level)") : f;
+    };
+    const json::parser_callback_t cb = [&](int depth, json::parse_event_t event, json& parsed) {
+        switch (event) {
+            case json::parse_event_t::object_start:
+            case json::parse_event_t::array_start:
+                if (depth + 1 > kManifestMaxDepth)
+                    throw_error<InvalidArgument>(kWhere, ": ", source, ": ", field(), " is nested more than ",
+                                                 kManifestMaxDepth, " levels deep; expected at most ", kManifestMaxDepth,
+                                                 " levels of arrays and objects, got ", depth + 1, " (and counting)");
+                if (event == json::parse_event_t::object_start) open.emplace_back();
+                break;
+            case json::parse_event_t::object_end:
+                if (!open.empty()) open.pop_back();
+                break;
+            case json::parse_event_t::key:
+                if (!open.empty()) {
+                    const std::string& k = parsed.get_ref<const std::string&>();
+                    open.back().current.clear();
+                    if (!open.back().keys.insert(k).second)
+                        throw_error<InvalidArgument>(kWhere, ": ", source, ": ", field(), " has the key '",
+                                                     printable(k, 40), "' twice; expected each key once (which one "
+                                                     "should win is not defined)");
+                    open.back().current = k;
+                }
+                break;
+            default: break;
+        }
+        return true;
+    };
+    try {
+        return json::parse(text, cb);
+    } catch (const json::exception& e) {  // parse_error, out_of_range (1e999), ...
+        throw_error<InvalidArgument>(kWhere, ": ", source, ": not valid JSON (", json_message(e), ")");
+    }
 }
 
 /// Validating reader of one manifest: knows its source for messages.
@@ -100,6 +205,13 @@ public:
         return p.is_absolute() ? p : (m_base / p).lexically_normal();
     }
 
+    /// An input file: a path that, if it exists, must be a regular file (a FIFO would hang the reader).
+    fs::path file(const json& v, const std::string& field) const {
+        fs::path p = path(v, field);
+        detail::require_regular_file(p, kWhere + std::string(": ") + m_source, field);
+        return p;
+    }
+
     std::array<std::size_t, 2> range(const json& v, const std::string& field) const {
         if (!v.is_array() || v.size() != 2)
             fail(field, "must be [first, end]; expected 2 integers, got ", type_name(v));
@@ -121,14 +233,41 @@ std::string lower(std::string s) {
     return s;
 }
 
+/// Whether `file` lies inside `folder` once symlinks are resolved (so a link to /etc/passwd
+/// placed in the folder does not count as the folder's own file).
+bool owned_by(const fs::path& file, const fs::path& folder) {
+    std::error_code ec;
+    const fs::path f = fs::weakly_canonical(file, ec);
+    if (ec) return false;
+    const fs::path d = fs::weakly_canonical(folder, ec);
+    if (ec || d.empty()) return false;
+    const fs::path rel = f.lexically_relative(d);
+    return !rel.empty() && *rel.begin() != ".." && !rel.is_absolute();
+}
+
+/// Largest angle text file read (64 MiB: a million angles with generous comments); a bigger one
+/// is refused before reading, so a wrong file name cannot make the parser read gigabytes.
+constexpr std::uintmax_t kMaxAngleFileBytes = 64u << 20;
+
 /// Reads the numbers of a text file (one or more per line, '#' starts a comment), optionally
-/// only lines [first, last] (1-based, inclusive).
+/// only lines [first, last] (1-based, inclusive). A token that is not a number is reported with
+/// a short printable snippet only when the file belongs to the manifest's folder; otherwise by
+/// line and column alone (the file could be anyone's: never echo it).
 std::vector<double> read_angle_text(const Reader& r, const fs::path& file, const std::string& field,
                                     std::optional<std::array<std::size_t, 2>> lines) {
+    const std::string where = kWhere + std::string(": ") + r.source();
+    detail::require_regular_file(file, where, field + ".file");
+    std::error_code ec;
+    const std::uintmax_t bytes = fs::file_size(file, ec);
+    if (!ec && bytes > kMaxAngleFileBytes)
+        throw_error<InvalidArgument>(where, ": ", field, ".file '", file.string(), "' is ", bytes,
+                                     " bytes; expected an angle text file of at most ", kMaxAngleFileBytes,
+                                     " bytes (", kMaxViews, " angles at most)");
     std::ifstream in(file);
     if (!in)
-        throw_error<IoError>(kWhere, ": ", r.source(), ": ", field, ".file '", file.string(),
+        throw_error<IoError>(where, ": ", field, ".file '", file.string(),
                              "' cannot be opened; expected a readable text file of angles");
+    const bool may_echo = owned_by(file, r.base());
     std::vector<double> out;
     std::string line;
     std::size_t n = 0;
@@ -137,30 +276,50 @@ std::vector<double> read_angle_text(const Reader& r, const fs::path& file, const
         if (lines && (n < (*lines)[0] || n > (*lines)[1])) continue;
         if (auto hash = line.find('#'); hash != std::string::npos) line.resize(hash);
         std::replace(line.begin(), line.end(), ',', ' ');
-        std::istringstream ls(line);
-        std::string tok;
-        while (ls >> tok) {
+        std::size_t i = 0;
+        while (i < line.size()) {
+            auto blank = [&](std::size_t k) { return line[k] == ' ' || line[k] == '\t' || line[k] == '\r'; };
+            while (i < line.size() && blank(i)) ++i;
+            if (i >= line.size()) break;
+            std::size_t j = i;
+            while (j < line.size() && !blank(j)) ++j;
+            const std::string tok = line.substr(i, j - i);
             char* end = nullptr;
             const double d = std::strtod(tok.c_str(), &end);
-            if (end == tok.c_str() || *end != '\0' || !std::isfinite(d))
-                throw_error<InvalidArgument>(kWhere, ": ", file.string(), ": line ", n, " has '", tok,
-                                             "'; expected a finite number (angle)");
+            if (end == tok.c_str() || *end != '\0' || !std::isfinite(d)) {
+                if (may_echo)
+                    throw_error<InvalidArgument>(where, ": ", field, ".file '", file.string(), "' line ", n, ", column ",
+                                                 i + 1, " has '", printable(tok, 32), "'; expected a finite number (angle)");
+                throw_error<InvalidArgument>(where, ": ", field, ".file '", file.string(), "' line ", n, ", column ",
+                                             i + 1, " is not a number; expected a text file of finite numbers (angles)");
+            }
+            if (out.size() >= kMaxViews)
+                throw_error<InvalidArgument>(where, ": ", field, ".file '", file.string(), "' holds more than ", kMaxViews,
+                                             " angles; expected one per view, at most ", kMaxViews);
             out.push_back(d);
+            i = j;
         }
     }
+    if (in.bad()) throw_error<IoError>(where, ": ", field, ".file '", file.string(), "' could not be read to the end");
     if (lines && n < (*lines)[1])
-        throw_error<InvalidArgument>(kWhere, ": ", r.source(), ": ", field, ".lines is [", (*lines)[0], ", ",
+        throw_error<InvalidArgument>(where, ": ", field, ".lines is [", (*lines)[0], ", ",
                                      (*lines)[1], "]; expected lines within the file, got a file of ", n, " lines ('",
                                      file.string(), "')");
     return out;
 }
 
 void parse_angles(const Reader& r, const json& a, Manifest& m) {
-    r.check_keys(a, "angles", {"unit", "list", "start", "step", "count", "file", "lines", "dataset", "direction"});
+    r.check_keys(a, "angles",
+                 {"unit", "list", "start", "step", "count", "file", "lines", "dataset", "direction", "unit_check"});
     if (!a.contains("unit")) r.fail("angles", "has no 'unit'; expected \"unit\": \"deg\" or \"rad\"");
     m.angles_unit = r.choice(a["unit"], "angles.unit", {"deg", "rad"});
     if (a.contains("direction"))
         m.angles_clockwise = r.choice(a["direction"], "angles.direction", {"counterclockwise", "clockwise"}) == "clockwise";
+    if (a.contains("unit_check")) {
+        if (!a["unit_check"].is_boolean())
+            r.fail("angles.unit_check", "must be true or false; expected a boolean, got ", type_name(a["unit_check"]));
+        m.angles_unit_check = a["unit_check"].get<bool>();
+    }
     const double to_rad = m.angles_unit == "deg" ? kPi / 180.0 : 1.0;
     m.angle_unit_to_rad = to_rad;
     const bool has_list = a.contains("list"), has_ssc = a.contains("start") || a.contains("step") || a.contains("count");
@@ -173,6 +332,8 @@ void parse_angles(const Reader& r, const json& a, Manifest& m) {
     std::vector<double> v;
     if (has_list) {
         if (!a["list"].is_array()) r.fail("angles.list", "must be an array of numbers; got ", type_name(a["list"]));
+        if (a["list"].size() > kMaxViews)
+            r.fail("angles.list", "has ", a["list"].size(), " angles; expected at most ", kMaxViews, " (one per view)");
         for (std::size_t i = 0; i < a["list"].size(); ++i)
             v.push_back(r.number(a["list"][i], "angles.list[" + std::to_string(i) + "]"));
     } else if (has_ssc) {
@@ -180,10 +341,12 @@ void parse_angles(const Reader& r, const json& a, Manifest& m) {
             if (!a.contains(k)) r.fail("angles", "has start/step/count without '", k, "'; expected all three");
         const double start = r.number(a["start"], "angles.start"), step = r.number(a["step"], "angles.step");
         const std::size_t n = r.count(a["count"], "angles.count", 1);
+        if (n > kMaxViews)  // before generating anything: a typo must not allocate gigabytes
+            r.fail("angles.count", "is ", n, "; expected at most ", kMaxViews, " views, got ", n);
         if (step == 0.0 && n > 1) r.fail("angles.step", "is 0; expected a non-zero step (distinct angles)");
         for (std::size_t i = 0; i < n; ++i) v.push_back(start + step * static_cast<double>(i));
     } else if (has_file) {
-        m.angles_file = r.path(a["file"], "angles.file");
+        m.angles_file = r.file(a["file"], "angles.file");
         std::optional<std::array<std::size_t, 2>> lines;
         if (a.contains("lines")) {
             const json& l = a["lines"];
@@ -196,7 +359,7 @@ void parse_angles(const Reader& r, const json& a, Manifest& m) {
         if (v.empty()) r.fail("angles.file", "'", m.angles_file.string(), "' holds no angles; expected one per view");
     } else {
         m.angles_dataset = r.string(a["dataset"], "angles.dataset");
-        if (a.contains("file")) m.angles_file = r.path(a["file"], "angles.file");
+        if (a.contains("file")) m.angles_file = r.file(a["file"], "angles.file");
         return;
     }
     for (double& d : v) d *= to_rad;
@@ -211,14 +374,30 @@ RawLayout parse_raw(const Reader& r, const json& o, const std::string& field) {
     try {
         raw.dtype = parse_raw_dtype(dtype);
     } catch (const InvalidArgument&) {
-        r.fail(field + ".dtype", "is '", dtype, "'; expected one of uint8, int8, uint16, int16, uint32, int32, "
-                                                "float32, float64 (or numpy codes u2, <f4, ...), got '", dtype, "'");
+        r.fail(field + ".dtype", "is '", printable(dtype, 32), "'; expected one of uint8, int8, uint16, int16, uint32, "
+               "int32, float32, float64 (or numpy codes u2, <f4, >u2, ...), got '", printable(dtype, 32), "'");
     }
-    if (o.contains("endian")) raw.big_endian = r.choice(o["endian"], field + ".endian", {"little", "big"}) == "big";
+    // A numpy code's byte order ('<u2', '>f4', '=i4') is honoured; an "endian" key given as well
+    // must agree with it (two settings that disagree are refused, never one silently dropped).
+    const std::optional<bool> code_big = raw_dtype_big_endian(dtype);
+    if (!code_big && !dtype.empty() && dtype[0] == '|' && raw_dtype_size(raw.dtype) > 1)
+        r.fail(field + ".dtype", "is '", printable(dtype, 32), "'; '|' (no byte order) is only for 1-byte types, "
+               "expected '<' (little-endian) or '>' (big-endian) for ", to_string(raw.dtype));
+    if (o.contains("endian")) {
+        raw.big_endian = r.choice(o["endian"], field + ".endian", {"little", "big"}) == "big";
+        if (code_big && *code_big != raw.big_endian && raw_dtype_size(raw.dtype) > 1)
+            r.fail(field + ".endian", "is '", raw.big_endian ? "big" : "little", "' but ", field, ".dtype '",
+                   printable(dtype, 32), "' says ", *code_big ? "big" : "little",
+                   "-endian; expected them to agree (or give the byte order once)");
+    } else if (code_big) {
+        raw.big_endian = *code_big;
+    }
     if (o.contains("header_bytes")) raw.header_bytes = r.count(o["header_bytes"], field + ".header_bytes");
     if (!o.contains("shape") || !o["shape"].is_array() || o["shape"].size() != 3)
         r.fail(field + ".shape", "must be [frames, rows, cols]; got ", o.contains("shape") ? type_name(o["shape"]) : "nothing");
     for (int i = 0; i < 3; ++i) raw.shape[i] = r.count(o["shape"][i], field + ".shape[" + std::to_string(i) + "]", 1);
+    if (raw.shape[0] > kMaxViews)
+        r.fail(field + ".shape[0]", "is ", raw.shape[0], "; expected at most ", kMaxViews, " frames");
     return raw;
 }
 
@@ -235,12 +414,12 @@ FrameSource parse_frames(const Reader& r, const json& o, const std::string& fiel
         }
         if (o.is_string()) {
             src.kind = FrameSource::Kind::multipage_tiff;  // one image file: all its pages are frames
-            src.files = {r.path(o, field)};
+            src.files = {r.file(o, field)};
             return src;
         }
         if (o.is_array()) {
             src.kind = FrameSource::Kind::files;
-            for (std::size_t i = 0; i < o.size(); ++i) src.files.push_back(r.path(o[i], field + "[" + std::to_string(i) + "]"));
+            for (std::size_t i = 0; i < o.size(); ++i) src.files.push_back(r.file(o[i], field + "[" + std::to_string(i) + "]"));
             if (src.files.empty()) r.fail(field, "is an empty list; expected at least one file");
             return src;
         }
@@ -279,7 +458,7 @@ FrameSource parse_frames(const Reader& r, const json& o, const std::string& fiel
                 r.fail(field, "gives both files and directory/pattern; expected one of them");
             const json& f = o["files"];
             if (!f.is_array() || f.empty()) r.fail(field + ".files", "must be a non-empty array of file names; got ", type_name(f));
-            for (std::size_t i = 0; i < f.size(); ++i) src.files.push_back(r.path(f[i], field + ".files[" + std::to_string(i) + "]"));
+            for (std::size_t i = 0; i < f.size(); ++i) src.files.push_back(r.file(f[i], field + ".files[" + std::to_string(i) + "]"));
         } else {
             const fs::path dir = o.contains("directory") ? r.path(o["directory"], field + ".directory") : r.base();
             // Without a pattern: every TIFF/PNG/EXR file of the folder (so notes or angle files beside
@@ -293,18 +472,18 @@ FrameSource parse_frames(const Reader& r, const json& o, const std::string& fiel
         forbid({"files", "directory", "pattern", "dataset", "dtype", "endian", "shape", "header_bytes", "value"});
         if (!o.contains("file")) r.fail(field, "has no 'file'; expected the multi-page TIFF's name");
         src.kind = FrameSource::Kind::multipage_tiff;
-        src.files = {r.path(o["file"], field + ".file")};
+        src.files = {r.file(o["file"], field + ".file")};
     } else if (format == "raw") {
         forbid({"files", "directory", "pattern", "dataset", "value"});
         if (!o.contains("file")) r.fail(field, "has no 'file'; expected the raw file's name");
         src.kind = FrameSource::Kind::raw;
-        src.files = {r.path(o["file"], field + ".file")};
+        src.files = {r.file(o["file"], field + ".file")};
         src.raw = parse_raw(r, o, field);
     } else {  // hdf5
         forbid({"files", "directory", "pattern", "dtype", "endian", "shape", "header_bytes", "value"});
         src.kind = FrameSource::Kind::hdf5;
         if (o.contains("file")) {
-            src.files = {r.path(o["file"], field + ".file")};
+            src.files = {r.file(o["file"], field + ".file")};
         } else if (!h5_file.empty()) {
             src.files = {h5_file};
         } else {
@@ -365,6 +544,16 @@ bool glob_match(const char* p, const char* s) {
 
 }  // namespace
 
+std::optional<bool> raw_dtype_big_endian(const std::string& name) {
+    if (name.empty()) return std::nullopt;
+    switch (name[0]) {
+        case '<': return false;
+        case '>': return true;
+        case '=': return std::endian::native == std::endian::big;
+        default: return std::nullopt;  // no prefix, or '|' (not applicable)
+    }
+}
+
 RawDtype parse_raw_dtype(const std::string& name) {
     std::string n = lower(name);
     if (!n.empty() && (n[0] == '<' || n[0] == '>' || n[0] == '=' || n[0] == '|')) n = n.substr(1);
@@ -377,7 +566,7 @@ RawDtype parse_raw_dtype(const std::string& name) {
         {"f8", RawDtype::float64}};
     for (const auto& [s, t] : names)
         if (n == s) return t;
-    throw_error<InvalidArgument>("raw dtype '", name,
+    throw_error<InvalidArgument>("raw dtype '", printable(name, 32),
                                  "' is unknown; expected one of uint8, int8, uint16, int16, uint32, int32, float32, float64");
 }
 
@@ -433,16 +622,29 @@ std::vector<fs::path> list_frames(const fs::path& folder, const std::string& pat
         throw_error<IoError>(kWhere, ": ", field, ".directory '", folder.string(),
                              "' is not a folder; expected an existing folder of images");
     std::vector<std::string> names;
-    for (const auto& e : fs::directory_iterator(folder, ec)) {
-        if (!e.is_regular_file()) continue;
+    // Every step with an error code: a symlink loop or an unreadable entry becomes an IoError
+    // naming it, never an escaping std::filesystem exception. Entries that do not match are not
+    // examined at all (a loop elsewhere in the folder is not the images' problem).
+    fs::directory_iterator it(folder, ec), end;
+    for (; !ec && it != end; it.increment(ec)) {
+        const fs::directory_entry& e = *it;
         const std::string name = e.path().filename().string();
         if (name == "manifest.json") continue;
+        bool match = false;
         if (pattern.empty()) {
             const std::string ext = lower(e.path().extension().string());
-            if (ext == ".tif" || ext == ".tiff" || ext == ".png" || ext == ".exr") names.push_back(name);
-        } else if (glob_match(pattern.c_str(), name.c_str())) {
-            names.push_back(name);
+            match = ext == ".tif" || ext == ".tiff" || ext == ".png" || ext == ".exr";
+        } else {
+            match = glob_match(pattern.c_str(), name.c_str());
         }
+        if (!match) continue;
+        std::error_code sec;
+        const fs::file_status st = e.status(sec);  // follows symlinks
+        if (sec && st.type() != fs::file_type::not_found)
+            throw_error<IoError>(kWhere, ": ", field, " '", e.path().string(), "' cannot be examined (", sec.message(),
+                                 "); expected a readable image file (a symbolic link loop?)");
+        if (st.type() != fs::file_type::regular) continue;  // folders, FIFOs, dangling links: not views
+        names.push_back(name);
     }
     if (ec) throw_error<IoError>(kWhere, ": ", field, ".directory '", folder.string(), "' cannot be listed: ", ec.message());
     if (names.empty())
@@ -455,18 +657,26 @@ std::vector<fs::path> list_frames(const fs::path& folder, const std::string& pat
     return out;
 }
 
-Manifest parse_manifest(const std::string& text, const fs::path& base_dir, const std::string& source) {
-    json root;
-    try {
-        root = json::parse(text);
-    } catch (const json::parse_error& e) {
-        std::string what = e.what();
-        if (auto p = what.find("parse error"); p != std::string::npos) what = what.substr(p);
-        throw_error<InvalidArgument>(kWhere, ": ", source, ": not valid JSON (", what, ")");
+namespace {
+ViewSelection parse_views(const Reader& r, const json& v) {
+    r.check_keys(v, "views", {"range", "step", "skip"});
+    ViewSelection s;
+    if (v.contains("range")) s.range = r.range(v["range"], "views.range");
+    if (v.contains("step")) s.step = r.count(v["step"], "views.step", 1);
+    if (v.contains("skip")) {
+        const json& k = v["skip"];
+        if (!k.is_array()) r.fail("views.skip", "must be an array of view indices; got ", type_name(k));
+        if (k.size() > kMaxViews) r.fail("views.skip", "has ", k.size(), " indices; expected at most ", kMaxViews);
+        for (std::size_t i = 0; i < k.size(); ++i) s.skip.push_back(r.count(k[i], "views.skip[" + std::to_string(i) + "]"));
     }
+    return s;
+}
+
+Manifest parse_manifest_text(const std::string& text, const fs::path& base_dir, const std::string& source) {
+    const json root = parse_json_text(text, source);
     const Reader r(source, base_dir);
     r.check_keys(root, "", {"d2vr_manifest", "description", "metadata", "beam", "angles", "detector", "images",
-                            "intensity", "preprocess"});
+                            "views", "intensity", "preprocess"});
     Manifest m;
     m.base_dir = base_dir;
     if (!root.contains("d2vr_manifest"))
@@ -486,6 +696,7 @@ Manifest parse_manifest(const std::string& text, const fs::path& base_dir, const
     if (!root.contains("images")) r.fail("images", "is missing; expected {\"format\": ..., ...}");
     m.images = parse_frames(r, root["images"], "images", true, {});
     const fs::path h5 = m.images.kind == FrameSource::Kind::hdf5 ? m.images.files[0] : fs::path();
+    if (root.contains("views")) m.views = parse_views(r, root["views"]);
 
     if (!root.contains("angles")) {
         if (h5.empty()) r.fail("angles", "is missing; expected {\"unit\": \"deg\", \"list\": [...]} or start/step/count");
@@ -575,11 +786,34 @@ Manifest parse_manifest(const std::string& text, const fs::path& base_dir, const
     }
     return m;
 }
+}  // namespace
+
+Manifest parse_manifest(const std::string& text, const fs::path& base_dir_in, const std::string& source) {
+    // Every relative path resolves once, against one absolute base (the current folder for a
+    // relative base_dir). No JSON or filesystem exception leaves: each becomes a typed d2vr error.
+    std::error_code ec;
+    fs::path base_dir = base_dir_in.empty() ? fs::current_path(ec) : fs::absolute(base_dir_in, ec);
+    if (ec) base_dir = base_dir_in;
+    base_dir = base_dir.lexically_normal();
+    try {
+        return parse_manifest_text(text, base_dir, source);
+    } catch (const json::exception& e) {
+        throw_error<InvalidArgument>(kWhere, ": ", source, ": ", json_message(e), "; expected a valid manifest");
+    } catch (const fs::filesystem_error& e) {
+        throw_error<IoError>(kWhere, ": ", source, ": '", e.path1().string(), "' ", printable(e.code().message(), 80),
+                             "; expected a readable file or folder");
+    }
+}
 
 Manifest read_manifest(const fs::path& path) {
     std::error_code ec;
+    detail::require_regular_file(path, kWhere, "manifest");
     if (!fs::exists(path, ec))
         throw_error<IoError>(kWhere, ": manifest '", path.string(), "' does not exist; expected a manifest JSON file");
+    const std::uintmax_t bytes = fs::file_size(path, ec);
+    if (!ec && bytes > (64u << 20))
+        throw_error<InvalidArgument>(kWhere, ": manifest '", path.string(), "' is ", bytes,
+                                     " bytes; expected a manifest JSON file of at most 64 MiB");
     std::ifstream in(path, std::ios::binary);
     if (!in) throw_error<IoError>(kWhere, ": manifest '", path.string(), "' cannot be opened for reading");
     std::ostringstream text;
@@ -645,6 +879,7 @@ std::string manifest_to_json(const Manifest& m) {
     ordered a;
     a["unit"] = m.angles_unit;
     if (m.angles_clockwise) a["direction"] = "clockwise";
+    if (!m.angles_unit_check) a["unit_check"] = false;
     if (!m.angles_dataset.empty()) {
         a["dataset"] = m.angles_dataset;
         a["file"] = relative_to(m.angles_file, m.base_dir);
@@ -675,6 +910,13 @@ std::string manifest_to_json(const Manifest& m) {
     if (m.center_row_px) d["center_row_px"] = *m.center_row_px;
     root["detector"] = d;
     root["images"] = frames_json(m.images, m.base_dir);
+    if (!m.views.keeps_all()) {
+        ordered v;
+        if (m.views.range) v["range"] = {(*m.views.range)[0], (*m.views.range)[1]};
+        if (m.views.step != 1) v["step"] = m.views.step;
+        if (!m.views.skip.empty()) v["skip"] = m.views.skip;
+        root["views"] = v;
+    }
     ordered in;
     in["model"] = m.model == IntensityModel::counts ? "counts" : "line-integral";
     if (m.model == IntensityModel::counts) {

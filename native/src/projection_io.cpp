@@ -1,7 +1,11 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // Loading a scan into a ProjectionSet (manifest or HDF5 Data Exchange), and saving one.
+#include <d2vr/angles.hpp>
 #include <d2vr/error.hpp>
+#include <d2vr/file_checks.hpp>
 #include <d2vr/projection_io.hpp>
+
+#include <nlohmann/json.hpp>
 
 #include "frame_source.hpp"
 
@@ -47,12 +51,13 @@ std::string format_name(FrameSource::Kind k) {
 
 /// A manifest for an HDF5 Data Exchange file read on its own.
 Manifest data_exchange_manifest(const fs::path& file, const LoadOptions& opt) {
-    const std::string where = "load_projection_set: " + fs::absolute(file).string();
     std::error_code ec;
+    const std::string where = "load_projection_set: " + fs::absolute(file, ec).string();
+    detail::require_regular_file(file, "load_projection_set", "file");
     if (!fs::exists(file, ec))
         throw_error<IoError>("load_projection_set: '", file.string(), "' does not exist; expected an HDF5 Data Exchange file");
     Manifest m;
-    m.path = fs::absolute(file).lexically_normal();
+    m.path = fs::absolute(file, ec).lexically_normal();
     m.base_dir = m.path.parent_path();
     m.images.kind = FrameSource::Kind::hdf5;
     m.images.files = {m.path};
@@ -85,6 +90,79 @@ Manifest data_exchange_manifest(const fs::path& file, const LoadOptions& opt) {
         m.angles_file = m.path;
     }
     return m;
+}
+
+/// The angles and views of a load, in the order the loader needs them: the source (an override,
+/// the manifest's, or an HDF5 dataset), one per stored image, the unit check, the sense of
+/// rotation, the manifest's view selection, then a repeated end view of a full turn.
+struct ViewPlan {
+    std::vector<std::size_t> kept;  ///< stored view indices loaded, in order
+    std::vector<double> angles_rad;  ///< their angles
+};
+
+ViewPlan plan_views(const Manifest& m, const LoadOptions& opt, std::size_t K, const std::string& where,
+                    LoadReport& rep) {
+    std::vector<double> angles;
+    const bool unit_check = opt.angle_unit_check && m.angles_unit_check;
+    if (opt.angles_rad) {
+        angles = *opt.angles_rad;
+        rep.angle_source = "override";
+        const std::string field = "options.angles_" + opt.angles_override_unit;
+        validate_angles(angles, where, field);
+        if (unit_check)
+            check_angle_unit(angles, opt.angles_override_unit, where, field,
+                             "pass angle_unit_check=False (LoadOptions::angle_unit_check) if they are right");
+    } else if (!m.angles_rad.empty()) {
+        angles = m.angles_rad;
+        rep.angle_source = m.angles_file.empty() ? "manifest" : "file '" + m.angles_file.string() + "'";
+        if (unit_check)
+            check_angle_unit(angles, m.angles_unit, where, "angles (unit " + m.angles_unit + ")",
+                             "set \"unit_check\": false in angles if they are right");
+    } else {
+        angles = detail::hdf5_read_vector(m.angles_file, m.angles_dataset, where);
+        for (double& a : angles) a *= m.angle_unit_to_rad;
+        rep.angle_source = "hdf5 " + m.angles_dataset + " (" + m.angles_unit + ")";
+        const std::string field = "angles.dataset " + m.angles_dataset;
+        validate_angles(angles, where, field);
+        if (unit_check)
+            check_angle_unit(angles, m.angles_unit, where, field + " (unit " + m.angles_unit + ")",
+                             "give the unit (hdf5_angle_unit=, or angles.unit in a manifest), or pass "
+                             "angle_unit_check=False if they are right");
+    }
+    // A clockwise scanner: u = x cos(-t) + y sin(-t). Negation keeps the angles monotonic.
+    rep.angles_negated = opt.clockwise.value_or(m.angles_clockwise);
+    if (rep.angles_negated) {
+        for (double& a : angles) a = -a;
+        rep.angle_source += ", negated (clockwise)";
+    }
+    if (angles.size() != K)
+        throw_error<ShapeError>(where, ": images has ", K, " frames but angles has ", angles.size(),
+                                "; expected one angle per image, got ", angles.size(), " (angles from ", rep.angle_source, ")");
+    ViewPlan plan;
+    plan.kept = select_views(m.views, K, where);
+    if (!m.views.keeps_all())
+        rep.notes.push_back("views: kept " + std::to_string(plan.kept.size()) + " of the " + std::to_string(K) +
+                            " stored views (manifest views block)");
+    for (std::size_t i : plan.kept) plan.angles_rad.push_back(angles[i]);
+    // A full turn that ends where it began (0 and 360 deg) measures the first view twice: drop it.
+    if (last_view_repeats_first(plan.angles_rad)) {
+        std::ostringstream note;
+        note.precision(6);
+        note << "view " << plan.kept.back() << " (" << plan.angles_rad.back() * 180.0 / kPi << " deg) repeats view "
+             << plan.kept.front() << " (" << plan.angles_rad.front() * 180.0 / kPi
+             << " deg) a full turn later; dropped (the repeated end view of a 360 deg scan)";
+        rep.notes.push_back(note.str());
+        plan.kept.pop_back();
+        plan.angles_rad.pop_back();
+    }
+    return plan;
+}
+
+/// center_row_px is a raw row index: it must lie on the raw detector (edges included).
+void check_center_row(const std::optional<double>& row, std::size_t V, const std::string& where) {
+    if (row && !(*row >= -0.5 && *row <= static_cast<double>(V) - 0.5))
+        throw_error<GeometryError>(where, ": detector.center_row_px is ", *row, "; expected a raw row index within the ",
+                                   V, " detector rows, -0.5 .. ", static_cast<double>(V) - 0.5, " (pixel edges), got ", *row);
 }
 
 template <class T>
@@ -138,14 +216,74 @@ std::string LoadReport::summary() const {
     return os.str();
 }
 
-LoadResult load_projection_set(const fs::path& path, const LoadOptions& options) {
-    fs::path p = path;
+std::optional<std::string> folder_layout_manifest(const fs::path& folder_in) {
+    constexpr const char* where = "load_projection_set";
     std::error_code ec;
-    if (fs::is_directory(p, ec)) {
+    const fs::path folder = fs::absolute(folder_in, ec).lexically_normal();
+    // Savu's image_test layout: tiffs/raw_*.tif(f), angles.txt (degrees; the projections' angles
+    // in the middle lines, flat/dark lines equally before and after), flat_*.tif(f), dark_*.tif(f).
+    const fs::path angles = folder / "angles.txt", tiffs = folder / "tiffs";
+    if (!fs::is_directory(tiffs, ec) || !fs::exists(angles, ec)) return std::nullopt;
+    detail::require_regular_file(angles, where, "'" + folder.string() + "' (Savu layout) angles.txt");
+    const std::size_t views = list_frames(tiffs, "raw_*.tif*", folder.string() + " (Savu layout) tiffs").size();
+    std::size_t lines = 0;
+    {
+        const std::uintmax_t bytes = fs::file_size(angles, ec);
+        if (ec || bytes > (64u << 20))
+            throw_error<IoError>(where, ": '", angles.string(), "' (Savu layout) is ",
+                                 ec ? std::string("unreadable") : std::to_string(bytes) + " bytes",
+                                 "; expected an angle text file of at most 64 MiB");
+        std::ifstream in(angles);
+        std::string line;
+        while (std::getline(in, line))
+            if (line.find_first_not_of(" \t\r") != std::string::npos) ++lines;
+    }
+    auto has = [&](const std::string& prefix) {  // a file matching prefix*.tif* (the pattern written below)
+        fs::directory_iterator it(folder, ec), end;
+        for (; !ec && it != end; it.increment(ec)) {
+            const std::string name = it->path().filename().string();
+            if (name.rfind(prefix, 0) == 0 && name.find(".tif", prefix.size()) != std::string::npos) return true;
+        }
+        return false;
+    };
+    nlohmann::ordered_json j;
+    j["d2vr_manifest"] = kManifestVersion;
+    j["description"] = "Savu layout (tiffs/, angles.txt), detected by the loader";
+    j["angles"] = {{"unit", "deg"}, {"file", "angles.txt"}};
+    if (lines >= views) {  // else every line is read and the count mismatch reported with both numbers
+        const std::size_t first = (lines - views) / 2 + 1;
+        j["angles"]["lines"] = {first, first + views - 1};
+    }
+    j["detector"] = {{"center_of_rotation_px", "estimate"}};
+    j["images"] = {{"format", "folder"}, {"directory", "tiffs"}, {"pattern", "raw_*.tif*"}};
+    j["intensity"] = {{"model", "counts"}};
+    if (has("flat_")) j["intensity"]["flat"] = {{"directory", "."}, {"pattern", "flat_*.tif*"}};
+    if (has("dark_")) j["intensity"]["dark"] = {{"directory", "."}, {"pattern", "dark_*.tif*"}};
+    return j.dump(2);
+}
+
+LoadResult load_projection_set(const fs::path& path_in, const LoadOptions& options) {
+    // Resolved once, here: a relative path is relative to the current folder, and every path a
+    // manifest names is then relative to the manifest's (absolute) folder.
+    std::error_code ec;
+    const fs::path path = fs::absolute(path_in, ec).lexically_normal();
+    fs::path p = path;
+    const fs::file_status st = fs::status(p, ec);
+    if (ec && st.type() != fs::file_type::not_found)
+        throw_error<IoError>("load_projection_set: '", path.string(), "' cannot be examined (", ec.message(),
+                             "); expected a manifest, a folder or an HDF5 file");
+    if (st.type() == fs::file_type::directory) {
         p /= "manifest.json";
-        if (!fs::exists(p, ec))
+        if (!fs::exists(p, ec)) {
+            if (const auto text = folder_layout_manifest(path)) {
+                Manifest m = parse_manifest(*text, path, path.string() + " (Savu layout, no manifest.json)");
+                m.path = path;
+                return load_projection_set_from_manifest(m, options);
+            }
             throw_error<IoError>("load_projection_set: folder '", path.string(),
-                                 "' has no manifest.json; expected a projection set folder (docs/manifest.md)");
+                                 "' has no manifest.json and no known layout (Savu: tiffs/ and angles.txt); expected a "
+                                 "projection set folder (docs/manifest.md)");
+        }
     }
     if (is_hdf5_name(p)) return load_projection_set_from_manifest(data_exchange_manifest(p, options), options);
     return load_projection_set_from_manifest(read_manifest(p), options);
@@ -162,40 +300,14 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
 
     // 1. Open the projections: every header is checked here, before any pixel is read.
     auto images = detail::open_frames(m.images, where);
-    const std::size_t K = images->frames(), V = images->rows(), U = images->cols();
-    rep.raw_shape = {K, V, U};
+    const std::size_t V = images->rows(), U = images->cols();
+    rep.raw_shape = {images->frames(), V, U};
 
-    // 2. Angles: an override, the manifest's, or the HDF5 dataset.
-    std::vector<double> angles;
-    if (opt.angles_rad) {
-        angles = *opt.angles_rad;
-        rep.angle_source = "override";
-        validate_angles(angles, where, "options.angles_rad");
-    } else if (!m.angles_rad.empty()) {
-        angles = m.angles_rad;
-        rep.angle_source = m.angles_file.empty() ? "manifest" : "file '" + m.angles_file.string() + "'";
-    } else {
-        angles = detail::hdf5_read_vector(m.angles_file, m.angles_dataset, where);
-        double max_abs = 0.0;
-        for (double& a : angles) {
-            max_abs = std::max(max_abs, std::abs(a));
-            a *= m.angle_unit_to_rad;
-        }
-        if (m.angles_unit == "rad" && max_abs > 4.0 * kPi)
-            throw_error<GeometryError>(where, ": angles.dataset '", m.angles_dataset, "' reaches ", max_abs,
-                                       " with unit rad; expected radians (|angle| <= 4 pi). Degrees? Set the unit to deg");
-        rep.angle_source = "hdf5 " + m.angles_dataset + " (" + m.angles_unit + ")";
-        validate_angles(angles, where, "angles.dataset " + m.angles_dataset);
-    }
-    // A clockwise scanner: u = x cos(-t) + y sin(-t). Negation keeps the angles monotonic.
-    rep.angles_negated = opt.clockwise.value_or(m.angles_clockwise);
-    if (rep.angles_negated) {
-        for (double& a : angles) a = -a;
-        rep.angle_source += ", negated (clockwise)";
-    }
-    if (angles.size() != K)
-        throw_error<ShapeError>(where, ": images has ", K, " frames but angles has ", angles.size(),
-                                "; expected one angle per image, got ", angles.size(), " (angles from ", rep.angle_source, ")");
+    // 2. Angles and views: one angle per stored image, checked; the views kept (selection, end repeat).
+    const ViewPlan plan = plan_views(m, opt, images->frames(), where, rep);
+    const std::vector<double>& angles = plan.angles_rad;
+    const std::size_t K = plan.kept.size();
+    rep.views = plan.kept;
 
     // 3. Crop and bin ranges.
     const auto cr = pick(opt.crop_rows, m.crop_rows, std::array<std::size_t, 2>{0, V});
@@ -255,17 +367,17 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     std::vector<float> raw(V * U), crop(Vc * Uc);
     CorrectionCounts counts;
     for (std::size_t i = 0; i < K; ++i) {
-        images->read(i, raw.data());
+        images->read(plan.kept[i], raw.data());
         for (std::size_t y = cr[0]; y < cr[1]; ++y)
             for (std::size_t x = cc[0]; x < cc[1]; ++x) {
                 const float v = raw[y * U + x];
                 if (!std::isfinite(v))
-                    throw_error<InvalidArgument>(where, ": images ", images->describe(i), " has ", v, " at row ", y,
+                    throw_error<InvalidArgument>(where, ": images ", images->describe(plan.kept[i]), " has ", v, " at row ", y,
                                                  ", column ", x, "; expected finite values");
             }
         crop_view(raw.data(), V, U, cr, cc, crop.data());
         if (m.model == IntensityModel::counts) {
-            const std::string view_where = where + ": images " + images->describe(i);
+            const std::string view_where = where + ": images " + images->describe(plan.kept[i]);
             flat_dark_correct(crop.data(), flat_c.data(), dark_c.empty() ? nullptr : dark_c.data(), dead.data(), Vc, Uc,
                               counts, view_where.c_str());
         }
@@ -287,6 +399,7 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     g.dv_mm = px[1] * static_cast<double>(bin[0]);
     g.center_u_px = 0.5 * static_cast<double>(Uo);
     g.center_v_px = 0.5 * static_cast<double>(Vo);
+    check_center_row(m.center_row_px, V, where);
     if (m.center_row_px) g.center_v_px = column_after_crop_bin(*m.center_row_px, cr[0], bin[0]) + 0.5;
 
     std::optional<double> given = opt.center_of_rotation_px ? opt.center_of_rotation_px : m.center_of_rotation_px;
@@ -295,9 +408,10 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     if (given) {
         rep.center_of_rotation_px = *given;
         processed = column_after_crop_bin(*given, cc[0], bin[1]);
-        if (!std::isfinite(*given) || processed + 0.5 < 0.0 || processed + 0.5 > static_cast<double>(Uo))
+        if (!std::isfinite(*given) || processed + 0.5 <= 0.0 || processed + 0.5 >= static_cast<double>(Uo))
             throw_error<GeometryError>(where, ": detector.center_of_rotation_px is ", *given, " (", processed,
-                                       " after crop/bin); expected an axis on the detector, columns 0 .. ", Uo - 1);
+                                       " after crop/bin); expected an axis strictly inside the detector, a column "
+                                       "index in (-0.5, ", static_cast<double>(Uo) - 0.5, ") after crop/bin");
     } else {
         CenterEstimate e;
         try {

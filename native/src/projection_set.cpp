@@ -55,6 +55,20 @@ void validate(const std::vector<float>& data, std::size_t views, std::size_t row
     for (auto [name, v] : {std::pair{"cor_offset_px", g.cor_offset_px}, std::pair{"center_u_px", g.center_u_px},
                            std::pair{"center_v_px", g.center_v_px}})
         if (!std::isfinite(v)) throw_error<GeometryError>(where, ": geometry.", name, " is ", v, "; expected a finite value");
+    // The axis must project onto the detector, strictly inside it: at an edge (a centre of rotation
+    // of -0.5 px, u = 0) the covered radius is 0, beyond it no ray crosses the axis.
+    const double u_axis = g.center_u_px + g.cor_offset_px;
+    if (!(u_axis > 0.0 && u_axis < static_cast<double>(cols)))
+        throw_error<GeometryError>(where, ": geometry.center_u_px + cor_offset_px = ", g.center_u_px, " + ", g.cor_offset_px,
+                                   " = ", u_axis, " (the axis on the detector, u); expected 0 < u < ", cols,
+                                   " (strictly inside the ", cols, " columns), got ", u_axis);
+    // z = 0 may lie off the loaded rows (a crop of a taller detector), but not so far that the
+    // float32 view matrices lose sub-pixel precision: |v| <= 2^16 px keeps a float ulp <= 1/128 px.
+    constexpr double kMaxRowOffsetPx = 65536.0;
+    if (std::abs(g.center_v_px - 0.5 * static_cast<double>(rows)) > kMaxRowOffsetPx)
+        throw_error<GeometryError>(where, ": geometry.center_v_px is ", g.center_v_px, "; expected within ",
+                                   kMaxRowOffsetPx, " px of the detector middle (", 0.5 * static_cast<double>(rows),
+                                   "), got ", g.center_v_px);
     const std::size_t per_view = rows * cols;
     for (std::size_t k = 0; k < data.size(); ++k)
         if (!std::isfinite(data[k]))

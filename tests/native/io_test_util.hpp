@@ -92,13 +92,18 @@ inline d2vr::ProjectionSet blob_set(std::size_t views, std::size_t rows, std::si
     return d2vr::ProjectionSet(std::move(data), views, rows, cols, g);
 }
 
-/// ../shared/data, or "" (with the test skipped by the caller) when it is absent.
+/// $D2VR_SHARED_DATA or ../shared/data, or "" (with the test skipped by the caller) when it is absent.
 inline fs::path shared_data() {
+    // The environment variable D2VR_SHARED_DATA first (a work tree elsewhere), then the build's path.
+    std::vector<fs::path> candidates;
+    if (const char* env = std::getenv("D2VR_SHARED_DATA"); env && *env) candidates.emplace_back(env);
 #ifdef D2VR_SHARED_DATA
-    const fs::path p = D2VR_SHARED_DATA;
-    std::error_code ec;
-    if (fs::exists(p / "tooth.h5", ec) && fs::exists(p / "savu_image_test" / "angles.txt", ec)) return p;
+    candidates.emplace_back(D2VR_SHARED_DATA);
 #endif
+    for (const auto& p : candidates) {
+        std::error_code ec;
+        if (fs::exists(p / "tooth.h5", ec) && fs::exists(p / "savu_image_test" / "angles.txt", ec)) return p;
+    }
     return {};
 }
 

@@ -12,8 +12,8 @@ import pytest
 
 import d2vr
 
-SHARED = os.path.join(os.environ.get("D2VR_SOURCE_DIR", os.path.join(os.path.dirname(__file__), "..", "..")),
-                      "..", "shared", "data")
+SHARED = os.environ.get("D2VR_SHARED_DATA") or os.path.join(
+    os.environ.get("D2VR_SOURCE_DIR", os.path.join(os.path.dirname(__file__), "..", "..")), "..", "shared", "data")
 HAVE_SHARED = os.path.exists(os.path.join(SHARED, "tooth.h5")) and os.path.exists(
     os.path.join(SHARED, "savu_image_test", "angles.txt"))
 needs_shared = pytest.mark.skipif(not HAVE_SHARED, reason="../shared/data is absent (it holds the real scans; CI has it)")
@@ -277,6 +277,127 @@ def test_huge_dimensions_are_refused_before_allocating(tmp_path):
     assert time.perf_counter() - t0 < 5.0
     msg = str(info.value)
     assert "huge.h5" in msg and "projections 20000 x 4000 x 4000 float32" in msg and "MiB refused" in msg, msg
+
+
+# ---------------------------------------------------------------------------- hostile and messy input
+
+def test_deep_nesting_and_huge_numbers_are_typed_errors(tmp_path):
+    body = good_body(tmp_path)
+    text = json.dumps(body)[:-1] + ', "description": ' + "[" * 100000 + "]" * 100000 + "}"
+    (tmp_path / "m.json").write_text(text)
+    with pytest.raises(d2vr.InvalidArgument, match="nested more than 64 levels"):
+        d2vr.load_projection_set(str(tmp_path / "m.json"))
+    (tmp_path / "m.json").write_text(json.dumps(body)[:-1] + ', "detector": {"pixel_size_mm": 1e999}}')
+    with pytest.raises(d2vr.InvalidArgument, match="not valid JSON"):
+        d2vr.load_projection_set(str(tmp_path / "m.json"))
+    (tmp_path / "m.json").write_text(json.dumps(body)[:-1] + ', "beam": "parallel", "beam": "cone"}')
+    with pytest.raises(d2vr.InvalidArgument, match="key 'beam' twice"):
+        d2vr.load_projection_set(str(tmp_path / "m.json"))
+
+
+def test_numpy_big_endian_dtype_code_is_honoured(tmp_path):
+    counts = np.arange(1, 5 * 3 * 8 + 1, dtype=np.uint16).reshape(5, 3, 8) * 37
+    (tmp_path / "p.raw").write_bytes(counts.astype(">u2").tobytes())
+    base = {"d2vr_manifest": 1, "angles": {"unit": "deg", "start": 0, "step": 45, "count": 5},
+            "detector": {"center_of_rotation_px": 3.5}, "intensity": {"model": "line-integral"}}
+    for code in (">u2", "uint16"):
+        im = {"format": "raw", "file": "p.raw", "dtype": code, "shape": [5, 3, 8]}
+        if code == "uint16":
+            im["endian"] = "big"
+        s, _ = d2vr.load_projection_set(dict(base, images=im), base_dir=str(tmp_path))
+        assert np.array_equal(s.data, counts.astype(np.float32)), code
+    im = {"format": "raw", "file": "p.raw", "dtype": ">u2", "endian": "little", "shape": [5, 3, 8]}
+    with pytest.raises(d2vr.InvalidArgument, match="expected them to agree"):
+        d2vr.load_projection_set(dict(base, images=im), base_dir=str(tmp_path))
+
+
+def test_angles_in_the_wrong_unit_say_what_was_meant(tmp_path):
+    s = small_set(views=60)
+    d2vr.save_projection_set(s, str(tmp_path / "scan"))
+    deg = np.degrees(np.asarray(s.geometry.angles_rad))
+    with pytest.raises(d2vr.GeometryError, match="looks like degrees"):
+        d2vr.load_projection_set(str(tmp_path / "scan"), angles_rad=deg)
+    with pytest.raises(d2vr.GeometryError, match="looks like radians"):
+        d2vr.load_projection_set(str(tmp_path / "scan"), angles_deg=np.radians(deg))
+    s2, _ = d2vr.load_projection_set(str(tmp_path / "scan"), angles_deg=np.radians(deg), angle_unit_check=False)
+    assert s2.shape == s.shape
+    # HDF5 /exchange/theta stored in radians, read as degrees (the Data Exchange convention).
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(tmp_path / "d.h5", "w") as f:
+        f["exchange/data"] = np.full((60, 1, 8), 1000.0, np.float32)
+        f["exchange/data_white"] = np.full((1, 1, 8), 2000.0, np.float32)
+        f["exchange/theta"] = np.linspace(0.0, math.pi, 60)
+    with pytest.raises(d2vr.GeometryError, match="looks like radians"):
+        d2vr.load_projection_set(str(tmp_path / "d.h5"), center_of_rotation_px=3.5)
+    s3, _ = d2vr.load_projection_set(str(tmp_path / "d.h5"), center_of_rotation_px=3.5, hdf5_angle_unit="rad")
+    assert s3.shape == (60, 1, 8)
+
+
+def test_fifo_and_symlink_loop_are_io_errors(tmp_path):
+    body = good_body(tmp_path)
+    os.mkfifo(tmp_path / "fifo")
+    body["angles"] = {"unit": "deg", "file": "fifo"}
+    with pytest.raises(d2vr.IoError, match="angles.file .*FIFO"):
+        d2vr.load_projection_set(write_manifest(tmp_path, body))
+    body["angles"] = {"unit": "deg", "list": [0, 60, 120, 180]}
+    os.symlink(tmp_path / "good" / "images" / "x.tif", tmp_path / "good" / "images" / "x.tif")
+    with pytest.raises(d2vr.IoError, match="x.tif' cannot be examined"):
+        d2vr.load_projection_set(write_manifest(tmp_path, body))
+
+
+def test_foreign_angle_file_content_is_not_echoed(tmp_path):
+    body = good_body(tmp_path)
+    other = tmp_path.parent / (tmp_path.name + "-elsewhere")
+    other.mkdir()
+    (other / "secret").write_text("root:x:0:0:root:/root:/bin/bash\n")
+    body["angles"] = {"unit": "deg", "file": str(other / "secret")}
+    with pytest.raises(d2vr.InvalidArgument) as info:
+        d2vr.load_projection_set(write_manifest(tmp_path, body))
+    assert "line 1, column 1 is not a number" in str(info.value) and "/bin/bash" not in str(info.value)
+
+
+def test_full_turn_end_view_and_view_selection(tmp_path):
+    geom = d2vr.uniform_geometry(12, 2, 16, 1.0, -0.2, 0.2)
+    geom.angles_rad = list(np.arange(12) * math.radians(30.0))
+    s = d2vr.scan(d2vr.GaussianPhantom([d2vr.Gaussian((0.3, -0.2, 0.0), 0.15, 1.0)], (-1, -1, -1), (1, 1, 1)),
+                  geom, 2, 16)
+    d2vr.save_projection_set(s, str(tmp_path / "scan"))
+    images = tmp_path / "scan" / "images"
+    (images / "proj_00012.tif").write_bytes((images / "proj_00000.tif").read_bytes())  # 360 deg = 0 deg
+    m = json.loads((tmp_path / "scan" / "manifest.json").read_text())
+    m["angles"] = {"unit": "deg", "start": 0, "step": 30, "count": 13}
+    (tmp_path / "scan" / "manifest.json").write_text(json.dumps(m))
+    s2, rep = d2vr.load_projection_set(str(tmp_path / "scan"))
+    assert s2.shape[0] == 12 and rep["views"] == list(range(12))
+    assert any("repeats view 0" in n for n in rep["notes"]), rep["notes"]
+    m["views"] = {"range": [2, 9], "step": 3, "skip": [5]}
+    (tmp_path / "scan" / "manifest.json").write_text(json.dumps(m))
+    s3, rep = d2vr.load_projection_set(str(tmp_path / "scan"))
+    assert rep["views"] == [2, 8]
+    np.testing.assert_array_equal(s3.data, s.data[[2, 8]])
+    m["views"] = {"skip": [13]}
+    (tmp_path / "scan" / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(d2vr.InvalidArgument, match=r"views.skip\[0\] is 13"):
+        d2vr.load_projection_set(str(tmp_path / "scan"))
+
+
+@needs_shared
+def test_savu_folder_loads_by_layout_relative_to_the_current_folder(monkeypatch):
+    ref, _ = d2vr.load_projection_set(savu_manifest())
+    monkeypatch.chdir(os.path.join(SHARED, ".."))
+    s, rep = d2vr.load_projection_set(os.path.join("data", "savu_image_test"))
+    assert s.shape == (91, 135, 160) and "Savu" in rep["source"] or os.path.isabs(rep["source"])
+    np.testing.assert_array_equal(s.data, ref.data)
+    from d2vr import render_cli
+    assert render_cli.load_set(os.path.join("data", "savu_image_test")).shape == (91, 135, 160)
+
+
+def test_geometry_out_of_range_is_refused():
+    with pytest.raises(d2vr.GeometryError, match="angles_rad\\[1\\]"):
+        d2vr.angular_weights([0.0, float("nan"), 1.0])
+    g = d2vr.ParallelGeometry([0.0, 0.5, 1.0, 1.5], du_mm=0.5, dv_mm=0.25, cor_offset_px=1e6)
+    with pytest.raises(d2vr.GeometryError, match="strictly inside"):
+        d2vr.ProjectionSet(np.zeros((4, 2, 5), np.float32), g)
 
 
 # ---------------------------------------------------------------------------- OpenVDB

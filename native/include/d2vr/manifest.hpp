@@ -6,6 +6,8 @@
 // against the manifest's folder; it reads no image data (only an angle text file, if named).
 // Column conventions: a centre of rotation is a 0-based column index of the raw detector with
 // pixel centres at integers (index c sits at detector u = c + 0.5), before any crop or bin.
+#include <d2vr/angles.hpp>
+
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -23,6 +25,14 @@ inline constexpr int kManifestVersion = 1;
 enum class RawDtype { uint8, int8, uint16, int16, uint32, int32, float32, float64 };
 /// Parses "uint8" ... "float64" (also "u1", "<u2" numpy style); lists the accepted names on error.
 RawDtype parse_raw_dtype(const std::string& name);
+/// The byte order a numpy-style dtype code states: true for '>' (big-endian), false for '<'
+/// (little-endian), this machine's order for '='; nullopt when it states none (no prefix, or '|',
+/// numpy's "not applicable", which only 1-byte types may carry). Throws InvalidArgument for '|'
+/// on a multi-byte type.
+std::optional<bool> raw_dtype_big_endian(const std::string& name);
+
+/// Deepest nesting of arrays and objects a manifest may have (a deeper one is refused while parsing).
+inline constexpr int kManifestMaxDepth = 64;
 std::string to_string(RawDtype t);
 /// Bytes per element.
 std::size_t raw_dtype_size(RawDtype t);
@@ -78,6 +88,8 @@ struct Manifest {
     std::filesystem::path angles_file;      ///< text or HDF5 file the angles came from ("" if inline)
     double angle_unit_to_rad = 1.0;         ///< for a dataset: factor from its unit to radians
     std::string angles_unit = "deg";        ///< as written ("deg" or "rad")
+    /// angles.unit_check: refuse spans implausible for the unit (check_angle_unit); false turns it off.
+    bool angles_unit_check = true;
     /// The scanner's sense of rotation: false (counterclockwise) takes the angles as they are,
     /// u = x cos t + y sin t; true (clockwise) negates them on load, else the volume is mirrored.
     bool angles_clockwise = false;
@@ -87,6 +99,7 @@ struct Manifest {
     std::optional<double> center_row_px;             ///< raw row index of z = 0; nullopt = middle
 
     FrameSource images;
+    ViewSelection views;  ///< which stored views to keep (the manifest's "views" block; default all)
     IntensityModel model = IntensityModel::counts;
     FrameSource flat, dark;
     FrameCombine combine = FrameCombine::mean;
@@ -96,11 +109,13 @@ struct Manifest {
     std::array<std::size_t, 2> bin{1, 1};                 ///< [rows, cols] averaged into one pixel
 };
 
-/// Reads and validates a manifest file. Throws IoError (unreadable) or InvalidArgument naming
-/// the file, the field and the value.
+/// Reads and validates a manifest file. Throws IoError (unreadable, not a regular file) or
+/// InvalidArgument naming the file, the field and the value; never a JSON or filesystem exception.
 Manifest read_manifest(const std::filesystem::path& path);
 
-/// Parses manifest text; relative paths resolve against base_dir; `source` names it in messages.
+/// Parses manifest text; relative paths resolve once against base_dir (made absolute first, from
+/// the current folder if relative); `source` names it in messages. Refuses nesting deeper than
+/// kManifestMaxDepth and duplicate keys, and every input file that exists but is not a regular file.
 Manifest parse_manifest(const std::string& json_text, const std::filesystem::path& base_dir,
                         const std::string& source = "<manifest>");
 

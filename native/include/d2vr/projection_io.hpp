@@ -35,6 +35,13 @@ struct LoadOptions {
     std::optional<std::array<double, 2>> pixel_size_mm;   ///< [du, dv]
     /// HDF5 without a manifest: unit of /exchange/theta ("deg", the Data Exchange convention, or "rad").
     std::string hdf5_angle_unit = "deg";
+    /// Refuse angle spans implausible for their stated unit (check_angle_unit: degrees stated as
+    /// rad, radians stated as deg), for every source. false switches the check off (as the
+    /// manifest's angles.unit_check: false does for its angles).
+    bool angle_unit_check = true;
+    /// The unit `angles_rad` was given in by the caller before conversion: "rad", or "deg" when a
+    /// binding converted degrees (angles_deg=). Only for the unit check and its message.
+    std::string angles_override_unit = "rad";
     /// Flat pixels at or below dark (dead pixels) beyond this fraction of the detector are an error.
     double max_bad_pixel_fraction = 0.01;
     CenterOptions center;        ///< how an estimate is made
@@ -59,7 +66,8 @@ struct LoadReport {
     double cor_offset_px = 0.0;                  ///< as stored in the geometry (see geometry.hpp)
     bool center_estimated = false;
     std::optional<CenterEstimate> center_estimate;
-    std::vector<std::string> notes;              ///< anything else worth knowing (dropped columns, ...)
+    std::vector<std::size_t> views;              ///< stored view index of each loaded view (selection, end repeat)
+    std::vector<std::string> notes;              ///< anything else worth knowing (dropped columns, views, ...)
     double seconds = 0.0;
     /// A few lines of human-readable text.
     std::string summary() const;
@@ -71,10 +79,17 @@ struct LoadResult {
     LoadReport report;
 };
 
-/// Loads a manifest file, a folder holding manifest.json, or an HDF5 Data Exchange file (.h5,
-/// .hdf5, .hdf, .nxs). Throws IoError / InvalidArgument / ShapeError / GeometryError /
+/// Loads a manifest file, a folder holding manifest.json (or laid out as a known scanner writes
+/// it: see folder_layout_manifest), or an HDF5 Data Exchange file (.h5, .hdf5, .hdf, .nxs). A
+/// relative path is made absolute once, against the current folder; the manifest's own paths are
+/// relative to its folder. Throws IoError / InvalidArgument / ShapeError / GeometryError /
 /// ResourceError with one line naming the file, the field and the value.
 LoadResult load_projection_set(const std::filesystem::path& path, const LoadOptions& options = {});
+
+/// The manifest (JSON text, paths relative to `folder`) of a folder without manifest.json laid out
+/// as a known scanner writes it, or nullopt. Known today: Savu's (tiffs/raw_*.tif(f), angles.txt
+/// in degrees with the projections' lines in the middle, flat_*.tif(f), dark_*.tif(f)).
+std::optional<std::string> folder_layout_manifest(const std::filesystem::path& folder);
 
 /// Loads from manifest text (paths relative to base_dir).
 LoadResult load_projection_set_from_manifest(const Manifest& manifest, const LoadOptions& options = {});

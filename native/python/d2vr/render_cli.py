@@ -74,39 +74,14 @@ def value_range(field, n: int = 20000, seed: int = 1, percentiles=(0.5, 99.5)) -
     return float(a), float(b)
 
 
-def savu_manifest(folder: str) -> Optional[dict]:
-    """The manifest of a folder laid out like Savu's image_test set (tiffs/raw_*.tiff, angles.txt
-    with 10 flat/dark lines each side, flat_00001.tiff, dark_00001.tiff), or None."""
-    angles = os.path.join(folder, "angles.txt")
-    tiffs = os.path.join(folder, "tiffs")
-    if not (os.path.isfile(angles) and os.path.isdir(tiffs)):
-        return None
-    with open(angles) as f:
-        lines = [ln for ln in f.read().split("\n") if ln.strip()]
-    views = len([p for p in os.listdir(tiffs) if p.startswith("raw_")])
-    first = (len(lines) - views) // 2 + 1
-    return {
-        "d2vr_manifest": 1,
-        "angles": {"unit": "deg", "file": angles, "lines": [first, first + views - 1]},
-        "detector": {"pixel_size_mm": 1.0, "center_of_rotation_px": "estimate"},
-        "images": {"format": "folder", "directory": tiffs, "pattern": "raw_*.tiff"},
-        "intensity": {"model": "counts", "flat": os.path.join(folder, "flat_00001.tiff"),
-                      "dark": os.path.join(folder, "dark_00001.tiff")},
-    }
-
-
 def load_set(path: str, progress: Optional[Callable[[float], bool]] = None):
-    """A ProjectionSet from a manifest, a folder (with manifest.json, or Savu's layout) or an HDF5
-    file. Raises RuntimeError if this build has no loader yet."""
+    """A ProjectionSet from a manifest, a folder (with manifest.json, or a layout the loader
+    recognises, e.g. Savu's) or an HDF5 file: d2vr.load_projection_set decides, relative paths
+    against the current folder. Raises RuntimeError if this build has no loader yet."""
     if not hasattr(_d, "load_projection_set"):
         raise RuntimeError("--set: loading projection sets is not available yet in this build "
                            "(d2vr.load_projection_set is missing)")
-    source = path
-    if os.path.isdir(path) and not os.path.exists(os.path.join(path, "manifest.json")):
-        m = savu_manifest(path)
-        if m is not None:
-            source = m
-    result = _d.load_projection_set(source)
+    result = _d.load_projection_set(path)
     return result[0] if isinstance(result, tuple) else result
 
 
