@@ -11,7 +11,7 @@ import bpy
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
-SHARED_DATA = os.path.normpath(os.path.join(ROOT, "..", "shared", "data"))
+SHARED_DATA = os.environ.get("D2VR_SHARED_DATA") or os.path.normpath(os.path.join(ROOT, "..", "shared", "data"))
 
 # A stand-alone script of the I/O tests (run with its own arguments by ctest), not a pytest module.
 collect_ignore = ["test_vdb_import.py"]

@@ -79,6 +79,23 @@ def test_import_savu_stack(scene, shared_data):
     assert obj.d2vr.info
 
 
+def test_import_savu_stack_by_a_relative_path(scene, shared_data, monkeypatch):
+    """A relative folder path is resolved once (it was joined twice: ../shared/data/shared/data/...),
+    and the Savu layout is recognised by d2vr.load_projection_set itself."""
+    folder = os.path.join(shared_data, "savu_image_test")
+    if not os.path.isdir(folder):
+        pytest.skip("no savu_image_test")
+    monkeypatch.chdir(os.path.join(shared_data, "..", ".."))
+    rel = os.path.relpath(folder)
+    assert not os.path.isabs(rel)
+    assert bpy.ops.d2vr.import_projections(filepath=rel, center_mode="MANUAL", center_px=85.8) == {"FINISHED"}
+    from d2vr_blender import cache
+
+    s, report = cache.projection_set(bpy.context.active_object)
+    assert (s.views, s.rows, s.cols) == (91, 135, 160)
+    assert os.path.isabs(cache.source_path(bpy.context.active_object))
+
+
 def test_import_tooth_h5(scene, shared_data):
     path = os.path.join(shared_data, "tooth.h5")
     if not os.path.isfile(path):
