@@ -475,6 +475,9 @@ std::vector<double> hdf5_read_vector(const fs::path& file, const std::string& da
     if (rank != 1 || (c != H5T_INTEGER && c != H5T_FLOAT))
         throw_error<ShapeError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " is ", h5_type_name(type.get()),
                                 " with ", rank, " dimensions; expected a 1-D numeric dataset (one angle per view)");
+    if (static_cast<std::uintmax_t>(n) > kMaxViews)  // a declared count, checked before reading (angles.hpp)
+        throw_error<ShapeError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " has ", n,
+                                " entries; expected at most ", kMaxViews, " (one angle per view)");
     std::vector<double> out(static_cast<std::size_t>(n));
     if (n > 0 && H5Dread(d.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
         throw_error<IoError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " could not be read");

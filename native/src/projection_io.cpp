@@ -308,6 +308,7 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     const std::vector<double>& angles = plan.angles_rad;
     const std::size_t K = plan.kept.size();
     rep.views = plan.kept;
+    check_center_row(m.center_row_px, V, where);  // before any pixel is read
 
     // 3. Crop and bin ranges.
     const auto cr = pick(opt.crop_rows, m.crop_rows, std::array<std::size_t, 2>{0, V});
@@ -399,7 +400,6 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     g.dv_mm = px[1] * static_cast<double>(bin[0]);
     g.center_u_px = 0.5 * static_cast<double>(Uo);
     g.center_v_px = 0.5 * static_cast<double>(Vo);
-    check_center_row(m.center_row_px, V, where);
     if (m.center_row_px) g.center_v_px = column_after_crop_bin(*m.center_row_px, cr[0], bin[0]) + 0.5;
 
     std::optional<double> given = opt.center_of_rotation_px ? opt.center_of_rotation_px : m.center_of_rotation_px;

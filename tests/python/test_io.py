@@ -333,6 +333,18 @@ def test_angles_in_the_wrong_unit_say_what_was_meant(tmp_path):
     assert s3.shape == (60, 1, 8)
 
 
+def test_huge_theta_is_refused_before_reading(tmp_path):
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(tmp_path / "t.h5", "w") as f:
+        f["exchange/data"] = np.full((4, 1, 8), 1000.0, np.float32)
+        f["exchange/data_white"] = np.full((1, 1, 8), 2000.0, np.float32)
+        f.create_dataset("exchange/theta", shape=(2_000_000_000,), dtype="f8", chunks=(1 << 16,))
+    t0 = time.perf_counter()
+    with pytest.raises(d2vr.ShapeError, match="2000000000 entries; expected at most 1000000"):
+        d2vr.load_projection_set(str(tmp_path / "t.h5"), center_of_rotation_px=3.5)
+    assert time.perf_counter() - t0 < 5.0
+
+
 def test_fifo_and_symlink_loop_are_io_errors(tmp_path):
     body = good_body(tmp_path)
     os.mkfifo(tmp_path / "fifo")
