@@ -166,8 +166,9 @@ public:
     /// Refuses keys outside `accepted`, naming the key, the file and the accepted list.
     void check_keys(const json& obj, const std::string& field, std::initializer_list<const char*> accepted) const {
         check_object(obj, field);
-        for (const auto& [key, value] : obj.items()) {
-            (void)value;
+        for (const auto& item : obj.items()) {
+            // A named copy, not a structured binding: clang 14 (make fuzz) cannot capture those.
+            const std::string& key = item.key();
             if (std::none_of(accepted.begin(), accepted.end(), [&](const char* a) { return key == a; }))
                 fail(field.empty() ? "(top level)" : field, "has unknown key '", key, "'; expected one of ",
                      join(accepted));
