@@ -14,6 +14,8 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+
+#include <unistd.h>
 #include <vector>
 
 namespace fs = std::filesystem;
@@ -51,7 +53,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         s.raw.dtype = static_cast<d2vr::RawDtype>(b % 8);
         s.raw.big_endian = (b & 8) != 0;
         s.raw.header_bytes = (b >> 4) & 3;
-        s.raw.shape = {1 + (b >> 6), 4, 4};
+        s.raw.shape = {static_cast<std::size_t>(1 + (b >> 6)), 4, 4};
     } else {
         s.kind = FrameSource::Kind::files;
     }
