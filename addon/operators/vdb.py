@@ -87,6 +87,8 @@ class D2VR_OT_export_vdb(OnActiveVolume, bpy.types.Operator, ExportHelper):
         t0 = time.perf_counter()
         grid = grid_field(obj, self.resolution, self.filter)
         t_grid = time.perf_counter() - t0
+        # export_vdb raises (an IoError, reported by reports_user_errors) on any failed write, and
+        # then nothing was replaced: only a file that was written and read back whole is imported.
         rep = d2vr.export_vdb(grid, path, metadata={"d2vr_source": obj.d2vr.source or obj.d2vr.phantom,
                                                      "d2vr_filter": self.filter})
         p = obj.d2vr

@@ -1,7 +1,9 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // Frame stacks from images (OpenImageIO), raw binary and HDF5 (C library), and their writers.
 #include "frame_source.hpp"
+#include "oiio_output.hpp"
 
+#include <d2vr/atomic_file.hpp>
 #include <d2vr/error.hpp>
 
 #include <OpenImageIO/imageio.h>
@@ -482,77 +484,102 @@ std::vector<double> hdf5_read_vector(const fs::path& file, const std::string& da
 }
 
 // ---------------------------------------------------------------- writers
+// Each writes a new file inside save_projection_set's temporary folder (AtomicDir) with checked
+// writes (OutputFile) and fsyncs it; the folder's commit syncs the folders and renames it.
 
 void write_float_image(const fs::path& file, const float* data, std::size_t rows, std::size_t cols) {
-    auto out = OIIO::ImageOutput::create(file.string());
-    if (!out) throw_error<IoError>("save_projection_set: no image writer for ", quoted(file), ": ", OIIO::geterror());
-    OIIO::ImageSpec spec(static_cast<int>(cols), static_cast<int>(rows), 1, OIIO::TypeDesc::FLOAT);
-    if (!out->open(file.string(), spec) || !out->write_image(OIIO::TypeDesc::FLOAT, data) || !out->close())
-        throw_error<IoError>("save_projection_set: writing ", quoted(file), " failed: ", out->geterror());
+    OutputFile out(file, "save_projection_set", file);
+    const OIIO::ImageSpec spec(static_cast<int>(cols), static_cast<int>(rows), 1, OIIO::TypeDesc::FLOAT);
+    const float* const images[1] = {data};
+    write_oiio_images(out, file.string(), spec, images, 1);
+    out.sync_and_close();
 }
 
 void write_multipage_tiff(const fs::path& file, const float* data, std::size_t frames, std::size_t rows, std::size_t cols) {
-    auto out = OIIO::ImageOutput::create(file.string());
-    if (!out) throw_error<IoError>("save_projection_set: no TIFF writer for ", quoted(file), ": ", OIIO::geterror());
-    OIIO::ImageSpec spec(static_cast<int>(cols), static_cast<int>(rows), 1, OIIO::TypeDesc::FLOAT);
-    std::vector<OIIO::ImageSpec> specs(frames, spec);
-    if (!out->supports("multiimage"))
-        throw_error<IoError>("save_projection_set: ", quoted(file), " is not a multi-image format; expected .tif");
-    bool ok = out->open(file.string(), static_cast<int>(frames), specs.data());
-    for (std::size_t i = 0; ok && i < frames; ++i) {
-        if (i > 0) ok = out->open(file.string(), spec, OIIO::ImageOutput::AppendSubimage);
-        ok = ok && out->write_image(OIIO::TypeDesc::FLOAT, data + i * rows * cols);
-    }
-    ok = out->close() && ok;
-    if (!ok) throw_error<IoError>("save_projection_set: writing ", quoted(file), " failed: ", out->geterror());
+    OutputFile out(file, "save_projection_set", file);
+    const OIIO::ImageSpec spec(static_cast<int>(cols), static_cast<int>(rows), 1, OIIO::TypeDesc::FLOAT);
+    std::vector<const float*> pages(frames);
+    for (std::size_t i = 0; i < frames; ++i) pages[i] = data + i * rows * cols;
+    write_oiio_images(out, file.string(), spec, pages.data(), frames);
+    out.sync_and_close();
 }
 
 void write_raw_float(const fs::path& file, const float* data, std::size_t count) {
-    std::ofstream out(file, std::ios::binary);
+    OutputFile out(file, "save_projection_set", file);
     if constexpr (std::endian::native == std::endian::little) {
-        out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(count * sizeof(float)));
+        out.write(data, count * sizeof(float));
     } else {
-        for (std::size_t k = 0; k < count; ++k) {
-            unsigned char b[4];
-            std::memcpy(b, data + k, 4);
-            std::reverse(b, b + 4);
-            out.write(reinterpret_cast<const char*>(b), 4);
+        std::vector<unsigned char> chunk;
+        for (std::size_t k0 = 0; k0 < count; k0 += 1 << 16) {
+            const std::size_t n = std::min<std::size_t>(count - k0, 1 << 16);
+            chunk.resize(4 * n);
+            for (std::size_t k = 0; k < n; ++k) {
+                std::memcpy(chunk.data() + 4 * k, data + k0 + k, 4);
+                std::reverse(chunk.data() + 4 * k, chunk.data() + 4 * k + 4);
+            }
+            out.write(chunk.data(), chunk.size());
         }
     }
-    out.close();
-    if (!out) throw_error<IoError>("save_projection_set: writing ", quoted(file), " failed (disk full?)");
+    out.sync_and_close();
 }
 
 void write_hdf5_exchange(const fs::path& file, const float* data, std::size_t frames, std::size_t rows, std::size_t cols,
                          const std::vector<double>& theta_deg, const std::vector<float>& white,
                          const std::vector<float>& dark) {
-    H5Quiet quiet;
-    const std::string where = "save_projection_set: writing " + quoted(file);
-    H5Id f(H5Fcreate(file.string().c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
-    if (!f.ok()) throw_error<IoError>(where, " failed: HDF5 cannot create the file");
-    H5Id g(H5Gcreate2(f.get(), "/exchange", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose);
-    auto put = [&](const char* name, hid_t mem_type, hid_t file_type, int rank, const hsize_t* dims, const void* buf) {
-        H5Id space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
-        H5Id d(H5Dcreate2(f.get(), name, file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose);
-        if (!d.ok() || H5Dwrite(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0)
-            throw_error<IoError>(where, " failed at dataset ", name);
-    };
-    const hsize_t dims[3] = {frames, rows, cols};
-    put("/exchange/data", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, dims, data);
-    const hsize_t nt = theta_deg.size();
-    put("/exchange/theta", H5T_NATIVE_DOUBLE, H5T_IEEE_F64LE, 1, &nt, theta_deg.data());
-    const hsize_t fd[3] = {1, rows, cols};
-    if (!white.empty()) put("/exchange/data_white", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, fd, white.data());
-    if (!dark.empty()) put("/exchange/data_dark", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, fd, dark.data());
-    // Data Exchange marks its layout with a string dataset /implements = "exchange".
-    H5Id st(H5Tcopy(H5T_C_S1), H5Tclose);
-    const char* impl = "exchange";
-    H5Tset_size(st.get(), std::strlen(impl));
-    H5Id sc(H5Screate(H5S_SCALAR), H5Sclose);
-    H5Id di(H5Dcreate2(f.get(), "/implements", st.get(), sc.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose);
-    if (!di.ok() || H5Dwrite(di.get(), st.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, impl) < 0)
-        throw_error<IoError>(where, " failed at /implements");
-    if (H5Fflush(f.get(), H5F_SCOPE_GLOBAL) < 0) throw_error<IoError>(where, " failed to flush (disk full?)");
+    // HDF5 builds the file in memory (core driver, no backing store) and D2VR writes the image
+    // with checked writes. Letting HDF5 write the file itself reports a full disk, but a failed
+    // write leaves HDF5 with a file it cannot close, and the process crashes at exit (in HDF5's
+    // cleanup); in memory nothing of HDF5 can fail that way. Costs the file's size twice, briefly.
+    OutputFile out(file, "save_projection_set", file);
+    const double data_bytes = static_cast<double>(frames) * static_cast<double>(rows) * static_cast<double>(cols) * 4.0 +
+                              8.0 * static_cast<double>(theta_deg.size()) + 4.0 * static_cast<double>(white.size() + dark.size());
+    check_allocation("save_projection_set: HDF5 file image", 2.0 * data_bytes);
+    std::vector<unsigned char> image;
+    {
+        H5Quiet quiet;
+        auto failed = [&](const std::string& step) {
+            throw_error<IoError>("save_projection_set: writing ", quoted(file), " failed at ", step, " (HDF5, in memory)");
+        };
+        H5Id fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+        const auto increment = static_cast<std::size_t>(std::min(data_bytes + (1 << 20), 1.0 * (1u << 30)));
+        if (!fapl.ok() || H5Pset_fapl_core(fapl.get(), increment, false) < 0) failed("the memory driver");
+        H5Id f(H5Fcreate(file.string().c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()), H5Fclose);
+        if (!f.ok()) failed("creating the file");
+        const hid_t fid = f.get();
+        {
+            H5Id g(H5Gcreate2(fid, "/exchange", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose);
+            if (!g.ok()) failed("/exchange");
+        }
+        auto put = [&](const char* name, hid_t mem_type, hid_t file_type, int rank, const hsize_t* dims, const void* buf) {
+            H5Id space(H5Screate_simple(rank, dims, nullptr), H5Sclose);
+            H5Id d(H5Dcreate2(fid, name, file_type, space.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose);
+            if (!space.ok() || !d.ok() || H5Dwrite(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf) < 0)
+                failed(std::string("dataset ") + name);
+        };
+        const hsize_t dims[3] = {frames, rows, cols};
+        put("/exchange/data", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, dims, data);
+        const hsize_t nt = theta_deg.size();
+        put("/exchange/theta", H5T_NATIVE_DOUBLE, H5T_IEEE_F64LE, 1, &nt, theta_deg.data());
+        const hsize_t fd[3] = {1, rows, cols};
+        if (!white.empty()) put("/exchange/data_white", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, fd, white.data());
+        if (!dark.empty()) put("/exchange/data_dark", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, 3, fd, dark.data());
+        {
+            // Data Exchange marks its layout with a string dataset /implements = "exchange".
+            H5Id st(H5Tcopy(H5T_C_S1), H5Tclose);
+            const char* impl = "exchange";
+            if (!st.ok() || H5Tset_size(st.get(), std::strlen(impl)) < 0) failed("/implements");
+            H5Id sc(H5Screate(H5S_SCALAR), H5Sclose);
+            H5Id di(H5Dcreate2(fid, "/implements", st.get(), sc.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose);
+            if (!di.ok() || H5Dwrite(di.get(), st.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, impl) < 0) failed("/implements");
+        }
+        if (H5Fflush(fid, H5F_SCOPE_GLOBAL) < 0) failed("flush");
+        const ssize_t n = H5Fget_file_image(fid, nullptr, 0);
+        if (n <= 0) failed("the file image");
+        image.resize(static_cast<std::size_t>(n));
+        if (H5Fget_file_image(fid, image.data(), image.size()) != n) failed("the file image");
+    }
+    out.write(image.data(), image.size());
+    out.sync_and_close();
 }
 
 }  // namespace d2vr::detail

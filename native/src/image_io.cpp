@@ -1,16 +1,21 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
-// Image output through OpenImageIO, atomically (temporary file + rename).
+// Image output through OpenImageIO, durably (atomic_file.hpp): encoded through an IOProxy into a
+// temporary beside the target with checked writes, fsync'd and renamed into place.
+#include "oiio_output.hpp"
+
+#include <d2vr/atomic_file.hpp>
 #include <d2vr/error.hpp>
 #include <d2vr/image_io.hpp>
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cctype>
-#include <chrono>
+#include <cstdint>
 #include <filesystem>
-#include <system_error>
+#include <mutex>
+#include <vector>
 
 namespace d2vr {
 
@@ -46,21 +51,146 @@ OIIO::TypeDesc pixel_type(const std::string& path, const std::string& ext, int b
                                  "'; expected one of .png, .exr, .tif, .tiff");
 }
 
-std::string temporary_name(const std::filesystem::path& target) {
-    static std::atomic<unsigned> counter{0};
-    const auto stamp = std::chrono::steady_clock::now().time_since_epoch().count();
-    // Appended piece by piece: GCC 12 warns falsely (-Wrestrict) on "." + std::string&&.
-    std::string name(1, '.');
-    name += target.stem().string();
-    name += ".d2vr-tmp-";
-    name += std::to_string(stamp);
-    name += '-';
-    name += std::to_string(counter.fetch_add(1));
-    name += target.extension().string();
-    return (target.parent_path() / name).string();
+}  // namespace
+
+}  // namespace d2vr
+
+namespace d2vr::detail {
+
+namespace {
+
+/// OpenImageIO's I/O through an OutputFile: every write is a checked pwrite, and the first
+/// failure is kept (writers that ignore a short write, as PNG's does, cannot hide it). Reads are
+/// served too: libtiff reads its previous directory back when it appends a page.
+class OutputFileProxy final : public OIIO::Filesystem::IOProxy {
+public:
+    explicit OutputFileProxy(OutputFile& file) : IOProxy(file.path().string(), Write), m_file(file) {}
+    const char* proxytype() const override { return "d2vr-output-file"; }
+    bool seek(int64_t offset) override {
+        if (offset < 0) return false;
+        m_pos = offset;
+        return true;
+    }
+    size_t write(const void* buf, size_t size) override {
+        const size_t n = pwrite(buf, size, m_pos);
+        m_pos += static_cast<int64_t>(n);
+        return n;
+    }
+    size_t pwrite(const void* buf, size_t size, int64_t offset) override {
+        if (offset < 0) return 0;
+        int err = 0;
+        const size_t n = m_file.try_pwrite(buf, size, static_cast<std::uint64_t>(offset), err);
+        std::lock_guard<std::mutex> lock(m_mutex);
+        m_size = std::max<std::uint64_t>(m_size, static_cast<std::uint64_t>(offset) + n);
+        if (err && !m_errno) m_errno = err;
+        return n;
+    }
+    size_t read(void* buf, size_t size) override {
+        const size_t n = pread(buf, size, m_pos);
+        m_pos += static_cast<int64_t>(n);
+        return n;
+    }
+    size_t pread(void* buf, size_t size, int64_t offset) override {
+        return offset < 0 ? 0 : m_file.try_pread(buf, size, static_cast<std::uint64_t>(offset));
+    }
+    size_t size() const override {
+        std::lock_guard<std::mutex> lock(m_mutex);
+        return static_cast<size_t>(m_size);
+    }
+    /// The errno of the first failed write (0: none).
+    int first_errno() const {
+        std::lock_guard<std::mutex> lock(m_mutex);
+        return m_errno;
+    }
+
+private:
+    OutputFile& m_file;
+    mutable std::mutex m_mutex;
+    std::uint64_t m_size = 0;
+    int m_errno = 0;
+};
+
+/// open + write_image per subimage + close; false on OpenImageIO's first reported failure.
+bool write_subimages(OIIO::ImageOutput& out, const std::string& name, const OIIO::ImageSpec& spec,
+                     const float* const* pixels, std::size_t count) {
+    bool ok = true;
+    if (count == 1) {
+        ok = out.open(name, spec);
+    } else {
+        std::vector<OIIO::ImageSpec> specs(count, spec);
+        ok = out.open(name, static_cast<int>(count), specs.data());
+    }
+    for (std::size_t i = 0; ok && i < count; ++i) {
+        if (i > 0) ok = out.open(name, spec, OIIO::ImageOutput::AppendSubimage);
+        // OIIO converts float to the file's type with clamping and rounding for integer types.
+        ok = ok && out.write_image(OIIO::TypeDesc::FLOAT, pixels[i]);
+    }
+    return out.close() && ok;
+}
+
+/// Whether every subimage of the file reads back whole (for writers used without a proxy).
+bool reads_back_whole(const std::string& name, std::size_t count, const OIIO::ImageSpec& spec) {
+    auto in = OIIO::ImageInput::open(name);
+    if (!in) {
+        (void)OIIO::geterror();
+        return false;
+    }
+    std::vector<float> buf(static_cast<std::size_t>(spec.width) * static_cast<std::size_t>(spec.height) *
+                           static_cast<std::size_t>(spec.nchannels));
+    bool ok = true;
+    for (std::size_t i = 0; ok && i < count; ++i)
+        ok = in->seek_subimage(static_cast<int>(i), 0) &&
+             in->read_image(static_cast<int>(i), 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, buf.data()) &&
+             !in->has_error();
+    (void)in->geterror();
+    in->close();
+    return ok;
 }
 
 }  // namespace
+
+void write_oiio_images(OutputFile& file, const std::string& format_path, const OIIO::ImageSpec& spec,
+                       const float* const* pixels, std::size_t count) {
+    OutputFileProxy proxy(file);  // outlives `out`, whose destructor may still close through it
+    auto out = OIIO::ImageOutput::create(format_path);
+    if (!out)
+        throw_error<IoError>(file.where(), ": no image writer for '", file.shown().string(), "': ", OIIO::geterror());
+    if (count > 1 && !out->supports("multiimage"))
+        throw_error<IoError>(file.where(), ": '", file.shown().string(), "' is not a multi-image format; expected .tif");
+    const std::string name = file.path().string();
+    // OpenImageIO 2.4 with this libtiff fails to write the (empty) Exif directory of every TIFF and
+    // says so only in geterror(), with close() true: D2VR writes no Exif, so none is asked for.
+    OIIO::ImageSpec file_spec = spec;
+    const bool tiff = std::string(out->format_name()) == "tiff";
+    if (tiff) file_spec.attribute("tiff:write_exif", 0);
+    // Through an IOProxy its TIFF writer also loses every page after the first (the directories
+    // are not linked), so TIFF goes by name: libtiff checks its own writes, and the file is read
+    // back whole before it counts as written.
+    const bool by_proxy = out->supports("ioproxy") && !tiff;
+    if (by_proxy && out->set_ioproxy(&proxy)) {
+        const bool ok = write_subimages(*out, name, file_spec, pixels, count);
+        const std::string err = out->geterror();
+        // The OS reason first: an OpenImageIO message after a failed write is only its echo.
+        if (proxy.first_errno()) file.fail(proxy.first_errno(), "write");
+        // A message with a true result is a failure too (a writer that reports and goes on).
+        if (!ok || !err.empty())
+            throw_error<IoError>(file.where(), ": writing '", file.shown().string(), "' failed: ", err);
+        return;
+    }
+    // By name: OpenImageIO opens the temporary itself (the same inode), and only reading it all
+    // back shows whether every byte arrived.
+    const bool ok = write_subimages(*out, name, file_spec, pixels, count);
+    const std::string err = out->geterror();
+    if (!ok || !err.empty() || !reads_back_whole(name, count, file_spec)) {
+        if (const int e = file.probe_write_errno()) file.fail(e, "write");
+        throw_error<IoError>(file.where(), ": writing '", file.shown().string(), "' failed: ",
+                             err.empty() ? std::string("it does not read back whole") : err);
+    }
+}
+
+}  // namespace d2vr::detail
+
+namespace d2vr {
 
 void write_image(const std::string& path, const float* pixels, std::size_t width, std::size_t height,
                  std::size_t channels, int bits) {
@@ -72,36 +202,14 @@ void write_image(const std::string& path, const float* pixels, std::size_t width
     if (!pixels) throw_error<InvalidArgument>("write_image: pixels is null for '", path, "'");
     const std::string ext = extension_of(path);
     const OIIO::TypeDesc type = pixel_type(path, ext, bits);
-    const std::filesystem::path target(path);
-    std::error_code ec;
-    const std::filesystem::path dir = target.has_parent_path() ? target.parent_path() : std::filesystem::path(".");
-    if (!std::filesystem::is_directory(dir, ec))
-        throw_error<IoError>("write_image: directory of '", path, "' does not exist; expected an existing folder, got '",
-                             dir.string(), "'");
-    const std::string tmp = temporary_name(target);
-    auto out = OIIO::ImageOutput::create(tmp);
-    if (!out)
-        throw_error<IoError>("write_image: cannot create a writer for '", path, "': ", OIIO::geterror());
     OIIO::ImageSpec spec(int(width), int(height), int(channels), type);
     if (channels == 4) spec.alpha_channel = 3;
     if (channels == 2) spec.alpha_channel = 1;
     if (ext == ".exr") spec.attribute("compression", "zip");
-    if (!out->open(tmp, spec))
-        throw_error<IoError>("write_image: cannot open '", path, "' for writing: ", out->geterror());
-    // OIIO converts float to the file's type with clamping and rounding for integer types.
-    const bool ok = out->write_image(OIIO::TypeDesc::FLOAT, pixels);
-    const std::string err = ok ? std::string() : out->geterror();
-    const bool closed = out->close();
-    if (!ok || !closed) {
-        std::filesystem::remove(tmp, ec);
-        throw_error<IoError>("write_image: writing '", path, "' failed: ", ok ? out->geterror() : err);
-    }
-    std::filesystem::rename(tmp, target, ec);
-    if (ec) {
-        std::error_code ec2;
-        std::filesystem::remove(tmp, ec2);
-        throw_error<IoError>("write_image: cannot move the finished image to '", path, "': ", ec.message());
-    }
+    detail::AtomicFile file(path, "write_image");
+    const float* const images[1] = {pixels};
+    detail::write_oiio_images(file.file(), path, spec, images, 1);
+    file.commit();
 }
 
 FloatImage read_image(const std::string& path) {

@@ -1,5 +1,6 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // Loading a scan into a ProjectionSet (manifest or HDF5 Data Exchange), and saving one.
+#include <d2vr/atomic_file.hpp>
 #include <d2vr/error.hpp>
 #include <d2vr/projection_io.hpp>
 
@@ -329,19 +330,6 @@ SaveOptions::Format parse_save_format(const std::string& name) {
     throw_error<InvalidArgument>("save_projection_set: format '", name, "'; expected one of folder, multipage-tiff, raw, hdf5");
 }
 
-namespace {
-/// A new, unique folder beside `target` (mkdtemp: atomic, never collides).
-fs::path make_temp_dir(const fs::path& target, const char* tag) {
-    std::string tmpl = (target.parent_path() / (target.filename().string() + tag + "XXXXXX")).string();
-    std::vector<char> buf(tmpl.begin(), tmpl.end());
-    buf.push_back('\0');
-    if (!mkdtemp(buf.data()))
-        throw_error<IoError>("save_projection_set: cannot create a folder beside '", target.string(), "' (",
-                             std::strerror(errno), "); expected a writable parent folder");
-    return fs::path(buf.data());
-}
-}  // namespace
-
 fs::path save_projection_set(const ProjectionSet& set, const fs::path& dir_in, const SaveOptions& opt) {
     constexpr const char* where = "save_projection_set";
     std::error_code ec;
@@ -358,7 +346,10 @@ fs::path save_projection_set(const ProjectionSet& set, const fs::path& dir_in, c
 
     const std::size_t K = set.views(), V = set.rows(), U = set.cols();
     const ParallelGeometry& g = set.geometry();
-    const fs::path tmp = make_temp_dir(target, ".tmp-");
+    // Durably (atomic_file.hpp): every file is written into a temporary folder beside the target
+    // with checked writes and fsync'd; the folder is then synced and renamed into place.
+    detail::AtomicDir out(target, where);
+    const fs::path& tmp = out.path();
     try {
         // The data as it goes to disk: line integrals, or counts I = N0 exp(-p).
         std::vector<float> counts;
@@ -386,7 +377,7 @@ fs::path save_projection_set(const ProjectionSet& set, const fs::path& dir_in, c
                 const std::string ext = opt.extension.empty() || opt.extension[0] == '.' ? opt.extension : "." + opt.extension;
                 if (ext != ".tif" && ext != ".tiff" && ext != ".exr")
                     throw_error<InvalidArgument>(where, ": extension '", opt.extension, "'; expected .tif or .exr (float32)");
-                fs::create_directory(tmp / "images");
+                fs::create_directory(tmp / "images");  // throws filesystem_error, made an IoError below
                 for (std::size_t i = 0; i < K; ++i) {
                     char name[32];
                     std::snprintf(name, sizeof name, "proj_%05zu", i);
@@ -433,27 +424,14 @@ fs::path save_projection_set(const ProjectionSet& set, const fs::path& dir_in, c
         }
         const std::string text = manifest_to_json(m);
         {
-            std::ofstream out(tmp / "manifest.json", std::ios::binary);
-            out << text;
-            out.close();
-            if (!out) throw_error<IoError>(where, ": writing '", (tmp / "manifest.json").string(), "' failed (disk full?)");
+            detail::OutputFile mf(tmp / "manifest.json", where, tmp / "manifest.json");
+            mf.write(text.data(), text.size());
+            mf.sync_and_close();
         }
-        // Into place: the old folder (if overwriting) moves aside first, then goes.
-        if (fs::exists(target, ec)) {
-            const fs::path old = make_temp_dir(target, ".old-");
-            fs::remove(old);
-            fs::rename(target, old);
-            fs::rename(tmp, target);
-            fs::remove_all(old, ec);
-        } else {
-            fs::rename(tmp, target);
-        }
+        // Into place: an old folder (if overwriting) moves aside first, then goes.
+        out.commit(opt.overwrite);
     } catch (const fs::filesystem_error& e) {
-        fs::remove_all(tmp, ec);
         throw_error<IoError>(where, ": '", target.string(), "': ", e.what());
-    } catch (...) {
-        fs::remove_all(tmp, ec);
-        throw;
     }
     return target / "manifest.json";
 }

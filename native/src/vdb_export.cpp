@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // OpenVDB export. Built in the core library (default visibility): OpenVDB's registries must not
 // be hidden inside the pybind11 module (BLENDER.md: openvdb::initialize() segfaults there).
+#include <d2vr/atomic_file.hpp>
 #include <d2vr/error.hpp>
 #include <d2vr/vdb_export.hpp>
 
@@ -14,11 +15,8 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cerrno>
-#include <cstring>
 #include <mutex>
 #include <type_traits>
-#include <unistd.h>
 
 namespace d2vr {
 
@@ -57,17 +55,49 @@ std::vector<float> central_gradient(const float* f, std::array<std::size_t, 3> n
     return g;
 }
 
-/// A unique temporary name beside `path`, created empty (mkstemp); the caller renames it.
-fs::path temp_beside(const fs::path& path) {
-    std::string tmpl = path.string() + ".tmp-XXXXXX";
-    std::vector<char> buf(tmpl.begin(), tmpl.end());
-    buf.push_back('\0');
-    const int fd = mkstemp(buf.data());
-    if (fd < 0)
-        throw_error<IoError>(kWhere, ": cannot create a file beside '", path.string(), "' (", std::strerror(errno),
-                             "); expected a writable folder");
-    close(fd);
-    return fs::path(buf.data());
+/// Whether `back` holds exactly the active values of `written` (tiles included) and no others.
+template <class GridT>
+bool same_active_values(const GridT& written, const GridT& back) {
+    if (written.activeVoxelCount() != back.activeVoxelCount()) return false;
+    auto acc = back.getConstAccessor();
+    for (auto it = written.cbeginValueOn(); it; ++it) {
+        if (it.isVoxelValue()) {
+            if (!acc.isValueOn(it.getCoord()) || !(acc.getValue(it.getCoord()) == *it)) return false;
+            continue;
+        }
+        const openvdb::CoordBBox tile = it.getBoundingBox();  // an active tile: every voxel of it
+        for (auto c = tile.begin(); c; ++c)
+            if (!acc.isValueOn(*c) || !(acc.getValue(*c) == *it)) return false;
+    }
+    return true;  // equal counts and written's active set inside back's: the same set
+}
+
+/// Reads every grid of the written file back and compares it with what was written. io::File
+/// writes through its own std::ofstream and never checks it, so a full disk or a file-size limit
+/// leaves a short file behind a successful write(); only reading it all back shows that. Empty
+/// string: the file is whole; else what is wrong.
+std::string verify_vdb(const fs::path& file_path, const openvdb::GridPtrVec& grids) {
+    try {
+        openvdb::io::File file(file_path.string());
+        file.open(false);  // no delayed loading: every buffer is read now
+        for (const auto& g : grids) {
+            if (!file.hasGrid(g->getName())) return "grid '" + g->getName() + "' is missing";
+            const openvdb::GridBase::Ptr back = file.readGrid(g->getName());
+            bool same = false;
+            if (auto f = openvdb::gridConstPtrCast<openvdb::FloatGrid>(g)) {
+                const auto fb = openvdb::gridPtrCast<openvdb::FloatGrid>(back);
+                same = fb && same_active_values(*f, *fb);
+            } else if (auto v = openvdb::gridConstPtrCast<openvdb::Vec3SGrid>(g)) {
+                const auto vb = openvdb::gridPtrCast<openvdb::Vec3SGrid>(back);
+                same = vb && same_active_values(*v, *vb);
+            }
+            if (!same) return "grid '" + g->getName() + "' reads back different";
+        }
+        file.close();
+    } catch (const std::exception& e) {
+        return e.what();
+    }
+    return {};
 }
 
 template <class GridT>
@@ -225,19 +255,25 @@ VdbExportReport export_vdb(const float* data, std::array<std::size_t, 3> n, cons
         grids.push_back(gg);
     }
 
-    const fs::path tmp = temp_beside(path);
+    // Durably (atomic_file.hpp): a temporary beside the target, written by io::File (io::Stream
+    // would write grid offsets 0, which io::File and Blender cannot read), fsync'd, read back
+    // whole, then renamed over the target. Any failure leaves an existing file unchanged.
+    detail::AtomicFile out(path, kWhere);
     try {
-        openvdb::io::File file(tmp.string());
+        openvdb::io::File file(out.file().path().string());
         file.write(grids);
         file.close();
-        fs::rename(tmp, path);
     } catch (const openvdb::Exception& e) {
-        fs::remove(tmp, ec);
+        if (const int err = out.file().probe_write_errno()) out.file().fail(err, "write");
         throw_error<IoError>(kWhere, ": writing '", path.string(), "' failed: ", e.what());
-    } catch (const fs::filesystem_error& e) {
-        fs::remove(tmp, ec);
-        throw_error<IoError>(kWhere, ": moving the file into '", path.string(), "' failed: ", e.what());
     }
+    out.file().sync();
+    if (const std::string wrong = verify_vdb(out.file().path(), grids); !wrong.empty()) {
+        if (const int err = out.file().probe_write_errno()) out.file().fail(err, "write");
+        throw_error<IoError>(kWhere, ": writing '", path.string(), "' failed: the file does not read back whole (",
+                             wrong, "); expected every grid as written. Nothing was replaced");
+    }
+    out.commit();
     rep.path = path;
     rep.voxel_size = {h[0] * s, h[1] * s, h[2] * s};
     rep.translation = {t.x(), t.y(), t.z()};

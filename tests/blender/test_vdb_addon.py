@@ -75,3 +75,35 @@ def test_compare_reports_rms_and_times(scene, tmp_path):
         assert name in bpy.data.images
     assert scene.render.engine != "CYCLES" or True
     assert "RMS" in scene.d2vr.last_compare
+
+
+def test_a_failed_export_reports_and_imports_nothing(scene, tmp_path, d2vr):
+    """A write that fails (here a file-size limit, as on a full disk) is reported as an error; the
+    good .vdb already there is left byte-identical and the Volume object keeps showing it (before
+    the durable writes a truncated file replaced it, Blender imported it and aborted)."""
+    import resource
+    import signal
+
+    obj = add_phantom(views=16, size=16, radius_mm=1.0)
+    path = str(tmp_path / "grid.vdb")
+    assert bpy.ops.d2vr.export_vdb(filepath=path, resolution=8) == {"FINISHED"}
+    good = open(path, "rb").read()
+    vol_obj = obj.d2vr.vdb_object
+    volumes = len(bpy.data.volumes)
+    old_handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    # 8^3 floats fit easily; 64^3 floats (1 MiB) do not.
+    resource.setrlimit(resource.RLIMIT_FSIZE, (max(4 * len(good), 64 * 1024), hard))
+    try:
+        with pytest.raises(RuntimeError) as info:
+            bpy.ops.d2vr.export_vdb(filepath=path, resolution=64)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+        signal.signal(signal.SIGXFSZ, old_handler)
+    msg = str(info.value)
+    assert msg.startswith("Error:") and "File too large" in msg and "Traceback" not in msg, msg
+    assert open(path, "rb").read() == good
+    assert not [p for p in os.listdir(tmp_path) if "d2vr-tmp" in p]
+    assert obj.d2vr.vdb_object == vol_obj and len(bpy.data.volumes) == volumes
+    assert obj.d2vr.vdb_resolution == 8
+    assert vol_obj.data.grids.load()

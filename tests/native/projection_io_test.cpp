@@ -115,6 +115,7 @@ TEST(ProjectionIo, SaveRefusesAnExistingFolderAndLeavesNoTemporaries) {
     for (const auto& e : fs::directory_iterator(tmp.path())) {
         ++entries;
         EXPECT_EQ(e.path().filename().string().find(".tmp-"), std::string::npos) << e.path();
+        EXPECT_EQ(e.path().filename().string().find("d2vr-tmp"), std::string::npos) << e.path();
     }
     EXPECT_EQ(entries, 1u);
 }

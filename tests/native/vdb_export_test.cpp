@@ -25,7 +25,10 @@ std::string meta(const VdbGrid& g, const std::string& key) {
 
 std::size_t temporaries(const fs::path& dir) {
     std::size_t n = 0;
-    for (const auto& e : fs::directory_iterator(dir)) n += e.path().filename().string().find(".tmp-") != std::string::npos;
+    for (const auto& e : fs::directory_iterator(dir)) {
+        const std::string name = e.path().filename().string();
+        n += name.find(".tmp-") != std::string::npos || name.find("d2vr-tmp") != std::string::npos;
+    }
     return n;
 }
 

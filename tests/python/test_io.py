@@ -354,4 +354,4 @@ def test_field_export_releases_the_gil_and_can_cancel(tmp_path):
     with pytest.raises(d2vr.Cancelled):
         d2vr.export_vdb(field, str(tmp_path / "c.vdb"), size=8, progress=lambda f: f < 0.3)
     assert not os.path.exists(tmp_path / "c.vdb")
-    assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p]
+    assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p or "d2vr-tmp" in p]

@@ -7,8 +7,10 @@
 //    PNG stores straight alpha: OpenImageIO un-premultiplies on write and premultiplies on read.
 //  - EXR: 32-bit float (bits = 32) or half (bits = 16), associated alpha, linear, no clamping.
 //  - TIFF: 8, 16 or 32 (float) bits.
-// Files are written to a temporary name in the same directory and renamed into place, so a
-// reader never sees a half-written image. Failures throw IoError naming the path.
+// Files are written durably (atomic_file.hpp): to a temporary in the same folder with every write
+// checked, fsync'd and renamed into place, so a reader never sees a half-written image and a
+// failed write (full disk, file-size limit) throws IoError naming the path and the OS reason,
+// leaving an existing file unchanged.
 #include <cstddef>
 #include <string>
 #include <vector>

@@ -6,7 +6,9 @@
 // puts voxel centres at index * voxel size: the transform is scale(h) then translate(lo + h / 2)
 // (an affine scale when h is not cubic), times world_scale (mm -> file units).
 // Sparse: background 0; voxels with |v| <= tolerance (and NaN ones) stay inactive. The file is
-// written to "<path>.tmp-XXXXXX" and renamed, so a failed export leaves no partial file.
+// written durably (atomic_file.hpp): to a temporary beside it, fsync'd, read back whole and
+// compared with what was written, then renamed into place; a failed export (full disk, file-size
+// limit) throws IoError with the OS reason and leaves an existing file unchanged.
 #include <d2vr/field.hpp>
 #include <d2vr/grid_field.hpp>
 #include <d2vr/progress.hpp>
