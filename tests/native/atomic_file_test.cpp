@@ -100,7 +100,7 @@ TEST(AtomicFile, ImagesFailUnderAFileSizeLimitAndKeepTheOldFile) {
             expect_error<IoError>([&] { write_image(p.string(), big.data(), 128, 128, 4, bits); },
                                   {"write_image", p.string(), "File too large"});
         }
-        EXPECT_EQ(bytes_of(p), good) << name;
+        EXPECT_TRUE(bytes_of(p) == good) << name;  // not EXPECT_EQ: no dump of the bytes
         EXPECT_EQ(temporaries(tmp.path()), 0u) << name;
         // Without the limit the same write succeeds and replaces the file.
         write_image(p.string(), big.data(), 128, 128, 4, bits);
@@ -120,9 +120,9 @@ TEST(AtomicFile, VdbFailsUnderAFileSizeLimitAndKeepsTheOldFile) {
         expect_error<IoError>([&] { export_vdb(big.data(), {32, 32, 32}, box, p); },
                               {"export_vdb", p.string(), "File too large"});
     }
-    EXPECT_EQ(bytes_of(p), good);
+    EXPECT_TRUE(bytes_of(p) == good);
     EXPECT_EQ(temporaries(tmp.path()), 0u);
-    EXPECT_EQ(read_vdb_grid(p).data_zyx, small);  // the old grid, whole
+    EXPECT_TRUE(read_vdb_grid(p).data_zyx == small);  // the old grid, whole
 }
 
 TEST(AtomicFile, ProjectionSetsFailUnderAFileSizeLimitAndKeepTheOldFolder) {
@@ -141,7 +141,7 @@ TEST(AtomicFile, ProjectionSetsFailUnderAFileSizeLimitAndKeepTheOldFolder) {
             FileSizeLimit limit(kLimit);
             expect_error<IoError>([&] { save_projection_set(big, dir, o); }, {"save_projection_set", "File too large"});
         }
-        EXPECT_EQ(tree_of(dir), good) << fmt;
+        EXPECT_TRUE(tree_of(dir) == good) << fmt;
         EXPECT_EQ(temporaries(tmp.path()), 0u) << fmt;
         EXPECT_EQ(load_projection_set(dir).set.views(), 3u) << fmt;
     }
