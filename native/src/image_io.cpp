@@ -110,6 +110,13 @@ private:
     int m_errno = 0;
 };
 
+/// OpenImageIO's messages, which may hold several lines, as one line.
+std::string one_line(std::string text) {
+    while (!text.empty() && (text.back() == '\n' || text.back() == ' ')) text.pop_back();
+    for (std::size_t at = text.find('\n'); at != std::string::npos; at = text.find('\n', at)) text.replace(at, 1, "; ");
+    return text;
+}
+
 /// open + write_image per subimage + close; false on OpenImageIO's first reported failure.
 bool write_subimages(OIIO::ImageOutput& out, const std::string& name, const OIIO::ImageSpec& spec,
                      const float* const* pixels, std::size_t count) {
@@ -154,7 +161,8 @@ void write_oiio_images(OutputFile& file, const std::string& format_path, const O
     OutputFileProxy proxy(file);  // outlives `out`, whose destructor may still close through it
     auto out = OIIO::ImageOutput::create(format_path);
     if (!out)
-        throw_error<IoError>(file.where(), ": no image writer for '", file.shown().string(), "': ", OIIO::geterror());
+        throw_error<IoError>(file.where(), ": no image writer for '", file.shown().string(), "': ",
+                             one_line(OIIO::geterror()));
     if (count > 1 && !out->supports("multiimage"))
         throw_error<IoError>(file.where(), ": '", file.shown().string(), "' is not a multi-image format; expected .tif");
     const std::string name = file.path().string();
@@ -169,7 +177,7 @@ void write_oiio_images(OutputFile& file, const std::string& format_path, const O
     const bool by_proxy = out->supports("ioproxy") && !tiff;
     if (by_proxy && out->set_ioproxy(&proxy)) {
         const bool ok = write_subimages(*out, name, file_spec, pixels, count);
-        const std::string err = out->geterror();
+        const std::string err = one_line(out->geterror());
         // The OS reason first: an OpenImageIO message after a failed write is only its echo.
         if (proxy.first_errno()) file.fail(proxy.first_errno(), "write");
         // A message with a true result is a failure too (a writer that reports and goes on).
@@ -180,7 +188,7 @@ void write_oiio_images(OutputFile& file, const std::string& format_path, const O
     // By name: OpenImageIO opens the temporary itself (the same inode), and only reading it all
     // back shows whether every byte arrived.
     const bool ok = write_subimages(*out, name, file_spec, pixels, count);
-    const std::string err = out->geterror();
+    const std::string err = one_line(out->geterror());
     if (!ok || !err.empty() || !reads_back_whole(name, count, file_spec)) {
         if (const int e = file.probe_write_errno()) file.fail(e, "write");
         throw_error<IoError>(file.where(), ": writing '", file.shown().string(), "' failed: ",

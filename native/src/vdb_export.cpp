@@ -158,8 +158,10 @@ VdbExportReport export_vdb(const float* data, std::array<std::size_t, 3> n, cons
     if (!fs::is_directory(parent, ec))
         throw_error<IoError>(kWhere, ": folder '", parent.string(), "' of '", path.string(), "' does not exist");
     const std::size_t count = n[0] * n[1] * n[2];
-    // The cleaned copy plus OpenVDB's tree (at most ~ one float per voxel plus node overhead).
-    check_allocation(kWhere, static_cast<double>(count) * sizeof(float) * (opt.with_gradient ? 8.0 : 2.5));
+    // In floats per voxel: the cleaned copy (1) plus OpenVDB's tree (~1 plus node overhead), and the
+    // largest grid read back by the write check (~1); with gradients also their copy (3), their
+    // tree (3) and, read back, the gradient grid (3) instead of the density.
+    check_allocation(kWhere, static_cast<double>(count) * sizeof(float) * (opt.with_gradient ? 11.0 : 3.5));
     init_openvdb();
 
     VdbExportReport rep;
