@@ -42,13 +42,18 @@ class OutputFile {
 public:
     /// `where` ("write_image") and `shown` (the target the user named) go into messages.
     OutputFile(std::filesystem::path path, std::string where, std::filesystem::path shown);
+    /// Unless sync_and_close() succeeded: closes and removes the file.
     ~OutputFile();
     OutputFile(const OutputFile&) = delete;
     OutputFile& operator=(const OutputFile&) = delete;
 
+    /// The open descriptor (read-write), -1 after sync_and_close().
     int fd() const { return m_fd; }
+    /// Where the bytes go (a temporary for AtomicFile).
     const std::filesystem::path& path() const { return m_path; }
+    /// The path messages name (the target).
     const std::filesystem::path& shown() const { return m_shown; }
+    /// The function messages start with.
     const std::string& where() const { return m_where; }
 
     /// Appends at the end of what this object wrote so far; throws IoError on any failure.
@@ -80,7 +85,9 @@ class AtomicFile {
 public:
     /// Checks that the folder exists, removes stale temporaries there, creates the temporary.
     AtomicFile(const std::filesystem::path& target, std::string where);
+    /// The temporary, to write into.
     OutputFile& file() { return m_file; }
+    /// The path the file appears at on commit().
     const std::filesystem::path& target() const { return m_target; }
     /// fsync + close, rename over the target, fsync the folder. On failure the temporary goes.
     void commit();
@@ -95,10 +102,13 @@ private:
 /// (an existing target moves aside first and goes after) and fsyncs the parent.
 class AtomicDir {
 public:
+    /// Checks that the parent exists, removes stale temporaries there, creates the temporary folder.
     AtomicDir(const std::filesystem::path& target, std::string where);
+    /// Unless committed: removes the temporary folder and everything in it.
     ~AtomicDir();
     AtomicDir(const AtomicDir&) = delete;
     AtomicDir& operator=(const AtomicDir&) = delete;
+    /// The temporary folder, to write into.
     const std::filesystem::path& path() const { return m_tmp; }
     /// Into place; `replace` allows an existing target folder to be replaced.
     void commit(bool replace);
