@@ -285,7 +285,6 @@ ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOption
       m_options(options),
       m_du_mm(set.geometry().du_mm),
       m_dv_mm(set.geometry().dv_mm),
-      m_set(std::make_shared<const ProjectionSet>(set)),
       m_tables(std::make_shared<Tables>()) {
     for (double w : set.weights()) m_weights.push_back(static_cast<float>(w));
     const bool need_du = options.with_gradients && options.gradient == GradientMethod::spectral;
@@ -293,6 +292,19 @@ ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOption
     if (m_options.filter.apron < 3)
         throw_error<InvalidArgument>("ProjectionField: filter.apron is ", m_options.filter.apron,
                                      "; expected >= 3 (the cubic kernels reach 2 columns beyond the detector)");
+    {
+        // Everything the build holds at its peak, checked once before any of it is allocated: the
+        // retained copy of the set, the filtered rows (and dQ/du) with their column aprons, and the
+        // sampling tables built from them with kApronV rows above and below (the filtered rows are
+        // freed after the tables are laid out, but both live while it runs).
+        const double views = double(m_views), rows = double(m_rows), pitch = double(m_cols + 2 * m_options.filter.apron);
+        const double copies = need_du ? 2.0 : 1.0;
+        check_allocation("ProjectionField",
+                         {{"retained set copy", views * rows * double(m_cols) * sizeof(float)},
+                          {"filtered projections", copies * views * rows * pitch * sizeof(float)},
+                          {"sampling tables", copies * views * (rows + 2 * kApronV) * pitch * sizeof(float)}});
+    }
+    m_set = std::make_shared<const ProjectionSet>(set);
     const FilteredProjections fp = filter_projections(set, m_options.filter);
     check_float_range(fp, m_weights);
     build_tables(*m_tables, fp);
@@ -323,6 +335,10 @@ void ProjectionField::ensure_gradients() const {
     std::call_once(m_tables->gradient_once, [this] {
         FilterOptions fo = m_options.filter;
         fo.derivative_u = true;
+        const double per_copy = double(m_views) * double(m_rows) * double(m_cols + 2 * fo.apron) * sizeof(float);
+        check_allocation("ProjectionField.ensure_gradients",
+                         {{"filtered projections and dQ/du", 2.0 * per_copy},
+                          {"derivative tables", per_copy * double(m_rows + 2 * kApronV) / double(std::max<std::size_t>(m_rows, 1))}});
         const FilteredProjections fp = filter_projections(*m_set, fo);
         layout_view_tables(fp.dq_du, m_views, m_rows, fp.pitch(), m_options.interpolation, m_tables->dq);
     });
