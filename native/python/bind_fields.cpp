@@ -10,7 +10,8 @@
 namespace d2vr::python {
 
 namespace {
-py::array_t<float> sample_values(const Field& f, const FloatArray& p) {
+py::array_t<float> sample_values(const Field& f, const py::object& points) {
+    const FloatArray p = real_floats("Field.values", "points", points);
     const std::size_t n = check_points("Field.values", p);
     py::array_t<float> out(n);
     float* o = out.mutable_data();
@@ -19,7 +20,8 @@ py::array_t<float> sample_values(const Field& f, const FloatArray& p) {
     f.values(in, n, o);
     return out;
 }
-py::array_t<float> sample_gradients(const Field& f, const FloatArray& p) {
+py::array_t<float> sample_gradients(const Field& f, const py::object& points) {
+    const FloatArray p = real_floats("Field.gradients", "points", points);
     const std::size_t n = check_points("Field.gradients", p);
     py::array_t<float> out({n, std::size_t(3)});
     float* o = out.mutable_data();
@@ -99,7 +101,8 @@ void bind_fields(py::module_& m) {
              py::arg("gradient") = "finite-difference", py::arg("with_gradients") = false)
         .def(
             "coverage",
-            [](const ProjectionField& f, const FloatArray& p) {
+            [](const ProjectionField& f, const py::object& points) {
+                const FloatArray p = real_floats("ProjectionField.coverage", "points", points);
                 const std::size_t n = check_points("ProjectionField.coverage", p);
                 py::array_t<float> out(n);
                 f.coverage(p.data(), n, out.mutable_data());
@@ -148,7 +151,9 @@ void bind_fields(py::module_& m) {
 
     py::class_<GridField, Field, std::shared_ptr<GridField>>(m, "GridField",
                                                              "Grid baseline: voxels ([z][y][x]) over a box, interpolated.")
-        .def(py::init([](FloatArray data, std::vector<double> lo, std::vector<double> hi, const std::string& interpolation) {
+        .def(py::init([](const py::object& data_obj, std::vector<double> lo, std::vector<double> hi,
+                         const std::string& interpolation) {
+                 const FloatArray data = real_floats("GridField", "data", data_obj);
                  if (data.ndim() != 3)
                      throw_error<ShapeError>("GridField: data must have 3 dimensions (nz, ny, nx); got ndim ", data.ndim());
                  Aabb box{as3("GridField lo", lo), as3("GridField hi", hi)};
@@ -167,8 +172,12 @@ void bind_fields(py::module_& m) {
                 const auto n = grid_size(size);
                 const auto interp = parse_interpolation(interpolation);
                 auto cb = make_progress(progress);
-                py::gil_scoped_release nogil;
-                return std::make_shared<GridField>(GridField::reconstruct(field, n, box, interp, cb));
+                std::shared_ptr<GridField> grid;
+                run_interruptible([&](const std::atomic<bool>& interrupted) {
+                    grid = std::make_shared<GridField>(
+                        GridField::reconstruct(field, n, box, interp, interruptible(cb, interrupted)));
+                });
+                return grid;
             },
             py::arg("field"), py::arg("size"), py::arg("lo") = py::none(), py::arg("hi") = py::none(),
             py::arg("interpolation") = "linear", py::arg("progress") = py::none(),
@@ -216,7 +225,9 @@ void bind_fields(py::module_& m) {
 void bind_field_error(py::module_& m) {
     m.def(
         "field_error",
-        [](const Field& field, const AnalyticField& reference, const FloatArray& points, bool with_gradients, double grad_floor) {
+        [](const Field& field, const AnalyticField& reference, const py::object& points_obj, bool with_gradients,
+           double grad_floor) {
+            const FloatArray points = real_floats("field_error", "points", points_obj);
             const std::size_t n = check_points("field_error", points);
             std::vector<float> p(points.data(), points.data() + 3 * n);
             py::gil_scoped_release nogil;

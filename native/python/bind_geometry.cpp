@@ -22,10 +22,11 @@ std::string weighting_name(AngularWeighting w) {
 void bind_geometry(py::module_& m) {
     py::class_<ParallelGeometry>(m, "ParallelGeometry",
                                  "Parallel-beam geometry about world z: angles (rad), pixel pitch (mm), centre of rotation.")
-        .def(py::init([](std::vector<double> angles_rad, double du_mm, double dv_mm, double cor_offset_px,
+        .def(py::init([](const py::object& angles_obj, double du_mm, double dv_mm, double cor_offset_px,
                          double center_u_px, double center_v_px, const std::string& weighting) {
                  ParallelGeometry g;
-                 g.angles_rad = std::move(angles_rad);
+                 check_real("ParallelGeometry", "angles_rad", angles_obj);
+                 g.angles_rad = angles_obj.cast<std::vector<double>>();
                  g.du_mm = du_mm;
                  g.dv_mm = dv_mm;
                  g.cor_offset_px = cor_offset_px;
@@ -37,7 +38,12 @@ void bind_geometry(py::module_& m) {
              py::arg("angles_rad"), py::arg("du_mm") = 1.0, py::arg("dv_mm") = 1.0, py::arg("cor_offset_px") = 0.0,
              py::arg("center_u_px") = std::numeric_limits<double>::quiet_NaN(),
              py::arg("center_v_px") = std::numeric_limits<double>::quiet_NaN(), py::arg("weighting") = "auto")
-        .def_readwrite("angles_rad", &ParallelGeometry::angles_rad)
+        .def_property(
+            "angles_rad", [](const ParallelGeometry& g) { return g.angles_rad; },
+            [](ParallelGeometry& g, const py::object& v) {
+                check_real("ParallelGeometry.angles_rad", "angles_rad", v);
+                g.angles_rad = v.cast<std::vector<double>>();
+            })
         .def_readwrite("du_mm", &ParallelGeometry::du_mm)
         .def_readwrite("dv_mm", &ParallelGeometry::dv_mm)
         .def_readwrite("cor_offset_px", &ParallelGeometry::cor_offset_px)
@@ -53,12 +59,16 @@ void bind_geometry(py::module_& m) {
 
     m.def(
         "angular_weights",
-        [](std::vector<double> angles, const std::string& weighting) { return angular_weights(angles, parse_weighting(weighting)); },
+        [](const py::object& angles, const std::string& weighting) {
+            check_real("angular_weights", "angles_rad", angles);
+            return angular_weights(angles.cast<std::vector<double>>(), parse_weighting(weighting));
+        },
         py::arg("angles_rad"), py::arg("weighting") = "auto", "FBP weights w_i (rad) for a list of angles.");
 
     py::class_<ProjectionSet>(m, "ProjectionSet",
                               "K views x V rows x U columns of line integrals (float32, [view][row][column]) with geometry.")
-        .def(py::init([](FloatArray data, ParallelGeometry geometry) {
+        .def(py::init([](const py::object& data_obj, ParallelGeometry geometry) {
+                 const FloatArray data = real_floats("ProjectionSet", "data", data_obj);
                  if (data.ndim() != 3)
                      throw_error<ShapeError>("ProjectionSet: data must have 3 dimensions (views, rows, cols); got ndim ", data.ndim());
                  const auto k = static_cast<std::size_t>(data.shape(0)), v = static_cast<std::size_t>(data.shape(1)),

@@ -49,10 +49,10 @@ py::dict counts_dict(const CorrectionCounts& c) {
 
 py::dict report_dict(const LoadReport& r) {
     py::dict d;
-    d["source"] = r.source;
+    d["source"] = fs_str(r.source);
     d["format"] = r.format;
     d["model"] = r.model;
-    d["angle_source"] = r.angle_source;
+    d["angle_source"] = fs_str(r.angle_source);
     d["angles_negated"] = r.angles_negated;
     d["raw_shape"] = py::make_tuple(r.raw_shape[0], r.raw_shape[1], r.raw_shape[2]);
     d["shape"] = py::make_tuple(r.shape[0], r.shape[1], r.shape[2]);
@@ -67,9 +67,11 @@ py::dict report_dict(const LoadReport& r) {
     d["cor_offset_px"] = r.cor_offset_px;
     d["center_estimated"] = r.center_estimated;
     d["center_estimate"] = r.center_estimate ? py::object(center_dict(*r.center_estimate)) : py::object(py::none());
-    d["notes"] = r.notes;
+    py::list notes;
+    for (const std::string& n : r.notes) notes.append(fs_str(n));
+    d["notes"] = notes;
     d["seconds"] = r.seconds;
-    d["summary"] = r.summary();
+    d["summary"] = fs_str(r.summary());  // (quotes file names: any bytes)
     return d;
 }
 
@@ -91,6 +93,8 @@ std::string dict_to_json(const py::dict& d) {
 std::optional<std::vector<double>> angles_arg(const py::object& rad, const py::object& deg, const char* where) {
     if (!rad.is_none() && !deg.is_none())
         throw_error<InvalidArgument>(where, ": angles_rad and angles_deg both given; expected at most one");
+    check_real(where, "angles_rad", rad);
+    check_real(where, "angles_deg", deg);
     if (!rad.is_none()) return rad.cast<std::vector<double>>();
     if (!deg.is_none()) {
         auto v = deg.cast<std::vector<double>>();
@@ -102,7 +106,7 @@ std::optional<std::vector<double>> angles_arg(const py::object& rad, const py::o
 
 py::dict vdb_report_dict(const VdbExportReport& r) {
     py::dict d;
-    d["path"] = r.path.string();
+    d["path"] = fs_str(r.path.string());
     d["voxels"] = r.voxels;
     d["active_voxels"] = r.active_voxels;
     d["nan_voxels"] = r.nan_voxels;
@@ -154,15 +158,16 @@ void bind_io(py::module_& m) {
             o.max_bad_pixel_fraction = max_bad_pixel_fraction;
             o.center.rows = center_rows;
             o.center.tolerance_deg = center_tolerance_deg;
+            validate_memory_limit("load_projection_set", memory_limit_bytes);
             o.memory_limit_bytes = memory_limit_bytes;
             std::optional<LoadResult> r;
             if (py::isinstance<py::dict>(source)) {
                 const std::string text = dict_to_json(source.cast<py::dict>());
-                const fs::path base = base_dir.is_none() ? fs::current_path() : fs::path(py::str(base_dir).cast<std::string>());
+                const fs::path base = base_dir.is_none() ? fs::current_path() : fs::path(fs_path(base_dir));
                 py::gil_scoped_release nogil;
                 r.emplace(load_projection_set_from_manifest(parse_manifest(text, base, "<manifest dict>"), o));
             } else {
-                const fs::path p = py::str(source).cast<std::string>();
+                const fs::path p = fs_path(source);
                 py::gil_scoped_release nogil;
                 r.emplace(load_projection_set(p, o));
             }
@@ -197,9 +202,13 @@ void bind_io(py::module_& m) {
             o.overwrite = overwrite;
             o.description = description;
             o.extension = extension;
-            const fs::path p = py::str(path).cast<std::string>();
-            py::gil_scoped_release nogil;
-            return save_projection_set(set, p, o).string();
+            const fs::path p = fs_path(path);
+            std::string saved;
+            {
+                py::gil_scoped_release nogil;
+                saved = save_projection_set(set, p, o).string();
+            }
+            return fs_str(saved);
         },
         py::arg("set"), py::arg("path"), py::kw_only(), py::arg("format") = "folder", py::arg("model") = "line-integral",
         py::arg("photons") = 1.0e4, py::arg("overwrite") = false, py::arg("description") = "",
@@ -211,10 +220,10 @@ void bind_io(py::module_& m) {
         "validate_manifest",
         [](py::object source, py::object base_dir) {
             if (py::isinstance<py::dict>(source)) {
-                const fs::path base = base_dir.is_none() ? fs::current_path() : fs::path(py::str(base_dir).cast<std::string>());
+                const fs::path base = base_dir.is_none() ? fs::current_path() : fs::path(fs_path(base_dir));
                 return manifest_to_json(parse_manifest(dict_to_json(source.cast<py::dict>()), base, "<manifest dict>"));
             }
-            return manifest_to_json(read_manifest(py::str(source).cast<std::string>()));
+            return manifest_to_json(read_manifest(fs_path(source)));
         },
         py::arg("source"), py::arg("base_dir") = py::none(),
         "Parses and validates a manifest (file or dict); returns it normalised as JSON text (absolute paths\n"
@@ -237,6 +246,7 @@ void bind_io(py::module_& m) {
                 }
                 return center_dict(e);
             }
+            check_real("estimate_center_of_rotation", "data", data);
             const FloatArray a = FloatArray::ensure(data);
             if (!a || a.ndim() != 3)
                 throw_error<ShapeError>("estimate_center_of_rotation: data must be a ProjectionSet or an array "
@@ -260,7 +270,9 @@ void bind_io(py::module_& m) {
 
     m.def(
         "flat_dark_correct",
-        [](const FloatArray& raw, const FloatArray& flat, py::object dark, double max_dead_fraction) {
+        [](const py::object& raw_obj, const py::object& flat_obj, py::object dark, double max_dead_fraction) {
+            const FloatArray raw = real_floats("flat_dark_correct", "raw", raw_obj);
+            const FloatArray flat = real_floats("flat_dark_correct", "flat", flat_obj);
             if (raw.ndim() != 3 && raw.ndim() != 2)
                 throw_error<ShapeError>("flat_dark_correct: raw must be (views, rows, cols) or (rows, cols); got ndim ", raw.ndim());
             const std::size_t k = raw.ndim() == 3 ? std::size_t(raw.shape(0)) : 1;
@@ -270,8 +282,7 @@ void bind_io(py::module_& m) {
             std::vector<float> stack(raw.data(), raw.data() + raw.size());
             std::vector<float> f(flat.data(), flat.data() + flat.size()), d;
             if (!dark.is_none()) {
-                const FloatArray da = FloatArray::ensure(dark);
-                if (!da) throw_error<InvalidArgument>("flat_dark_correct: dark is not an array of numbers");
+                const FloatArray da = real_floats("flat_dark_correct", "dark", dark);
                 d.assign(da.data(), da.data() + da.size());
             }
             CorrectionCounts c;
@@ -312,7 +323,7 @@ void bind_io(py::module_& m) {
                         o.metadata_numbers.emplace_back(key, item.second.cast<double>());
                 }
             }
-            const fs::path p = py::str(path).cast<std::string>();
+            const fs::path p = fs_path(path);
             VdbExportReport r;
             if (py::isinstance<GridField>(source)) {
                 const GridField& g = source.cast<const GridField&>();
@@ -333,9 +344,11 @@ void bind_io(py::module_& m) {
                 if (!lo.is_none()) box.lo = vec3(where, "lo", lo);
                 if (!hi.is_none()) box.hi = vec3(where, "hi", hi);
                 auto cb = make_progress(progress);
-                py::gil_scoped_release nogil;
-                r = export_field_vdb(f, n, box, p, o, cb);
+                run_interruptible([&](const std::atomic<bool>& interrupted) {
+                    r = export_field_vdb(f, n, box, p, o, interruptible(cb, interrupted));
+                });
             } else {
+                check_real(where, "source", source);
                 const FloatArray a = FloatArray::ensure(source);
                 if (!a || a.ndim() != 3)
                     throw_error<ShapeError>(where, ": source must be a GridField, a Field or an array (nz, ny, nx); got ",
@@ -363,7 +376,7 @@ void bind_io(py::module_& m) {
         [](py::object path, const std::string& name) {
             VdbGrid g;
             {
-                const fs::path p = py::str(path).cast<std::string>();
+                const fs::path p = fs_path(path);
                 py::gil_scoped_release nogil;
                 g = read_vdb_grid(p, name);
             }

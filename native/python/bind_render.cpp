@@ -22,6 +22,7 @@ namespace d2vr::python {
 namespace {
 
 std::array<double, 3> vec3(const char* where, const py::handle& h) {
+    check_real(where, "the point", h);
     const auto v = h.cast<std::vector<double>>();
     if (v.size() != 3) throw_error<ShapeError>(where, ": expected 3 coordinates (x, y, z), got ", v.size());
     return {v[0], v[1], v[2]};
@@ -29,6 +30,7 @@ std::array<double, 3> vec3(const char* where, const py::handle& h) {
 
 template <std::size_t N>
 std::array<float, N> floats(const char* where, const py::handle& h) {
+    check_real(where, "the value", h);
     const auto v = h.cast<std::vector<float>>();
     if (v.size() != N) throw_error<ShapeError>(where, ": expected ", N, " values, got ", v.size());
     std::array<float, N> a{};
@@ -37,6 +39,7 @@ std::array<float, N> floats(const char* where, const py::handle& h) {
 }
 
 std::array<double, 16> matrix4(const py::handle& h) {
+    check_real("Camera.matrix_world", "matrix_world", h);
     py::array_t<double, py::array::c_style | py::array::forcecast> a = py::array_t<double>::ensure(h);
     if (!a || a.ndim() != 2 || a.shape(0) != 4 || a.shape(1) != 4)
         throw_error<ShapeError>("Camera.matrix_world: expected a 4 x 4 matrix (np.array(obj.matrix_world)), got ",
@@ -108,7 +111,8 @@ std::mutex g_cache_mutex;
 std::vector<CachedOctree> g_cache;
 constexpr std::size_t kCacheSize = 4;
 
-std::shared_ptr<MinMaxOctree> cached_octree(const std::shared_ptr<Field>& field, int depth, bool& built) {
+std::shared_ptr<MinMaxOctree> cached_octree(const std::shared_ptr<Field>& field, int depth, bool& built,
+                                            const ProgressCallback& progress) {
     {
         std::lock_guard<std::mutex> lock(g_cache_mutex);
         g_cache.erase(std::remove_if(g_cache.begin(), g_cache.end(), [](const CachedOctree& e) { return e.field.expired(); }),
@@ -119,7 +123,7 @@ std::shared_ptr<MinMaxOctree> cached_octree(const std::shared_ptr<Field>& field,
                 return e.tree;
             }
     }
-    auto tree = std::make_shared<MinMaxOctree>(MinMaxOctree::build(*field, depth));
+    auto tree = std::make_shared<MinMaxOctree>(MinMaxOctree::build(*field, depth, progress));
     built = true;
     std::lock_guard<std::mutex> lock(g_cache_mutex);
     if (g_cache.size() >= kCacheSize) g_cache.erase(g_cache.begin());
@@ -217,7 +221,8 @@ void bind_render(py::module_& m) {
              "A grey ramp: colour and extinction rising over [vmin, vmax].")
         .def_static(
             "from_lut",
-            [](const FloatArray& lut, double vmin, double vmax, const std::string& unit, double ref) {
+            [](const py::object& lut_obj, double vmin, double vmax, const std::string& unit, double ref) {
+                const FloatArray lut = real_floats("TransferFunction.from_lut", "lut", lut_obj);
                 if (lut.ndim() != 2 || lut.shape(1) != 4)
                     throw_error<ShapeError>("TransferFunction.from_lut: lut must have shape (N, 4); got ndim ", lut.ndim(),
                                             lut.ndim() == 2 ? ", shape[1] " + std::to_string(lut.shape(1)) : std::string());
@@ -248,7 +253,8 @@ void bind_render(py::module_& m) {
             "Piecewise-linear control points [(value, r, g, b, a), ...] sampled into an n-entry LUT.")
         .def(
             "lookup",
-            [](const TransferFunction& tf, const FloatArray& v) {
+            [](const TransferFunction& tf, const py::object& values) {
+                const FloatArray v = real_floats("TransferFunction.lookup", "values", values);
                 py::array_t<float> out({std::size_t(v.size()), std::size_t(4)});
                 float* o = out.mutable_data();
                 for (py::ssize_t k = 0; k < v.size(); ++k) tf.lookup(v.data()[k], o + 4 * k);
@@ -340,8 +346,11 @@ void bind_render(py::module_& m) {
             "build",
             [](const Field& field, int depth, py::object progress) {
                 auto cb = make_progress(progress);
-                py::gil_scoped_release nogil;
-                return std::make_shared<MinMaxOctree>(MinMaxOctree::build(field, depth, cb));
+                std::shared_ptr<MinMaxOctree> tree;
+                run_interruptible([&](const std::atomic<bool>& interrupted) {
+                    tree = std::make_shared<MinMaxOctree>(MinMaxOctree::build(field, depth, interruptible(cb, interrupted)));
+                });
+                return tree;
             },
             py::arg("field"), py::arg("depth") = 0, py::arg("progress") = py::none(),
             "Build the octree of a ProjectionField or GridField (depth 0 = automatic_depth).")
@@ -374,9 +383,11 @@ void bind_render(py::module_& m) {
     // ---- render
     m.def(
         "render",
-        [](std::shared_ptr<Field> field, const Camera& camera, py::object settings_obj, py::object progress,
+        [](std::shared_ptr<Field> field, const Camera& camera_obj, py::object settings_obj, py::object progress,
            py::object cancel, std::shared_ptr<MinMaxOctree> octree, bool return_depth) -> py::object {
             if (!field) throw_error<InvalidArgument>("render: field is None; expected a d2vr.Field");
+            // Copies: another Python thread may change the Camera while the GIL is released.
+            const Camera camera = camera_obj;
             const RenderSettings settings = settings_obj.is_none() ? RenderSettings{} : settings_obj.cast<RenderSettings>();
             // Cancellation: a CancelFlag is polled per tile in C++; any other object with is_set()
             // (threading.Event) or a callable is polled with the GIL at each progress step.
@@ -415,16 +426,18 @@ void bind_render(py::module_& m) {
             bool built = false;
             double build_s = 0.0;
             bool from_cache = false;
-            {
-                py::gil_scoped_release nogil;
+            // Ctrl-C cancels (checked every 0.1 s on the main thread, see run_interruptible).
+            run_interruptible([&](const std::atomic<bool>& interrupted) {
+                const ProgressCallback progress_cb = interruptible(cb, interrupted);
                 if (!octree && culling_skip_reason(*field, settings).empty()) {
                     const auto t0 = std::chrono::steady_clock::now();
-                    octree = cached_octree(field, render_octree_depth(*field, camera, settings), built);
+                    octree = cached_octree(field, render_octree_depth(*field, camera, settings), built,
+                                           interruptible({}, interrupted));
                     build_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
                     from_cache = true;
                 }
-                img = render(*field, camera, settings, &stats, cb, flag.get(), octree.get());
-            }
+                img = render(*field, camera, settings, &stats, progress_cb, flag.get(), octree.get());
+            });
             if (from_cache)
                 for (auto& stg : stats.stages)
                     if (stg.name == "octree build") {
@@ -460,7 +473,9 @@ void bind_render(py::module_& m) {
     // ---- images
     m.def(
         "write_image",
-        [](const std::string& path, const FloatArray& pixels, int bits) {
+        [](const py::object& path_obj, const py::object& pixels_obj, int bits) {
+            const std::string path = fs_path(path_obj);
+            const FloatArray pixels = real_floats("write_image", "pixels", pixels_obj);
             if (pixels.ndim() != 3 && pixels.ndim() != 2)
                 throw_error<ShapeError>("write_image: pixels must have shape (H, W, C) or (H, W); got ndim ", pixels.ndim());
             const std::size_t h = std::size_t(pixels.shape(0)), w = std::size_t(pixels.shape(1));
@@ -474,7 +489,8 @@ void bind_render(py::module_& m) {
         "(bits 16 half / 32 float), .tif. Written to a temporary file and renamed.");
     m.def(
         "read_image",
-        [](const std::string& path) {
+        [](const py::object& path_obj) {
+            const std::string path = fs_path(path_obj);
             FloatImage img;
             {
                 py::gil_scoped_release nogil;

@@ -9,6 +9,8 @@
 #include <d2vr/error.hpp>
 #include <d2vr/progress.hpp>
 
+#include <atomic>
+#include <functional>
 #include <string>
 
 namespace d2vr::python {
@@ -25,6 +27,32 @@ inline std::size_t check_points(const char* where, const FloatArray& p) {
                                 p.ndim() >= 2 ? ", shape[1] " + std::to_string(p.shape(1)) : std::string());
     return static_cast<std::size_t>(p.shape(0));
 }
+
+/// The bytes of a file-system path given as str, bytes or os.PathLike, as os.fsencode gives them
+/// (a str holding undecodable bytes as surrogate escapes gets those bytes back). Raises the
+/// TypeError/ValueError of os.fsencode (wrong type, embedded NUL).
+std::string fs_path(const py::handle& path);
+/// A path (bytes) as Python str, as os.fsdecode makes it (undecodable bytes as surrogate escapes).
+py::str fs_str(const std::string& path);
+
+/// Refuses complex numpy arrays (and other non-real dtypes) where floats are expected, instead of
+/// numpy's silent cast to the real part: TypeError "<where>: <param> has dtype complex128; expected
+/// real numbers". Passes anything that is not a numpy array (lists, scalars) to the usual cast.
+void check_real(const char* where, const char* param, const py::handle& value);
+/// `check_real`, then the float32 C-contiguous array of `value` (ShapeError naming the parameter if
+/// it is not an array of numbers).
+FloatArray real_floats(const char* where, const char* param, const py::handle& value);
+
+/// Runs `work` with the GIL released while the calling thread, if it is Python's main thread, takes
+/// the GIL every 0.1 s and runs Python's signal handlers (PyErr_CheckSignals works on the main thread
+/// only, and the native work gives no opening of its own without a progress callback). When a
+/// handler raises (Ctrl-C: KeyboardInterrupt), `interrupted` becomes true, which `work` must treat
+/// as a cancel (see `interruptible`); once it has stopped, the handler's exception is raised.
+/// The work runs on a helper thread then; from other threads it runs inline. Call with the GIL held.
+void run_interruptible(const std::function<void(const std::atomic<bool>& interrupted)>& work);
+/// `progress` extended to cancel once `interrupted` is set (the progress to give the native call
+/// inside run_interruptible; with no `progress`, a callback that only polls the flag).
+ProgressCallback interruptible(ProgressCallback progress, const std::atomic<bool>& interrupted);
 
 /// Wraps an optional Python callable f(fraction) -> bool|None as a ProgressCallback that may be
 /// called with the GIL released (it takes the GIL itself); None -> no callback. A callable that
