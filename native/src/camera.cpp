@@ -197,13 +197,25 @@ Camera Camera::look_at(const std::array<double, 3>& eye, const std::array<double
 Camera Camera::frame_box(const Aabb& box, double azimuth_rad, double elevation_rad,
                          std::size_t resolution_x, std::size_t resolution_y, CameraType type,
                          double lens_mm, double margin) {
-    if (!(margin >= 1.0))
-        throw_error<InvalidArgument>("Camera.frame_box: margin must be >= 1; got ", margin);
+    if (!(margin >= 1.0) || !std::isfinite(margin))
+        throw_error<InvalidArgument>("Camera.frame_box: margin must be finite and >= 1; got ", margin);
+    if (!std::isfinite(azimuth_rad) || !std::isfinite(elevation_rad))
+        throw_error<InvalidArgument>("Camera.frame_box: azimuth_rad and elevation_rad must be finite; got ",
+                                     azimuth_rad, ", ", elevation_rad);
+    for (int a = 0; a < 3; ++a)
+        if (!std::isfinite(box.lo[a]) || !std::isfinite(box.hi[a]) || !(box.lo[a] <= box.hi[a]))
+            throw_error<InvalidArgument>("Camera.frame_box: box axis ", a, " is [", box.lo[a], ", ", box.hi[a],
+                                         "]; expected finite lo <= hi (mm)");
     const auto sz = box.size();
     const Vec3 centre{0.5 * (box.lo[0] + box.hi[0]), 0.5 * (box.lo[1] + box.hi[1]), 0.5 * (box.lo[2] + box.hi[2])};
-    const double radius = 0.5 * std::sqrt(sz[0] * sz[0] + sz[1] * sz[1] + sz[2] * sz[2]);
-    if (!(radius > 0))
-        throw_error<InvalidArgument>("Camera.frame_box: box is empty; expected a positive size, got radius ", radius);
+    const double radius = 0.5 * std::hypot(sz[0], sz[1], sz[2]);
+    // Any size works down to where the box's size is lost in its coordinates' rounding: below
+    // ~1e-9 of |centre| the camera could not resolve it (and a point box has nothing to frame).
+    const double scale = std::max({std::abs(centre[0]), std::abs(centre[1]), std::abs(centre[2]), 1e-300});
+    if (!(radius > 1e-9 * scale) || !std::isfinite(radius))
+        throw_error<InvalidArgument>("Camera.frame_box: box is degenerate; expected a size > 1e-9 of its distance "
+                                     "from the origin (",
+                                     scale, " mm) and finite, got diagonal ", 2 * radius, " mm");
     const Vec3 dir{std::cos(elevation_rad) * std::cos(azimuth_rad), std::cos(elevation_rad) * std::sin(azimuth_rad),
                    std::sin(elevation_rad)};
     const double w = double(resolution_x), h = double(resolution_y);
@@ -218,7 +230,8 @@ Camera Camera::frame_box(const Aabb& box, double azimuth_rad, double elevation_r
         c = look_at({centre[0] + dist * dir[0], centre[1] + dist * dir[1], centre[2] + dist * dir[2]}, centre,
                     {0, 0, 1}, type);
         c.lens_mm = lens_mm;
-        c.clip_start_mm = std::max(1e-3, 0.01 * (dist - radius));
+        // Near plane well in front of the box at any scale (a fixed floor would cut small boxes).
+        c.clip_start_mm = 0.01 * (dist - radius);
         c.clip_end_mm = dist + 2 * radius;
     } else {
         const double dist = 2.0 * radius + 1.0;

@@ -26,6 +26,17 @@ void validate_grid(const std::vector<float>& data, const std::array<std::size_t,
     if (static_cast<double>(data.size()) != expected)
         throw_error<ShapeError>("GridField: data has ", data.size(), " values; expected nx*ny*nz = ", n[0], "*", n[1],
                                 "*", n[2], " = ", static_cast<std::size_t>(expected), " in [z][y][x] order");
+    // A grid has no "outside the domain" inside its box (reconstruct writes 0 where the projections
+    // do not reach): a NaN or inf voxel would spread through every interpolation touching it and
+    // into the octree's bounds, so it is refused with the count and the first one.
+    std::size_t bad = 0, first = 0;
+    for (std::size_t k = data.size(); k-- > 0;)
+        if (!std::isfinite(data[k])) ++bad, first = k;
+    if (bad > 0)
+        throw_error<InvalidArgument>("GridField: data has ", bad, " non-finite voxels (first ", data[first],
+                                     " at [z][y][x] = [", first / (n[0] * n[1]), "][", first / n[0] % n[1], "][",
+                                     first % n[0], "]); expected finite values. Replace them first, e.g. "
+                                     "np.nan_to_num(data, nan=0.0)");
 }
 
 // Separable prefilter along every axis, so that B-spline interpolation passes through the voxels.
@@ -104,7 +115,11 @@ GridField GridField::reconstruct(const Field& field, std::array<std::size_t, 3> 
     // A parallel-beam ProjectionField back-projects whole slices (one blended row per view).
     const auto* pf = dynamic_cast<const ProjectionField*>(&field);
     const bool by_slice = pf && pf->shares_rows();
-    const std::size_t slab = std::max<std::size_t>(1, n[2] / 32);
+    // 32 slabs, or more where a slab would exceed ~2.5e8 look-ups (~0.2 s), so cancel (and
+    // Ctrl-C in Python) answers promptly on large grids too.
+    const double per_slice = static_cast<double>(n[0]) * static_cast<double>(n[1]) * std::max(1.0, field.lookups_per_value());
+    const std::size_t slab =
+        std::max<std::size_t>(1, std::min<std::size_t>(n[2] / 32, static_cast<std::size_t>(2.5e8 / per_slice)));
     for (std::size_t z0 = 0; z0 < n[2]; z0 += slab) {
         const std::size_t z1 = std::min(n[2], z0 + slab);
         if (by_slice) {

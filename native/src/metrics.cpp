@@ -9,6 +9,16 @@
 namespace d2vr {
 
 std::vector<float> random_points(const SampleRegion& region, std::size_t n, std::uint64_t seed) {
+    if (region.shape == SampleRegion::Shape::box) {
+        for (int a = 0; a < 3; ++a)
+            if (!std::isfinite(region.box.lo[a]) || !std::isfinite(region.box.hi[a]) || region.box.lo[a] > region.box.hi[a])
+                throw_error<InvalidArgument>("random_points: box axis ", a, " is [", region.box.lo[a], ", ",
+                                             region.box.hi[a], "]; expected finite lo <= hi (mm)");
+    } else if (!(region.radius_mm >= 0) || !std::isfinite(region.radius_mm) || !std::isfinite(region.z_lo_mm) ||
+               !std::isfinite(region.z_hi_mm) || region.z_lo_mm > region.z_hi_mm) {
+        throw_error<InvalidArgument>("random_points: cylinder radius_mm ", region.radius_mm, ", z [", region.z_lo_mm,
+                                     ", ", region.z_hi_mm, "]; expected a finite radius >= 0 and finite z_lo <= z_hi");
+    }
     std::mt19937_64 rng(seed);
     std::uniform_real_distribution<double> unit(0.0, 1.0);
     std::vector<float> p(3 * n);

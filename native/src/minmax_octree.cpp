@@ -34,6 +34,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 
 namespace d2vr {
@@ -232,11 +233,43 @@ int MinMaxOctree::automatic_depth(const Field& field, double leaf_texels) {
     const double texel = field.sampling_pitch_mm();
     if (!(texel > 0) || !std::isfinite(texel)) return 5;
     if (!(leaf_texels > 0)) leaf_texels = dynamic_cast<const ProjectionField*>(&field) ? 1.0 : 4.0;
+    // Leaves about leaf_texels wide along the longest axis; but the octree is complete (2^d leaves
+    // along every axis), so along a thin axis (a one-row set is a slab one detector row thick) the
+    // leaves would be far thinner than the data's texels, and their number has no relation to the
+    // detail the field holds. So the depth is also limited by the box's extent in texel-sized cells:
+    // at most 8 leaves per cell (one level finer than a cube of such cells), which leaves near-cubic
+    // boxes as they were and a one-row set of 128 columns at depth 5 (37 k nodes, not 2.4 M).
     const auto s = field.bounds().size();
     const double extent = std::max({s[0], s[1], s[2]});
     const double cells = extent / (leaf_texels * texel);
-    const int d = int(std::ceil(std::log2(std::max(cells, 2.0)) - 1e-9));
-    return std::clamp(d, 1, 7);
+    const int d_extent = int(std::ceil(std::log2(std::max(cells, 2.0)) - 1e-9));
+    double log2_cells = 0.0;
+    for (int a = 0; a < 3; ++a) log2_cells += std::log2(std::max(1.0, s[a] / (leaf_texels * texel)));
+    const int d_cells = 1 + int(std::floor(log2_cells / 3.0 + 1e-9));
+    return std::clamp(std::min(d_extent, d_cells), 1, 7);
+}
+
+MinMaxOctree::FieldSignature MinMaxOctree::signature(const Field& field) {
+    FieldSignature sig;
+    sig.name = field.name();
+    sig.bounds = field.bounds();
+    float p[24];
+    for (int k = 0; k < 8; ++k)
+        for (int a = 0; a < 3; ++a)
+            p[3 * k + a] = static_cast<float>(sig.bounds.lo[a] + (((k >> a) & 1) ? 0.7 : 0.3) *
+                                                                     (sig.bounds.hi[a] - sig.bounds.lo[a]));
+    field.values(p, 8, sig.probes.data());
+    return sig;
+}
+
+bool MinMaxOctree::FieldSignature::operator==(const FieldSignature& o) const {
+    // Bitwise for the probes: NaN (outside the domain) equals NaN.
+    return name == o.name && bounds.lo == o.bounds.lo && bounds.hi == o.bounds.hi &&
+           std::memcmp(probes.data(), o.probes.data(), sizeof(float) * probes.size()) == 0;
+}
+
+bool MinMaxOctree::built_for(const Field& field) const {
+    return m_signature.name.empty() || m_signature == signature(field);
 }
 
 MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCallback& progress) {
@@ -618,6 +651,7 @@ MinMaxOctree MinMaxOctree::build(const ProjectionField& field, int depth, const 
     }
     MinMaxOctree t(box, depth, std::move(lo), std::move(hi));
     t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    t.m_signature = signature(field);
     if (progress) progress(1.0);
     return t;
 }
@@ -781,6 +815,7 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
         throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
     MinMaxOctree t(box, depth, std::move(lo), std::move(hi));
     t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    t.m_signature = signature(field);
     if (progress) progress(1.0);
     return t;
 }

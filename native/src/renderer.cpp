@@ -96,6 +96,18 @@ void RenderSettings::validate() const {
     if (!std::isfinite(value_window[0]) || !std::isfinite(value_window[1]))
         throw_error<InvalidArgument>(w, ": value_window must be finite; got [", value_window[0], ", ",
                                      value_window[1], "]");
+    // Premultiplied RGBA composited as C + T * background: a NaN would fill every pixel a ray
+    // leaves transparent, and alpha outside [0, 1] is not an opacity (colour may exceed 1: HDR).
+    if (!std::isfinite(background[0]) || !std::isfinite(background[1]) || !std::isfinite(background[2]) ||
+        !(background[3] >= 0.0f && background[3] <= 1.0f))
+        throw_error<InvalidArgument>(w, ": background must be finite premultiplied RGBA with alpha in [0, 1]; got (",
+                                     background[0], ", ", background[1], ", ", background[2], ", ", background[3], ")");
+    for (int c = 0; c < 3; ++c)
+        if (!std::isfinite(surface_color[c]) || !std::isfinite(shading.light_camera[c]))
+            throw_error<InvalidArgument>(w, ": surface_color and light_camera must be finite; got (", surface_color[0],
+                                         ", ", surface_color[1], ", ", surface_color[2], ") and (",
+                                         shading.light_camera[0], ", ", shading.light_camera[1], ", ",
+                                         shading.light_camera[2], ")");
 }
 
 double default_step_mm(const Field& field) {
@@ -956,6 +968,11 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     const MinMaxOctree* tree = nullptr;
     MinMaxOctree built = MinMaxOctree(Aabb{{0, 0, 0}, {1, 1, 1}}, 0, {0.0f}, {0.0f});
     std::string no_tree = culling_skip_reason(field, settings, octree != nullptr);
+    if (octree && !octree->built_for(field))
+        throw_error<InvalidArgument>("render: octree was built for field '", octree->field_name(),
+                                     "'; expected the octree of this field '", field.name(),
+                                     "' (its bounds would cull the wrong samples). Build one with "
+                                     "MinMaxOctree.build(field) or leave octree unset");
     if (no_tree.empty()) {
         if (octree) {
             tree = octree;

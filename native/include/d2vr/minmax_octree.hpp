@@ -19,6 +19,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 namespace d2vr {
@@ -47,6 +48,22 @@ public:
     /// voxels (grid) wide, between 1 and 7. D2VR bounds are sums over views and tighten only with
     /// small footprints, so D2VR defaults to 1-pixel leaves; grids to 4-voxel leaves.
     static int automatic_depth(const Field& field, double leaf_texels = 0.0);
+
+    /// What identifies the field an octree bounds: its name, bounds and its values at 8 fixed
+    /// points of its box. Fields with equal signatures hold the same data in any practical sense
+    /// (an octree is reusable between them); another field's octree is refused by render().
+    struct FieldSignature {
+        std::string name;
+        Aabb bounds;
+        std::array<float, 8> probes{};
+        bool operator==(const FieldSignature& o) const;
+    };
+    static FieldSignature signature(const Field& field);
+    /// Whether this octree was built for `field` (true for octrees made from given leaves, which
+    /// make no claim). The octree bounds field values only, so any transfer function may use it.
+    bool built_for(const Field& field) const;
+    /// The name of the field it was built for ("" when made from given leaves).
+    const std::string& field_name() const { return m_signature.name; }
 
     /// One node's bounds.
     struct Node {
@@ -95,6 +112,7 @@ private:
     int m_depth = 0;
     std::vector<std::vector<Node>> m_nodes;  // per level, Morton order
     double m_build_seconds = 0.0;
+    FieldSignature m_signature;  // empty name: made from given leaves
 };
 
 /// Front-to-back walk of a ray through an octree: yields either a node the caller culls (whole
