@@ -109,10 +109,24 @@ def setup_scene(a):
 def main(argv=None) -> int:
     blender_common.enable_addon(parse_args(blender_common.script_args(argv)).addon)
     a = parse_args(blender_common.script_args(argv))
+    from d2vr import render_cli
+
+    return render_cli.run_main("blender_render.py", lambda: run(a))
+
+
+def run(a) -> int:
     import bpy
 
     import d2vr
+    from d2vr import render_cli
 
+    # Output paths first: a bad one must not cost an import and a render.
+    out = render_cli.check_output_path(a.out, "--out", render_cli.IMAGE_EXTENSIONS)
+    bits = render_cli.check_image_bits(out, a.bits)
+    if a.stats_json:
+        render_cli.check_output_path(a.stats_json, "--stats-json")
+    if a.blend:
+        render_cli.check_output_path(a.blend, "--blend", (".blend",))
     t0 = time.perf_counter()
     obj = setup_scene(a)
     t_setup = time.perf_counter() - t0
@@ -129,14 +143,11 @@ def main(argv=None) -> int:
     rgba = d2vr.read_image(tmp)
     os.remove(tmp)
     os.rmdir(os.path.dirname(tmp))
-    out = os.path.abspath(a.out)
     os.makedirs(os.path.dirname(out), exist_ok=True)
     exr = out.lower().endswith(".exr")
     if not exr:
-        from d2vr import render_cli
-
         rgba = render_cli.to_display(rgba, a.mode)
-    d2vr.write_image(out, rgba, bits=a.bits if a.bits is not None else (32 if exr else 8))
+    d2vr.write_image(out, rgba, bits=bits)
     from d2vr_blender import cache
 
     stats = dict(cache.entry(obj).stats.get("render", {}))
@@ -145,8 +156,7 @@ def main(argv=None) -> int:
     if a.stats_json:
         stats.update(setup_seconds=t_setup, engine_wall_seconds=wall, source=a.set or a.phantom or "ml",
                      image=out)
-        with open(a.stats_json, "w") as f:
-            json.dump(stats, f, indent=2, sort_keys=True, default=str)
+        render_cli.write_text(a.stats_json, json.dumps(stats, indent=2, sort_keys=True, default=str))
     print(f"blender_render.py: {out}: {r.resolution_x}x{r.resolution_y} {a.mode} in {wall:.3f} s "
           f"(setup {t_setup:.2f} s, {stats.get('samples', 0)} samples)")
     return 0

@@ -12,6 +12,7 @@ The folder holds manifest.json plus the data; load it with d2vr.load_projection_
 """
 import argparse
 import math
+import os
 import sys
 
 import numpy as np
@@ -49,6 +50,18 @@ def main(argv=None) -> int:
         a.views, a.rows, a.cols = 24, 8, 32
         a.endpoint = True
 
+    from d2vr import render_cli
+
+    return render_cli.run_main("make_sample_set.py", lambda: run(a))
+
+
+def run(a) -> int:
+    from d2vr import render_cli
+
+    # The folder is checked before the scan (save_projection_set checks again, atomically).
+    if os.path.exists(a.out) and not a.overwrite:
+        raise d2vr.IoError(f"--out: '{os.path.abspath(a.out)}' exists; expected a new folder (or --overwrite)")
+    render_cli.check_output_path(os.path.join(a.out, "manifest.json"), "--out")
     phantom = make_phantom(a.phantom, a.scale_mm)
     radius = a.scale_mm * 1.05  # the detector covers the phantom with a small margin
     geom = d2vr.uniform_geometry(a.views, a.rows, a.cols, radius, -a.scale_mm, a.scale_mm)

@@ -37,7 +37,7 @@ def parse_args(argv=None):
     ap.add_argument("--mode", choices=["iso", "dvr", "mip", "drr"], default="iso")
     ap.add_argument("--iso", type=float, default=None, help="iso value (default 0.5 for ml, else mid-range)")
     ap.add_argument("--window", type=float, nargs=2, metavar=("LO", "HI"), help="DVR value window (default: robust range)")
-    ap.add_argument("--sigma", type=float, default=None, help="DVR peak extinction, 1/mm (default 20 / box size)")
+    ap.add_argument("--sigma", type=float, default=None, help="DVR peak extinction, 1/mm (default 20 / the box's smallest extent)")
     ap.add_argument("--shade", action="store_true", help="DVR: Blinn-Phong shading (evaluates gradients)")
     ap.add_argument("--flat", action="store_true", help="iso: no shading (no gradients)")
     ap.add_argument("--size", type=int, nargs="+", default=[256], metavar="N", help="image size: N or W H")
@@ -59,6 +59,18 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    return render_cli.run_main("render.py", lambda: run(args))
+
+
+def run(args) -> int:
+    # Output paths first: a bad one must not cost a render.
+    out = render_cli.check_output_path(args.out, "--out", render_cli.IMAGE_EXTENSIONS)
+    bits = render_cli.check_image_bits(out, args.bits)
+    if args.stats_json:
+        render_cli.check_output_path(args.stats_json, "--stats-json")
+    if not args.zoom > 0:
+        print("render.py: --zoom must be positive", file=sys.stderr)
+        return 2
     t_start = time.perf_counter()
     bar = (lambda label: None) if args.quiet else render_cli.ProgressBar
     extra = {}
@@ -83,9 +95,6 @@ def main(argv=None) -> int:
     lo, hi = field.bounds
     # Frame the phantom itself (the scan's detector has a margin around it), or the field's box.
     flo, fhi = phantom.bounds if phantom is not None else (lo, hi)
-    if not args.zoom > 0:
-        print("render.py: --zoom must be positive", file=sys.stderr)
-        return 2
     mid = [0.5 * (a + b) for a, b in zip(flo, fhi)]
     flo = [m + (a - m) / args.zoom for a, m in zip(flo, mid)]
     fhi = [m + (b - m) / args.zoom for b, m in zip(fhi, mid)]
@@ -101,8 +110,7 @@ def main(argv=None) -> int:
     elif args.mode == "dvr":
         if args.window:
             vmin, vmax = args.window
-        extent = max(b - a for a, b in zip(lo, hi))
-        sigma = args.sigma if args.sigma is not None else 20.0 / extent
+        sigma = args.sigma if args.sigma is not None else render_cli.default_sigma((lo, hi))
         settings.transfer = render_cli.default_transfer(vmin, vmax, sigma)
         settings.dvr_shade = args.shade
     if not args.quiet and settings.culling != "off" and args.mode != "drr" and d2vr.MinMaxOctree.supports(field):
@@ -112,15 +120,12 @@ def main(argv=None) -> int:
     rgba, stats = d2vr.render(field, camera, settings, progress=bar(f"render {args.mode}"))
     wall = time.perf_counter() - t_render
 
-    out = os.path.abspath(args.out)
     os.makedirs(os.path.dirname(out), exist_ok=True)
     exr = out.lower().endswith(".exr")
-    bits = args.bits if args.bits is not None else (32 if exr else 8)
     d2vr.write_image(out, rgba if exr else render_cli.to_display(rgba, args.mode), bits=bits)
     if args.stats_json:
         extra["total_wall_seconds"] = time.perf_counter() - t_start
-        with open(args.stats_json, "w") as f:
-            f.write(render_cli.stats_json(stats, wall, extra))
+        render_cli.write_text(args.stats_json, render_cli.stats_json(stats, wall, extra))
     if not args.quiet:
         print(f"{out}: {w}x{h} {args.mode} of {field.name} in {wall:.3f} s "
               f"({stats['samples']} samples, {stats['projection_lookups'] / max(wall, 1e-9) / 1e9:.2f} G look-ups/s)",

@@ -59,6 +59,15 @@ def default_transfer(vmin: float, vmax: float, sigma_max: float, threshold: floa
         256, "extinction", 1.0, vmin, vmax)
 
 
+def default_sigma(bounds) -> float:
+    """The DVR peak extinction (1/mm) for a field's box: 20 over its smallest extent, so a ray across
+    the thinnest side reaches optical depth 20 at the top of the window. (The largest extent made a
+    one-row set, a slab one row thick, all but transparent: optical depth ~0.2 through the slab.)"""
+    lo, hi = bounds
+    extent = min(b - a for a, b in zip(lo, hi))
+    return 20.0 / extent if extent > 0 else 1.0
+
+
 def value_range(field, n: int = 20000, seed: int = 1, percentiles=(0.5, 99.5)) -> tuple[float, float]:
     """Robust value range of a field: percentiles of its values at random points of its box."""
     lo, hi = field.bounds
@@ -139,6 +148,67 @@ def to_display(rgba: np.ndarray, mode: str) -> np.ndarray:
         for c in range(3):
             out[..., c] = np.where(hit, (out[..., c] - lo) * scale, 0.0)
     return out
+
+
+IMAGE_EXTENSIONS = (".png", ".exr", ".tif", ".tiff")
+
+
+def check_output_path(path: str, option: str, extensions: Optional[tuple] = None) -> str:
+    """Checks, before any work, that ``path`` can be written: not a folder, its nearest existing
+    ancestor a writable folder (missing folders are made when writing), and, given ``extensions``,
+    one of them. Returns the absolute path; raises d2vr.IoError naming ``option``."""
+    out = os.path.abspath(os.fsdecode(path))
+    if os.path.isdir(out):
+        raise _d.IoError(f"{option}: '{out}' is a folder; expected a file path")
+    if extensions is not None and not out.lower().endswith(extensions):
+        raise _d.IoError(f"{option}: '{out}' has an unsupported extension; expected one of "
+                         f"{', '.join(extensions)}")
+    parent = os.path.dirname(out)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise _d.IoError(f"{option}: '{parent}' is not a folder; expected a folder to write '{out}' in")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise _d.IoError(f"{option}: folder '{parent}' is not writable")
+    return out
+
+
+def check_image_bits(path: str, bits: Optional[int]) -> int:
+    """The bit depth for ``path`` (default 8 for PNG/TIFF, 32 for EXR); raises d2vr.InvalidArgument
+    for one the format cannot store, before any work."""
+    # (The formats' depths as native/src/image_io.cpp's pixel_type accepts them.)
+    low = path.lower()
+    exr = low.endswith(".exr")
+    if bits is None:
+        return 32 if exr else 8
+    allowed = (16, 32) if exr else (8, 16, 32) if low.endswith((".tif", ".tiff")) else (8, 16)
+    if bits not in allowed:
+        raise _d.InvalidArgument(f"--bits: {bits} for '{os.path.basename(path)}'; expected one of "
+                                 f"{', '.join(map(str, allowed))}")
+    return bits
+
+
+def write_text(path: str, text: str) -> None:
+    """Writes ``text`` to ``path``, making missing folders (checked by check_output_path)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        f.write(text)
+
+
+def run_main(prog: str, main: Callable[[], int]) -> int:
+    """Runs a command-line ``main``: a user error (d2vr.Error other than InternalError, OSError)
+    prints one line "<prog>: <message>" to stderr and gives exit status 2; Ctrl-C gives 130. Bugs
+    (d2vr.InternalError, anything else) keep their traceback."""
+    try:
+        return main()
+    except _d.InternalError:
+        raise
+    except (_d.Error, OSError) as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 def stats_json(stats: dict, wall_s: float, extra: Optional[dict] = None) -> str:
