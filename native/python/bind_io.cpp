@@ -221,9 +221,9 @@ void bind_io(py::module_& m) {
         [](py::object source, py::object base_dir) {
             if (py::isinstance<py::dict>(source)) {
                 const fs::path base = base_dir.is_none() ? fs::current_path() : fs::path(fs_path(base_dir));
-                return manifest_to_json(parse_manifest(dict_to_json(source.cast<py::dict>()), base, "<manifest dict>"));
+                return fs_str(manifest_to_json(parse_manifest(dict_to_json(source.cast<py::dict>()), base, "<manifest dict>")));
             }
-            return manifest_to_json(read_manifest(fs_path(source)));
+            return fs_str(manifest_to_json(read_manifest(fs_path(source))));  // (paths: any bytes)
         },
         py::arg("source"), py::arg("base_dir") = py::none(),
         "Parses and validates a manifest (file or dict); returns it normalised as JSON text (absolute paths\n"
