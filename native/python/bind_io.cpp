@@ -38,6 +38,7 @@ py::dict center_dict(const CenterEstimate& e) {
 py::dict counts_dict(const CorrectionCounts& c) {
     py::dict d;
     d["values"] = c.values;
+    d["nonpositive_ratios"] = c.nonpositive_ratios;
     d["clamped_ratios"] = c.clamped_ratios;
     d["ratios_above_one"] = c.ratios_above_one;
     d["dead_pixels"] = c.dead_pixels;
@@ -67,6 +68,15 @@ py::dict report_dict(const LoadReport& r) {
     d["cor_offset_px"] = r.cor_offset_px;
     d["center_estimated"] = r.center_estimated;
     d["center_estimate"] = r.center_estimate ? py::object(center_dict(*r.center_estimate)) : py::object(py::none());
+    py::list stages;
+    for (const auto& s : r.stages) {
+        py::dict sd;
+        sd["name"] = s.name;
+        sd["summary"] = s.summary;
+        sd["changed"] = s.changed;
+        stages.append(sd);
+    }
+    d["stages"] = stages;
     d["notes"] = r.notes;
     d["seconds"] = r.seconds;
     d["summary"] = r.summary();
@@ -98,6 +108,56 @@ std::optional<std::vector<double>> angles_arg(const py::object& rad, const py::o
         return v;
     }
     return std::nullopt;
+}
+
+NonPositiveRatios nonpositive_arg(const std::string& name, const char* where) {
+    if (name == "fill") return NonPositiveRatios::fill;
+    if (name == "clamp") return NonPositiveRatios::clamp;
+    throw_error<InvalidArgument>(where, ": nonpositive is '", name, "'; expected fill or clamp");
+}
+
+/// zingers=: None (the manifest's), a bool, a threshold in robust sigmas, or a dict of
+/// ZingerOptions fields.
+std::optional<ZingerOptions> zingers_arg(const py::object& o) {
+    if (o.is_none()) return std::nullopt;
+    ZingerOptions z;
+    if (py::isinstance<py::bool_>(o)) {
+        z.enabled = o.cast<bool>();
+    } else if (py::isinstance<py::dict>(o)) {
+        z.enabled = true;
+        for (const auto& [k, v] : o.cast<py::dict>()) {
+            const std::string key = py::str(k);
+            if (key == "threshold") z.threshold = v.cast<double>();
+            else if (key == "min_difference") z.min_difference = v.cast<double>();
+            else throw_error<InvalidArgument>("load_projection_set: zingers has unknown key '", key,
+                                              "'; expected one of threshold, min_difference");
+        }
+    } else {
+        z.enabled = true;
+        z.threshold = o.cast<double>();
+    }
+    return z;
+}
+
+/// rings=: None (the manifest's), a bool, a window size, or a dict {"size": n}.
+std::optional<RingOptions> rings_arg(const py::object& o) {
+    if (o.is_none()) return std::nullopt;
+    RingOptions g;
+    if (py::isinstance<py::bool_>(o)) {
+        g.enabled = o.cast<bool>();
+    } else if (py::isinstance<py::dict>(o)) {
+        g.enabled = true;
+        for (const auto& [k, v] : o.cast<py::dict>()) {
+            const std::string key = py::str(k);
+            if (key != "size")
+                throw_error<InvalidArgument>("load_projection_set: rings has unknown key '", key, "'; expected size");
+            g.size = v.cast<std::size_t>();
+        }
+    } else {
+        g.enabled = true;
+        g.size = o.cast<std::size_t>();
+    }
+    return g;
 }
 
 py::dict vdb_report_dict(const VdbExportReport& r) {
@@ -132,8 +192,12 @@ void bind_io(py::module_& m) {
            std::optional<std::array<std::size_t, 2>> crop_cols, py::object bin,
            std::optional<std::array<double, 2>> pixel_size_mm, const std::string& hdf5_angle_unit,
            double max_bad_pixel_fraction, std::optional<std::array<std::size_t, 2>> center_rows,
-           double center_tolerance_deg, double memory_limit_bytes, py::object base_dir, std::optional<bool> clockwise) {
+           double center_tolerance_deg, double memory_limit_bytes, py::object base_dir, std::optional<bool> clockwise,
+           std::optional<std::string> nonpositive, py::object zingers, py::object rings) {
             LoadOptions o;
+            if (nonpositive) o.nonpositive = nonpositive_arg(*nonpositive, "load_projection_set");
+            o.zingers = zingers_arg(zingers);
+            o.rings = rings_arg(rings);
             o.angles_rad = angles_arg(angles_rad, angles_deg, "load_projection_set");
             o.clockwise = clockwise;
             o.center_of_rotation_px = center_of_rotation_px;
@@ -175,11 +239,14 @@ void bind_io(py::module_& m) {
         py::arg("pixel_size_mm") = py::none(), py::arg("hdf5_angle_unit") = "deg",
         py::arg("max_bad_pixel_fraction") = 0.01, py::arg("center_rows") = py::none(),
         py::arg("center_tolerance_deg") = 1.0, py::arg("memory_limit_bytes") = 0.0, py::arg("base_dir") = py::none(),
-        py::arg("clockwise") = py::none(),
+        py::arg("clockwise") = py::none(), py::arg("nonpositive") = py::none(), py::arg("zingers") = py::none(),
+        py::arg("rings") = py::none(),
         "Loads a scan: a manifest file, a folder with manifest.json, an HDF5 Data Exchange file, or a manifest dict\n"
         "(relative paths against base_dir). Options override the manifest. center_of_rotation_px is a raw column\n"
         "index (pixel centres at integers). clockwise=True negates the angles (a scanner turning the other way;\n"
-        "the manifest's angles.direction otherwise). Returns (ProjectionSet, report dict).");
+        "the manifest's angles.direction otherwise). Stages (docs/preprocessing.md; None: the manifest's):\n"
+        "nonpositive='fill'|'clamp' (ratios <= 0), zingers=False|True|threshold|{threshold, min_difference},\n"
+        "rings=False|True|size|{size}. Returns (ProjectionSet, report dict; report['stages'] says what each did).");
 
     m.def(
         "save_projection_set",
@@ -260,7 +327,9 @@ void bind_io(py::module_& m) {
 
     m.def(
         "flat_dark_correct",
-        [](const FloatArray& raw, const FloatArray& flat, py::object dark, double max_dead_fraction) {
+        [](const FloatArray& raw, const FloatArray& flat, py::object dark, double max_dead_fraction,
+           const std::string& nonpositive) {
+            const NonPositiveRatios policy = nonpositive_arg(nonpositive, "flat_dark_correct");
             if (raw.ndim() != 3 && raw.ndim() != 2)
                 throw_error<ShapeError>("flat_dark_correct: raw must be (views, rows, cols) or (rows, cols); got ndim ", raw.ndim());
             const std::size_t k = raw.ndim() == 3 ? std::size_t(raw.shape(0)) : 1;
@@ -277,7 +346,7 @@ void bind_io(py::module_& m) {
             CorrectionCounts c;
             {
                 py::gil_scoped_release nogil;
-                c = flat_dark_correct_stack(stack, k, v, u, f, d, max_dead_fraction);
+                c = flat_dark_correct_stack(stack, k, v, u, f, d, max_dead_fraction, policy);
             }
             py::array_t<float> out(raw.ndim() == 3 ? std::vector<py::ssize_t>{py::ssize_t(k), py::ssize_t(v), py::ssize_t(u)}
                                                    : std::vector<py::ssize_t>{py::ssize_t(v), py::ssize_t(u)});
@@ -285,8 +354,9 @@ void bind_io(py::module_& m) {
             return py::make_tuple(out, counts_dict(c));
         },
         py::arg("raw"), py::arg("flat"), py::arg("dark") = py::none(), py::arg("max_dead_fraction") = 0.01,
-        "p = -log((raw - dark) / (flat - dark)); ratios <= 0 clamped to the view's smallest positive ratio and\n"
-        "counted; dead pixels (flat <= dark) filled along rows. Returns (p, counts dict).");
+        py::arg("nonpositive") = "fill",
+        "p = -log((raw - dark) / (flat - dark)); dead pixels (flat <= dark) and, with nonpositive='fill', ratios <= 0\n"
+        "are filled along rows from live neighbours ('clamp': the view's smallest positive ratio). Returns (p, counts).");
 
     m.def(
         "export_vdb",

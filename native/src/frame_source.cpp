@@ -23,6 +23,32 @@ namespace {
 
 std::string quoted(const fs::path& p) { return "'" + p.string() + "'"; }
 
+/// What a path is, for messages ("a FIFO", "a directory", ...).
+const char* file_kind(fs::file_type t) {
+    switch (t) {
+        case fs::file_type::directory: return "a directory";
+        case fs::file_type::fifo: return "a FIFO (named pipe)";
+        case fs::file_type::socket: return "a socket";
+        case fs::file_type::block: return "a block device";
+        case fs::file_type::character: return "a character device";
+        case fs::file_type::symlink: return "a dangling symbolic link";
+        default: return "not a regular file";
+    }
+}
+
+/// Throws IoError unless `file` is an existing regular file (following symbolic links). Checked
+/// with fs::status before any open: opening a FIFO would block forever, a device may never end.
+void require_regular(const fs::path& file, const std::string& where, const std::string& field, const char* expected) {
+    std::error_code ec;
+    const fs::file_status st = fs::status(file, ec);
+    if (st.type() == fs::file_type::not_found || (ec && st.type() == fs::file_type::none))
+        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " does not exist; expected ", expected);
+    if (ec) throw_error<IoError>(where, ": ", field, " file ", quoted(file), " cannot be examined: ", ec.message());
+    if (st.type() != fs::file_type::regular)
+        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " is ", file_kind(st.type()), "; expected ",
+                             expected, " (a regular file)");
+}
+
 // ---------------------------------------------------------------- OpenImageIO
 
 std::string oiio_type_name(OIIO::TypeDesc t) {
@@ -55,6 +81,18 @@ bool oiio_type_supported(OIIO::TypeDesc t) {
     }
 }
 
+/// OpenImageIO's pending error text (the reader's and the global one), on one line and short:
+/// a message never carries a whole multi-line dump.
+std::string oiio_error(const OIIO::ImageInput* in) {
+    std::string err = in ? in->geterror() : std::string();
+    const std::string global = OIIO::geterror();
+    if (!global.empty()) err += (err.empty() ? "" : "; ") + global;
+    std::replace(err.begin(), err.end(), '\n', ' ');
+    constexpr std::size_t kMax = 300;
+    if (err.size() > kMax) err = err.substr(0, kMax) + "...";
+    return err.empty() ? std::string("no detail from OpenImageIO") : err;
+}
+
 template <class T>
 bool read_as(OIIO::ImageInput& in, int subimage, OIIO::TypeDesc t, std::size_t n, float* out) {
     std::vector<T> tmp(n);
@@ -64,26 +102,28 @@ bool read_as(OIIO::ImageInput& in, int subimage, OIIO::TypeDesc t, std::size_t n
 }
 
 /// Reads channel 0 of a subimage as float, keeping integer values as they are (no normalising).
+/// A read counts as good only if OpenImageIO also has no pending error: a truncated TIFF's
+/// missing strip makes read_image return true with has_error() set (and zeros in the pixels).
 bool read_values(OIIO::ImageInput& in, int subimage, OIIO::TypeDesc format, std::size_t n, float* out) {
+    (void)in.geterror();  // nothing stale from an earlier call counts against this read
+    bool ok = false;
     switch (format.basetype) {
-        case OIIO::TypeDesc::UINT8: return read_as<std::uint8_t>(in, subimage, OIIO::TypeDesc::UINT8, n, out);
-        case OIIO::TypeDesc::INT8: return read_as<std::int8_t>(in, subimage, OIIO::TypeDesc::INT8, n, out);
-        case OIIO::TypeDesc::UINT16: return read_as<std::uint16_t>(in, subimage, OIIO::TypeDesc::UINT16, n, out);
-        case OIIO::TypeDesc::INT16: return read_as<std::int16_t>(in, subimage, OIIO::TypeDesc::INT16, n, out);
-        case OIIO::TypeDesc::UINT32: return read_as<std::uint32_t>(in, subimage, OIIO::TypeDesc::UINT32, n, out);
-        case OIIO::TypeDesc::INT32: return read_as<std::int32_t>(in, subimage, OIIO::TypeDesc::INT32, n, out);
-        default: return in.read_image(subimage, 0, 0, 1, OIIO::TypeDesc::FLOAT, out);
+        case OIIO::TypeDesc::UINT8: ok = read_as<std::uint8_t>(in, subimage, OIIO::TypeDesc::UINT8, n, out); break;
+        case OIIO::TypeDesc::INT8: ok = read_as<std::int8_t>(in, subimage, OIIO::TypeDesc::INT8, n, out); break;
+        case OIIO::TypeDesc::UINT16: ok = read_as<std::uint16_t>(in, subimage, OIIO::TypeDesc::UINT16, n, out); break;
+        case OIIO::TypeDesc::INT16: ok = read_as<std::int16_t>(in, subimage, OIIO::TypeDesc::INT16, n, out); break;
+        case OIIO::TypeDesc::UINT32: ok = read_as<std::uint32_t>(in, subimage, OIIO::TypeDesc::UINT32, n, out); break;
+        case OIIO::TypeDesc::INT32: ok = read_as<std::int32_t>(in, subimage, OIIO::TypeDesc::INT32, n, out); break;
+        default: ok = in.read_image(subimage, 0, 0, 1, OIIO::TypeDesc::FLOAT, out); break;
     }
+    return ok && !in.has_error();
 }
 
 std::unique_ptr<OIIO::ImageInput> open_image(const fs::path& file, const std::string& where, const std::string& field) {
-    std::error_code ec;
-    if (!fs::exists(file, ec))
-        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " does not exist; expected an image file");
+    require_regular(file, where, field, "an image file");
     auto in = OIIO::ImageInput::open(file.string());
-    if (!in) {
-        std::string err = OIIO::geterror();
-        std::replace(err.begin(), err.end(), '\n', ' ');
+    if (!in || in->has_error()) {
+        const std::string err = oiio_error(in.get());
         throw_error<IoError>(where, ": ", field, " file ", quoted(file),
                              " cannot be read as an image; expected TIFF/PNG/EXR/... readable by OpenImageIO, got: ", err);
     }
@@ -123,6 +163,12 @@ public:
                 throw_error<ShapeError>(m_where, ": ", m_field, " file ", quoted(m_files[i]), " is ", spec.width, " x ",
                                         spec.height, " pixels (cols x rows); expected ", m_cols, " x ", m_rows,
                                         " like ", quoted(m_files[0]), ", got ", spec.width, " x ", spec.height);
+            } else if (oiio_type_name(spec.format) != m_dtype) {
+                // One 8-bit view among 16-bit ones is a different exposure scale, not more counts.
+                throw_error<InvalidArgument>(m_where, ": ", m_field, " file ", quoted(m_files[i]), " has pixel type ",
+                                             oiio_type_name(spec.format), "; expected ", m_dtype, " like ",
+                                             quoted(m_files[0]), " (one pixel type per stack), got ",
+                                             oiio_type_name(spec.format));
             }
             m_formats.push_back(spec.format);
             in->close();
@@ -131,12 +177,9 @@ public:
     }
     void read(std::size_t i, float* out) override {
         auto in = open_image(m_files[i], m_where, m_field);
-        if (!read_values(*in, 0, m_formats[i], m_rows * m_cols, out)) {
-            std::string err = in->geterror();
-            std::replace(err.begin(), err.end(), '\n', ' ');
+        if (!read_values(*in, 0, m_formats[i], m_rows * m_cols, out))
             throw_error<IoError>(m_where, ": ", m_field, " file ", quoted(m_files[i]),
-                                 " could not be read (truncated or corrupt?): ", err);
-        }
+                                 " could not be read (truncated or corrupt?): ", oiio_error(in.get()));
         in->close();
     }
     std::string describe(std::size_t i) const override { return quoted(m_files[i]); }
@@ -164,20 +207,23 @@ public:
             } else if (static_cast<std::size_t>(spec.height) != m_rows || static_cast<std::size_t>(spec.width) != m_cols) {
                 throw_error<ShapeError>(m_where, ": ", m_field, " ", what, " is ", spec.width, " x ", spec.height,
                                         " pixels (cols x rows); expected ", m_cols, " x ", m_rows, " like page 0");
+            } else if (oiio_type_name(spec.format) != m_dtype) {
+                throw_error<InvalidArgument>(m_where, ": ", m_field, " ", what, " has pixel type ",
+                                             oiio_type_name(spec.format), "; expected ", m_dtype,
+                                             " like page 0 (one pixel type per stack), got ", oiio_type_name(spec.format));
             }
             m_formats.push_back(spec.format);
             ++n;
         }
         (void)m_in->geterror();  // the failed seek past the last page is expected
+        (void)OIIO::geterror();
         if (n == 0) throw_error<IoError>(m_where, ": ", m_field, " file ", quoted(m_file), " has no readable page");
         m_frames = n;
     }
     void read(std::size_t i, float* out) override {
-        if (!read_values(*m_in, static_cast<int>(i), m_formats[i], m_rows * m_cols, out)) {
-            std::string err = m_in->geterror();
-            std::replace(err.begin(), err.end(), '\n', ' ');
-            throw_error<IoError>(m_where, ": ", m_field, " ", describe(i), " could not be read: ", err);
-        }
+        if (!read_values(*m_in, static_cast<int>(i), m_formats[i], m_rows * m_cols, out))
+            throw_error<IoError>(m_where, ": ", m_field, " ", describe(i), " could not be read (truncated or corrupt?): ",
+                                 oiio_error(m_in.get()));
     }
     std::string describe(std::size_t i) const override { return quoted(m_file) + " page " + std::to_string(i); }
 
@@ -206,8 +252,7 @@ class RawReader final : public FrameReader {
 public:
     RawReader(const FrameSource& s, std::string where) : m_file(s.files.at(0)), m_layout(s.raw), m_where(std::move(where)), m_field(s.field) {
         std::error_code ec;
-        if (!fs::exists(m_file, ec))
-            throw_error<IoError>(m_where, ": ", m_field, ".file ", quoted(m_file), " does not exist; expected a raw binary file");
+        require_regular(m_file, m_where, m_field, "a raw binary file");
         const std::uintmax_t size = fs::file_size(m_file, ec);
         if (ec) throw_error<IoError>(m_where, ": ", m_field, ".file ", quoted(m_file), " cannot be read: ", ec.message());
         m_frames = m_layout.shape[0];
@@ -314,9 +359,7 @@ private:
 };
 
 H5Id open_h5_file(const fs::path& file, const std::string& where, const std::string& field) {
-    std::error_code ec;
-    if (!fs::exists(file, ec))
-        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " does not exist; expected an HDF5 file");
+    require_regular(file, where, field, "an HDF5 file");
     if (H5Fis_hdf5(file.string().c_str()) <= 0)
         throw_error<IoError>(where, ": ", field, " file ", quoted(file), " is not an HDF5 file; expected HDF5 (Data Exchange)");
     H5Id f(H5Fopen(file.string().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
@@ -441,9 +484,37 @@ private:
     float m_value;
 };
 
-}  // namespace
+/// A 2-D sinogram (angles x columns) stored as one frame, seen as one-row frames: frame i is
+/// row i of the stored image. The stored frame is read once, on the first read.
+class SinogramReader final : public FrameReader {
+public:
+    SinogramReader(std::unique_ptr<FrameReader> inner, const std::string& where, const std::string& field)
+        : m_inner(std::move(inner)) {
+        if (m_inner->frames() != 1)
+            throw_error<ShapeError>(where, ": ", field, ".layout is sinogram but ", m_inner->describe(0), " holds ",
+                                    m_inner->frames(), " frames; expected one 2-D image (angles x columns), got ",
+                                    m_inner->frames(), " frames");
+        m_frames = m_inner->rows();
+        m_rows = 1;
+        m_cols = m_inner->cols();
+        m_dtype = m_inner->dtype();
+    }
+    void read(std::size_t i, float* out) override {
+        if (m_sino.empty()) {
+            m_sino.resize(m_frames * m_cols);
+            m_inner->read(0, m_sino.data());
+        }
+        std::copy_n(m_sino.data() + i * m_cols, m_cols, out);
+    }
+    std::string describe(std::size_t i) const override { return m_inner->describe(0) + " row " + std::to_string(i); }
 
-std::unique_ptr<FrameReader> open_frames(const FrameSource& s, const std::string& where, std::size_t rows, std::size_t cols) {
+private:
+    std::unique_ptr<FrameReader> m_inner;
+    std::vector<float> m_sino;
+};
+
+std::unique_ptr<FrameReader> open_stored(const FrameSource& s, const std::string& where, std::size_t rows,
+                                         std::size_t cols) {
     switch (s.kind) {
         case FrameSource::Kind::files: return std::make_unique<ImageFilesReader>(s, where);
         case FrameSource::Kind::multipage_tiff: return std::make_unique<MultipageReader>(s, where);
@@ -455,15 +526,24 @@ std::unique_ptr<FrameReader> open_frames(const FrameSource& s, const std::string
     throw_error<InternalError>(where, ": ", s.field, " has no frames to open");
 }
 
+}  // namespace
+
+std::unique_ptr<FrameReader> open_frames(const FrameSource& s, const std::string& where, std::size_t rows, std::size_t cols) {
+    if (s.sinogram && s.kind != FrameSource::Kind::value)
+        return std::make_unique<SinogramReader>(open_stored(s, where, rows, cols), where, s.field);
+    return open_stored(s, where, rows, cols);
+}
+
 bool hdf5_has_dataset(const fs::path& file, const std::string& dataset) {
     H5Quiet quiet;
     std::error_code ec;
-    if (!fs::exists(file, ec) || H5Fis_hdf5(file.string().c_str()) <= 0) return false;
+    if (!fs::is_regular_file(file, ec) || H5Fis_hdf5(file.string().c_str()) <= 0) return false;
     H5Id f(H5Fopen(file.string().c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
     return f.ok() && h5_link_exists(f.get(), dataset);
 }
 
-std::vector<double> hdf5_read_vector(const fs::path& file, const std::string& dataset, const std::string& where) {
+std::vector<double> hdf5_read_vector(const fs::path& file, const std::string& dataset, const std::string& where,
+                                     std::optional<std::size_t> expected) {
     H5Quiet quiet;
     H5Id f = open_h5_file(file, where, "angles");
     H5Id d = open_h5_dataset(f.get(), file, dataset, where, "angles");
@@ -475,6 +555,11 @@ std::vector<double> hdf5_read_vector(const fs::path& file, const std::string& da
     if (rank != 1 || (c != H5T_INTEGER && c != H5T_FLOAT))
         throw_error<ShapeError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " is ", h5_type_name(type.get()),
                                 " with ", rank, " dimensions; expected a 1-D numeric dataset (one angle per view)");
+    // The declared size is checked before anything is allocated: a corrupt or hostile header
+    // may claim 2e9 entries.
+    if (expected && static_cast<std::size_t>(n) != *expected)
+        throw_error<ShapeError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " has ", n,
+                                " entries; expected one angle per view, ", *expected, " (the images' frame count), got ", n);
     std::vector<double> out(static_cast<std::size_t>(n));
     if (n > 0 && H5Dread(d.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
         throw_error<IoError>(where, ": angles.dataset '", dataset, "' in ", quoted(file), " could not be read");

@@ -10,6 +10,7 @@
 #include <cstddef>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -35,15 +36,21 @@ protected:
 };
 
 /// Opens a frame source; `where` and the source's field prefix messages. A value source needs
-/// rows/cols (the projections' size) and gives one constant frame.
+/// rows/cols (the projections' size) and gives one constant frame. A source with `sinogram` set
+/// holds one 2-D image (angles x columns) and is seen as that many frames of one row each.
+/// Every file must be a regular file (checked with fs::status before it is opened: a FIFO
+/// would block the open forever); OpenImageIO's error state is checked after every open and
+/// read (a truncated TIFF reads "successfully" with zeros), and every frame of one stack must
+/// have the same pixel type.
 std::unique_ptr<FrameReader> open_frames(const FrameSource& source, const std::string& where, std::size_t rows = 0,
                                          std::size_t cols = 0);
 
 /// Whether an HDF5 file holds a dataset at `path` (false if the file or any link is missing).
 bool hdf5_has_dataset(const std::filesystem::path& file, const std::string& dataset);
-/// Reads a 1-D numeric dataset as doubles.
+/// Reads a 1-D numeric dataset as doubles. With `expected`, a dataset whose declared size (from
+/// its dataspace) differs is refused before anything is allocated or read.
 std::vector<double> hdf5_read_vector(const std::filesystem::path& file, const std::string& dataset,
-                                     const std::string& where);
+                                     const std::string& where, std::optional<std::size_t> expected = std::nullopt);
 
 /// Writes one single-channel float32 image (format from the extension: .tif, .exr, ...).
 void write_float_image(const std::filesystem::path& file, const float* data, std::size_t rows, std::size_t cols);

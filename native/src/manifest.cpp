@@ -246,7 +246,9 @@ FrameSource parse_frames(const Reader& r, const json& o, const std::string& fiel
         }
     }
     r.check_keys(o, field, {"format", "file", "files", "directory", "pattern", "dataset", "dtype", "endian", "shape",
-                            "header_bytes", "value"});
+                            "header_bytes", "value", "layout"});
+    if (o.contains("layout"))  // "sinogram": one 2-D image of views x columns (docs/preprocessing.md)
+        src.sinogram = r.choice(o["layout"], field + ".layout", {"frames", "sinogram"}) == "sinogram";
     std::string format;
     if (o.contains("format")) {
         format = r.choice(o["format"], field + ".format", {"folder", "multipage-tiff", "raw", "hdf5"});
@@ -528,7 +530,7 @@ Manifest parse_manifest(const std::string& text, const fs::path& base_dir, const
 
     if (root.contains("intensity")) {
         const json& in = root["intensity"];
-        r.check_keys(in, "intensity", {"model", "flat", "dark", "combine"});
+        r.check_keys(in, "intensity", {"model", "flat", "dark", "combine", "flat_after", "dark_after"});
         if (in.contains("model"))
             m.model = r.choice(in["model"], "intensity.model", {"counts", "line-integral"}) == "counts"
                           ? IntensityModel::counts
@@ -538,6 +540,10 @@ Manifest parse_manifest(const std::string& text, const fs::path& base_dir, const
                                                                                                  : FrameCombine::median;
         if (in.contains("flat")) m.flat = parse_frames(r, in["flat"], "intensity.flat", false, h5);
         if (in.contains("dark")) m.dark = parse_frames(r, in["dark"], "intensity.dark", false, h5);
+        if (in.contains("flat_after")) m.flat_after = parse_frames(r, in["flat_after"], "intensity.flat_after", false, h5);
+        if (in.contains("dark_after")) m.dark_after = parse_frames(r, in["dark_after"], "intensity.dark_after", false, h5);
+        if ((in.contains("flat_after") && !in.contains("flat")) || (in.contains("dark_after") && !in.contains("dark")))
+            r.fail("intensity", "gives flat_after/dark_after without flat/dark; expected the before frames too");
         if (m.model == IntensityModel::line_integral && (in.contains("flat") || in.contains("dark")))
             r.fail("intensity", "gives flat/dark with model line-integral; expected model counts, or no flat/dark");
     } else if (!h5.empty()) {
@@ -560,7 +566,31 @@ Manifest parse_manifest(const std::string& text, const fs::path& base_dir, const
 
     if (root.contains("preprocess")) {
         const json& p = root["preprocess"];
-        r.check_keys(p, "preprocess", {"crop_rows", "crop_cols", "bin"});
+        r.check_keys(p, "preprocess", {"crop_rows", "crop_cols", "bin", "nonpositive", "zingers", "rings"});
+        // Optional stages (docs/preprocessing.md): false/true or an object of parameters; the
+        // loader checks the values (one place for options and manifest alike).
+        if (p.contains("nonpositive"))
+            m.stages.nonpositive = r.choice(p["nonpositive"], "preprocess.nonpositive", {"fill", "clamp"}) == "fill"
+                                       ? NonPositiveRatios::fill
+                                       : NonPositiveRatios::clamp;
+        if (p.contains("zingers")) {
+            const json& z = p["zingers"];
+            m.stages.zingers.enabled = !z.is_boolean() || z.get<bool>();
+            if (!z.is_boolean()) {
+                r.check_keys(z, "preprocess.zingers", {"threshold", "min_difference"});
+                if (z.contains("threshold")) m.stages.zingers.threshold = r.number(z["threshold"], "preprocess.zingers.threshold");
+                if (z.contains("min_difference"))
+                    m.stages.zingers.min_difference = r.number(z["min_difference"], "preprocess.zingers.min_difference");
+            }
+        }
+        if (p.contains("rings")) {
+            const json& g = p["rings"];
+            m.stages.rings.enabled = !g.is_boolean() || g.get<bool>();
+            if (!g.is_boolean()) {
+                r.check_keys(g, "preprocess.rings", {"size"});
+                if (g.contains("size")) m.stages.rings.size = r.count(g["size"], "preprocess.rings.size", 3);
+            }
+        }
         if (p.contains("crop_rows")) m.crop_rows = r.range(p["crop_rows"], "preprocess.crop_rows");
         if (p.contains("crop_cols")) m.crop_cols = r.range(p["crop_cols"], "preprocess.crop_cols");
         if (p.contains("bin")) {
@@ -600,7 +630,7 @@ std::string relative_to(const fs::path& p, const fs::path& base) {
 
 using ordered = nlohmann::ordered_json;
 
-ordered frames_json(const FrameSource& s, const fs::path& base) {
+ordered stored_frames_json(const FrameSource& s, const fs::path& base) {
     ordered o;
     switch (s.kind) {
         case FrameSource::Kind::none: return ordered();
@@ -633,6 +663,12 @@ ordered frames_json(const FrameSource& s, const fs::path& base) {
             o["dataset"] = s.dataset;
             return o;
     }
+    return o;
+}
+
+ordered frames_json(const FrameSource& s, const fs::path& base) {
+    ordered o = stored_frames_json(s, base);
+    if (s.sinogram && o.is_object()) o["layout"] = "sinogram";
     return o;
 }
 }  // namespace
@@ -680,6 +716,8 @@ std::string manifest_to_json(const Manifest& m) {
     if (m.model == IntensityModel::counts) {
         if (m.flat.kind != FrameSource::Kind::none) in["flat"] = frames_json(m.flat, m.base_dir);
         if (m.dark.kind != FrameSource::Kind::none) in["dark"] = frames_json(m.dark, m.base_dir);
+        if (m.flat_after.kind != FrameSource::Kind::none) in["flat_after"] = frames_json(m.flat_after, m.base_dir);
+        if (m.dark_after.kind != FrameSource::Kind::none) in["dark_after"] = frames_json(m.dark_after, m.base_dir);
         in["combine"] = m.combine == FrameCombine::mean ? "mean" : "median";
     }
     root["intensity"] = in;
@@ -687,6 +725,10 @@ std::string manifest_to_json(const Manifest& m) {
     if (m.crop_rows) p["crop_rows"] = {(*m.crop_rows)[0], (*m.crop_rows)[1]};
     if (m.crop_cols) p["crop_cols"] = {(*m.crop_cols)[0], (*m.crop_cols)[1]};
     if (m.bin[0] != 1 || m.bin[1] != 1) p["bin"] = {m.bin[0], m.bin[1]};
+    if (m.stages.nonpositive != NonPositiveRatios::fill) p["nonpositive"] = "clamp";
+    if (m.stages.zingers.enabled)
+        p["zingers"] = {{"threshold", m.stages.zingers.threshold}, {"min_difference", m.stages.zingers.min_difference}};
+    if (m.stages.rings.enabled) p["rings"] = {{"size", m.stages.rings.size}};
     if (!p.empty()) root["preprocess"] = p;
     return root.dump(2) + "\n";
 }

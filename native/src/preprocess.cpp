@@ -7,15 +7,22 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <mutex>
 
 namespace d2vr {
 
+namespace {
+/// The mark of a value without a line integral (a dead pixel, a ratio <= 0): filled later.
+constexpr float kBad = std::numeric_limits<float>::quiet_NaN();
+}  // namespace
+
 void CorrectionCounts::merge(const CorrectionCounts& o) {
     const bool first = values == 0;
     values += o.values;
+    nonpositive_ratios += o.nonpositive_ratios;
     clamped_ratios += o.clamped_ratios;
     ratios_above_one += o.ratios_above_one;
     filled_values += o.filled_values;
@@ -86,20 +93,14 @@ std::size_t fill_row(float* row, const std::uint8_t* dead, std::size_t cols) {
 }
 }  // namespace
 
-void flat_dark_correct(float* view, const float* flat, const float* dark, const std::uint8_t* dead_in,
-                       std::size_t rows, std::size_t cols, CorrectionCounts& counts, const char* where) {
+void flat_dark_ratio(float* view, const float* flat, const float* dark, const std::uint8_t* dead, std::size_t rows,
+                     std::size_t cols, CorrectionCounts& counts, const char* where) {
     const std::size_t n = rows * cols;
-    std::vector<std::uint8_t> own;
-    const std::uint8_t* dead = dead_in;
-    if (!dead) {
-        own = dead_pixel_mask(flat, dark, rows, cols, 1.0, where);
-        dead = own.data();
-    }
-    // Pass 1: ratios, the smallest positive one (the floor for ratios <= 0) and the largest.
     double min_pos = std::numeric_limits<double>::infinity(), max_r = -std::numeric_limits<double>::infinity();
     std::size_t dead_count = 0;
     for (std::size_t k = 0; k < n; ++k) {
         if (dead[k]) {
+            view[k] = kBad;
             ++dead_count;
             continue;
         }
@@ -115,13 +116,30 @@ void flat_dark_correct(float* view, const float* flat, const float* dark, const 
     if (dead_count < n && !std::isfinite(min_pos))
         throw_error<InvalidArgument>(where, ": every pixel of the view is at or below dark (largest ratio ", max_r,
                                      "); expected some (I - dark) / (flat - dark) > 0. Wrong dark or flat file?");
-    // Pass 2: -log, clamping ratios <= 0 to the floor (counted, never silent).
-    const float floor_r = static_cast<float>(min_pos);
-    std::size_t clamped = 0, above = 0;
+    CorrectionCounts c;
+    c.values = n;
+    c.dead_pixels = dead_count;
+    c.min_ratio = dead_count < n ? min_pos : 0.0;
+    c.max_ratio = dead_count < n ? max_r : 0.0;
+    counts.merge(c);
+}
+
+void minus_log(float* view, std::size_t n, NonPositiveRatios policy, CorrectionCounts& counts) {
+    // The clamp floor: the smallest positive ratio of this view ("at least as dark as the darkest
+    // measured pixel"). NaN (dead) compares false everywhere and stays NaN.
+    float floor_r = std::numeric_limits<float>::infinity();
+    for (std::size_t k = 0; k < n; ++k)
+        if (view[k] > 0.0f) floor_r = std::min(floor_r, view[k]);
+    std::size_t nonpositive = 0, clamped = 0, above = 0;
     for (std::size_t k = 0; k < n; ++k) {
-        if (dead[k]) continue;
         float r = view[k];
+        if (std::isnan(r)) continue;
         if (!(r > 0.0f)) {
+            ++nonpositive;
+            if (policy == NonPositiveRatios::fill || !std::isfinite(floor_r)) {
+                view[k] = kBad;
+                continue;
+            }
             r = floor_r;
             ++clamped;
         } else if (r > 1.0f) {
@@ -129,23 +147,46 @@ void flat_dark_correct(float* view, const float* flat, const float* dark, const 
         }
         view[k] = -std::log(r);
     }
-    std::size_t filled = 0;
-    if (dead_count > 0)
-        for (std::size_t y = 0; y < rows; ++y) filled += fill_row(view + y * cols, dead + y * cols, cols);
     CorrectionCounts c;
-    c.values = n;
+    c.nonpositive_ratios = nonpositive;
     c.clamped_ratios = clamped;
     c.ratios_above_one = above;
-    c.dead_pixels = dead_count;
-    c.filled_values = filled;
-    c.min_ratio = dead_count < n ? min_pos : 0.0;
-    c.max_ratio = dead_count < n ? max_r : 0.0;
+    counts.merge(c);
+}
+
+std::size_t fill_bad_values(float* view, std::size_t rows, std::size_t cols) {
+    std::vector<std::uint8_t> bad(cols);
+    std::size_t filled = 0;
+    for (std::size_t y = 0; y < rows; ++y) {
+        float* row = view + y * cols;
+        bool any = false;
+        for (std::size_t x = 0; x < cols; ++x) any |= (bad[x] = std::isnan(row[x]) ? 1 : 0) != 0;
+        if (any) filled += fill_row(row, bad.data(), cols);
+    }
+    return filled;
+}
+
+void flat_dark_correct(float* view, const float* flat, const float* dark, const std::uint8_t* dead_in,
+                       std::size_t rows, std::size_t cols, CorrectionCounts& counts, const char* where,
+                       NonPositiveRatios policy) {
+    const std::size_t n = rows * cols;
+    std::vector<std::uint8_t> own;
+    const std::uint8_t* dead = dead_in;
+    if (!dead) {
+        own = dead_pixel_mask(flat, dark, rows, cols, 1.0, where);
+        dead = own.data();
+    }
+    CorrectionCounts c;
+    flat_dark_ratio(view, flat, dark, dead, rows, cols, c, where);
+    minus_log(view, n, policy, c);
+    c.filled_values = fill_bad_values(view, rows, cols);
     counts.merge(c);
 }
 
 CorrectionCounts flat_dark_correct_stack(std::vector<float>& stack, std::size_t views, std::size_t rows,
                                          std::size_t cols, const std::vector<float>& flat,
-                                         const std::vector<float>& dark, double max_dead_fraction) {
+                                         const std::vector<float>& dark, double max_dead_fraction,
+                                         NonPositiveRatios policy) {
     constexpr const char* where = "flat_dark_correct";
     const std::size_t n = rows * cols;
     if (stack.size() != views * n)
@@ -165,7 +206,7 @@ CorrectionCounts flat_dark_correct_stack(std::vector<float>& stack, std::size_t 
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, views), [&](const tbb::blocked_range<std::size_t>& r) {
         CorrectionCounts local;
         for (std::size_t i = r.begin(); i != r.end(); ++i)
-            flat_dark_correct(stack.data() + i * n, flat.data(), dk, dead.data(), rows, cols, local, where);
+            flat_dark_correct(stack.data() + i * n, flat.data(), dk, dead.data(), rows, cols, local, where, policy);
         std::lock_guard<std::mutex> lock(mu);
         total.merge(local);
     });
@@ -229,6 +270,124 @@ double column_after_crop_bin(double raw_index, std::size_t first, std::size_t bi
 
 double column_before_crop_bin(double index, std::size_t first, std::size_t bin) {
     return (index + 0.5) * static_cast<double>(bin) - 0.5 + static_cast<double>(first);
+}
+
+double after_weight(std::size_t view, std::size_t views) {
+    return views > 1 ? static_cast<double>(view) / static_cast<double>(views - 1) : 0.0;
+}
+
+void interpolate_frame(const float* before, const float* after, std::size_t n, double t, float* out) {
+    const double s = 1.0 - t;
+    for (std::size_t k = 0; k < n; ++k) out[k] = static_cast<float>(s * before[k] + t * after[k]);
+}
+
+namespace {
+/// Median of v[0, n) (n >= 1; reorders v): the middle value, or the mean of the two middle ones.
+float median_of(float* v, std::size_t n) {
+    const std::size_t mid = n / 2;
+    std::nth_element(v, v + mid, v + n);
+    const float m = v[mid];
+    if (n % 2) return m;
+    return 0.5f * (m + *std::max_element(v, v + mid));
+}
+}  // namespace
+
+ZingerCounts remove_zingers(float* view, std::size_t rows, std::size_t cols, const ZingerOptions& o) {
+    const std::size_t n = rows * cols;
+    ZingerCounts out;
+    if (n == 0) return out;
+    // Median of each value's 3 x 3 neighbourhood (the centre included; only neighbours inside the
+    // view, so a one-row view is filtered along its row and nothing is replicated), from the
+    // original values: a replacement never feeds the next one's median.
+    std::vector<float> med(n), diff(n), win(9);
+    for (std::size_t y = 0; y < rows; ++y)
+        for (std::size_t x = 0; x < cols; ++x) {
+            std::size_t m = 0;
+            for (std::size_t yy = y > 0 ? y - 1 : 0; yy <= std::min(rows - 1, y + 1); ++yy)
+                for (std::size_t xx = x > 0 ? x - 1 : 0; xx <= std::min(cols - 1, x + 1); ++xx) win[m++] = view[yy * cols + xx];
+            med[y * cols + x] = median_of(win.data(), m);
+        }
+    for (std::size_t k = 0; k < n; ++k) diff[k] = std::abs(view[k] - med[k]);
+    // Robust sigma: 1.4826 x the median absolute difference is the standard deviation for
+    // Gaussian differences, and a few zingers barely move it.
+    std::vector<float> tmp(diff);
+    out.sigma = 1.4826 * static_cast<double>(median_of(tmp.data(), n));
+    out.threshold = std::max(o.threshold * out.sigma, o.min_difference);
+    for (std::size_t k = 0; k < n; ++k)
+        if (static_cast<double>(diff[k]) > out.threshold) {
+            view[k] = med[k];
+            ++out.replaced;
+        }
+    return out;
+}
+
+std::size_t remove_stripes_sorting(std::vector<float>& stack, std::size_t views, std::size_t rows, std::size_t cols,
+                                   const RingOptions& o) {
+    constexpr const char* where = "remove_stripes_sorting";
+    if (stack.size() != views * rows * cols)
+        throw_error<ShapeError>(where, ": stack has ", stack.size(), " values; expected views*rows*cols = ", views * rows * cols);
+    StageOptions check;
+    check.rings = o;
+    check.rings.enabled = true;
+    validate_stage_options(check, cols, where);
+    if (views == 0) return 0;
+    const std::size_t half = o.size / 2;
+    std::atomic<std::size_t> changed{0};
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, rows), [&](const tbb::blocked_range<std::size_t>& range) {
+        // One sinogram s[view][col] of detector row r. Sorting each column along the views puts a
+        // stripe (a column offset that is the same, or varies slowly, in every view) into the same
+        // place of every sorted column, where a median across columns removes it; unsorting puts
+        // the values back in their views (Vo et al. 2018, algorithm 3).
+        std::vector<float> sorted(views * cols), filtered(views * cols), win(o.size);
+        std::vector<std::size_t> order(views * cols), idx(views);
+        for (std::size_t r = range.begin(); r != range.end(); ++r) {
+            auto at = [&](std::size_t v, std::size_t c) -> float& { return stack[(v * rows + r) * cols + c]; };
+            for (std::size_t c = 0; c < cols; ++c) {
+                for (std::size_t v = 0; v < views; ++v) idx[v] = v;
+                std::stable_sort(idx.begin(), idx.end(), [&](std::size_t a, std::size_t b) { return at(a, c) < at(b, c); });
+                for (std::size_t k = 0; k < views; ++k) {
+                    order[k * cols + c] = idx[k];
+                    sorted[k * cols + c] = at(idx[k], c);
+                }
+            }
+            // Median across columns, window `size`, edges mirrored (d c b a | a b c d | d c b a).
+            for (std::size_t k = 0; k < views; ++k)
+                for (std::size_t c = 0; c < cols; ++c) {
+                    for (std::size_t j = 0; j < o.size; ++j) {
+                        const std::ptrdiff_t q = static_cast<std::ptrdiff_t>(c + j) - static_cast<std::ptrdiff_t>(half);
+                        const std::size_t qc = q < 0 ? static_cast<std::size_t>(-q - 1)
+                                               : static_cast<std::size_t>(q) >= cols ? 2 * cols - static_cast<std::size_t>(q) - 1
+                                                                                    : static_cast<std::size_t>(q);
+                        win[j] = sorted[k * cols + qc];
+                    }
+                    filtered[k * cols + c] = median_of(win.data(), o.size);
+                }
+            std::size_t local = 0;
+            for (std::size_t k = 0; k < views; ++k)
+                for (std::size_t c = 0; c < cols; ++c) {
+                    float& dst = at(order[k * cols + c], c);
+                    const float v = filtered[k * cols + c];
+                    if (v != dst) ++local;
+                    dst = v;
+                }
+            changed += local;
+        }
+    });
+    return changed.load();
+}
+
+void validate_stage_options(const StageOptions& o, std::size_t cols, const std::string& where) {
+    if (o.zingers.enabled) {
+        if (!(o.zingers.threshold > 0.0) || !std::isfinite(o.zingers.threshold))
+            throw_error<InvalidArgument>(where, ": preprocess.zingers.threshold is ", o.zingers.threshold,
+                                         "; expected a finite number of robust sigmas > 0 (e.g. 6)");
+        if (!(o.zingers.min_difference >= 0.0) || !std::isfinite(o.zingers.min_difference))
+            throw_error<InvalidArgument>(where, ": preprocess.zingers.min_difference is ", o.zingers.min_difference,
+                                         "; expected a finite line-integral difference >= 0");
+    }
+    if (o.rings.enabled && (o.rings.size < 3 || o.rings.size % 2 == 0 || o.rings.size > cols))
+        throw_error<InvalidArgument>(where, ": preprocess.rings.size is ", o.rings.size,
+                                     "; expected an odd median window of 3 .. ", cols, " columns (the detector's width)");
 }
 
 }  // namespace d2vr

@@ -4,6 +4,7 @@
 #include <d2vr/projection_io.hpp>
 
 #include "frame_source.hpp"
+#include "preprocess_stages.hpp"
 
 #include <algorithm>
 #include <cctype>
@@ -62,18 +63,29 @@ Manifest data_exchange_manifest(const fs::path& file, const LoadOptions& opt) {
         // Let the reader produce the precise message (not HDF5 / no dataset).
         (void)detail::open_frames(m.images, where);
     }
-    if (!detail::hdf5_has_dataset(m.path, "/exchange/data_white"))
+    // Flats and darks: /exchange/data_white (or data_white_pre, as APS beamlines name the ones
+    // taken before the scan) and data_white_post after it; the same for data_dark.
+    auto frames = [&](const char* name, const char* field) {
+        FrameSource f = m.images;
+        f.dataset = name;
+        f.field = field;
+        return f;
+    };
+    auto pick_dataset = [&](std::initializer_list<const char*> names) -> const char* {
+        for (const char* n : names)
+            if (detail::hdf5_has_dataset(m.path, n)) return n;
+        return nullptr;
+    };
+    const char* white = pick_dataset({"/exchange/data_white", "/exchange/data_white_pre"});
+    if (!white)
         throw_error<InvalidArgument>(where, ": /exchange/data_white is missing; expected flat fields for flat/dark "
                                             "correction (or write a manifest with \"model\": \"line-integral\")");
     m.model = IntensityModel::counts;
-    m.flat = m.images;
-    m.flat.dataset = "/exchange/data_white";
-    m.flat.field = "intensity.flat";
-    if (detail::hdf5_has_dataset(m.path, "/exchange/data_dark")) {
-        m.dark = m.images;
-        m.dark.dataset = "/exchange/data_dark";
-        m.dark.field = "intensity.dark";
-    }
+    m.flat = frames(white, "intensity.flat");
+    if (const char* d = pick_dataset({"/exchange/data_dark", "/exchange/data_dark_pre"})) m.dark = frames(d, "intensity.dark");
+    if (pick_dataset({"/exchange/data_white_post"})) m.flat_after = frames("/exchange/data_white_post", "intensity.flat_after");
+    if (m.dark.kind != FrameSource::Kind::none && pick_dataset({"/exchange/data_dark_post"}))
+        m.dark_after = frames("/exchange/data_dark_post", "intensity.dark_after");
     if (opt.hdf5_angle_unit != "deg" && opt.hdf5_angle_unit != "rad")
         throw_error<InvalidArgument>(where, ": hdf5_angle_unit is '", opt.hdf5_angle_unit, "'; expected deg or rad");
     m.angles_unit = opt.hdf5_angle_unit;
@@ -113,6 +125,98 @@ std::vector<float> read_field(detail::FrameReader& r, const std::string& where, 
     return combine_frames(frames, r.frames(), n, how);
 }
 
+/// The view angles in radians: an override, the manifest's, or the HDF5 dataset (its declared
+/// size checked against the K views before it is read); negated for a clockwise scanner.
+std::vector<double> load_angles(const Manifest& m, const LoadOptions& opt, const std::string& where, std::size_t K,
+                                LoadReport& rep) {
+    std::vector<double> angles;
+    if (opt.angles_rad) {
+        angles = *opt.angles_rad;
+        rep.angle_source = "override";
+        validate_angles(angles, where, "options.angles_rad");
+    } else if (!m.angles_rad.empty()) {
+        angles = m.angles_rad;
+        rep.angle_source = m.angles_file.empty() ? "manifest" : "file '" + m.angles_file.string() + "'";
+    } else {
+        angles = detail::hdf5_read_vector(m.angles_file, m.angles_dataset, where, K);
+        double max_abs = 0.0;
+        for (double& a : angles) {
+            max_abs = std::max(max_abs, std::abs(a));
+            a *= m.angle_unit_to_rad;
+        }
+        if (m.angles_unit == "rad" && max_abs > 4.0 * kPi)
+            throw_error<GeometryError>(where, ": angles.dataset '", m.angles_dataset, "' reaches ", max_abs,
+                                       " with unit rad; expected radians (|angle| <= 4 pi). Degrees? Set the unit to deg");
+        rep.angle_source = "hdf5 " + m.angles_dataset + " (" + m.angles_unit + ")";
+        validate_angles(angles, where, "angles.dataset " + m.angles_dataset);
+    }
+    // A clockwise scanner: u = x cos(-t) + y sin(-t). Negation keeps the angles monotonic.
+    rep.angles_negated = opt.clockwise.value_or(m.angles_clockwise);
+    if (rep.angles_negated) {
+        for (double& a : angles) a = -a;
+        rep.angle_source += ", negated (clockwise)";
+    }
+    if (angles.size() != K)
+        throw_error<ShapeError>(where, ": images has ", K, " frames but angles has ", angles.size(),
+                                "; expected one angle per image, got ", angles.size(), " (angles from ", rep.angle_source, ")");
+    return angles;
+}
+
+void check_crop_bin(const std::string& where, std::array<std::size_t, 2> cr, std::array<std::size_t, 2> cc,
+                    std::array<std::size_t, 2> bin, std::size_t V, std::size_t U) {
+    auto check_range = [&](const char* name, std::array<std::size_t, 2> r, std::size_t n, const char* what) {
+        if (r[0] >= r[1] || r[1] > n)
+            throw_error<InvalidArgument>(where, ": preprocess.", name, " is [", r[0], ", ", r[1], "); expected a non-empty "
+                                         "range within the ", n, " detector ", what, ", got end ", r[1]);
+    };
+    check_range("crop_rows", cr, V, "rows");
+    check_range("crop_cols", cc, U, "columns");
+    const std::size_t Vc = cr[1] - cr[0], Uc = cc[1] - cc[0];
+    if (bin[0] < 1 || bin[1] < 1 || bin[0] > Vc || bin[1] > Uc)
+        throw_error<InvalidArgument>(where, ": preprocess.bin is [", bin[0], ", ", bin[1], "]; expected 1 <= bin <= the cropped size ",
+                                     Vc, " x ", Uc);
+}
+
+/// Flat and dark (and those taken after the scan), each read, combined over its frames and
+/// cropped like the projections; the dead-pixel mask of before and after together.
+detail::FlatDarkFields read_flat_dark(const Manifest& m, const LoadOptions& opt, const std::string& where, std::size_t V,
+                                      std::size_t U, std::array<std::size_t, 2> cr, std::array<std::size_t, 2> cc) {
+    const std::size_t n = (cr[1] - cr[0]) * (cc[1] - cc[0]);
+    auto read = [&](const FrameSource& src, std::size_t& frames, std::string& name) {
+        std::vector<float> out;
+        if (src.kind == FrameSource::Kind::none) return out;
+        auto r = detail::open_frames(src, where, V, U);
+        frames = src.kind == FrameSource::Kind::value ? 0 : r->frames();
+        name = src.field + " " + r->describe(0);
+        const auto field = read_field(*r, where, src.field, V, U, m.combine, opt.memory_limit_bytes);
+        out.resize(n);
+        crop_view(field.data(), V, U, cr, cc, out.data());
+        return out;
+    };
+    detail::FlatDarkFields f;
+    std::string flat_name, dark_name, flat_after_name, dark_after_name;
+    f.flat = read(m.flat, f.flat_frames, flat_name);
+    f.dark = read(m.dark, f.dark_frames, dark_name);
+    f.flat_after = read(m.flat_after, f.flat_after_frames, flat_after_name);
+    f.dark_after = read(m.dark_after, f.dark_after_frames, dark_after_name);
+    const std::size_t rows = cr[1] - cr[0], cols = cc[1] - cc[0];
+    auto mask = [&](const std::vector<float>& flat, const std::vector<float>& dark, const std::string& fname,
+                    const std::string& dname) {
+        const std::string w = where + ": " + fname + (dname.empty() ? std::string() : " vs " + dname);
+        return dead_pixel_mask(flat.data(), dark.empty() ? nullptr : dark.data(), rows, cols, opt.max_bad_pixel_fraction,
+                               w.c_str());
+    };
+    f.dead = mask(f.flat, f.dark, flat_name, dark_name);
+    if (!f.flat_after.empty() || !f.dark_after.empty()) {
+        const auto& fa = f.flat_after.empty() ? f.flat : f.flat_after;
+        const auto& da = f.dark_after.empty() ? f.dark : f.dark_after;
+        const auto after = mask(fa, da, f.flat_after.empty() ? flat_name : flat_after_name,
+                                f.dark_after.empty() ? dark_name : dark_after_name);
+        for (std::size_t k = 0; k < n; ++k) f.dead[k] |= after[k];
+    }
+    return f;
+}
+
 }  // namespace
 
 std::string LoadReport::summary() const {
@@ -122,18 +226,8 @@ std::string LoadReport::summary() const {
        << " x " << raw_shape[2] << " -> " << shape[0] << " x " << shape[1] << " x " << shape[2] << "\n";
     os << "  crop rows [" << crop_rows[0] << ", " << crop_rows[1] << "), cols [" << crop_cols[0] << ", " << crop_cols[1]
        << "), bin " << bin[0] << " x " << bin[1] << "; angles from " << angle_source << "\n";
-    if (model == "counts")
-        os << "  flat: " << (flat_frames ? std::to_string(flat_frames) + " frame(s)" : std::string("a constant"))
-           << ", dark: " << (dark_frames ? std::to_string(dark_frames) + " frame(s)" : std::string("constant or none")) << "; "
-           << correction.clamped_ratios
-           << " ratios <= 0 clamped to " << correction.min_ratio << ", " << correction.ratios_above_one
-           << " ratios > 1 kept, " << correction.dead_pixels << " dead pixels filled\n";
-    os << "  centre of rotation: column " << center_of_rotation_px << " (raw detector; " << center_processed_px
-       << " in the loaded set, cor_offset_px " << cor_offset_px << ")";
-    if (center_estimated && center_estimate)
-        os << ", estimated from views " << center_estimate->view_a << " and " << center_estimate->view_b << " ("
-           << center_estimate->pairs_used << " pair(s), row spread " << center_estimate->spread_px << " px)";
-    os << "\n";
+    for (const auto& st : stages) os << "  " << st.name << ": " << st.summary << "\n";
+    os << "  geometry: cor_offset_px " << cor_offset_px << " (axis at raw column " << center_of_rotation_px << ")\n";
     for (const auto& n : notes) os << "  note: " << n << "\n";
     return os.str();
 }
@@ -157,7 +251,7 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     const std::string where = "load_projection_set: " + source;
     LoadReport rep;
     rep.source = source;
-    rep.format = format_name(m.images.kind);
+    rep.format = format_name(m.images.kind) + (m.images.sinogram ? std::string(" (sinogram)") : std::string());
     rep.model = m.model == IntensityModel::counts ? "counts" : "line-integral";
 
     // 1. Open the projections: every header is checked here, before any pixel is read.
@@ -165,54 +259,13 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     const std::size_t K = images->frames(), V = images->rows(), U = images->cols();
     rep.raw_shape = {K, V, U};
 
-    // 2. Angles: an override, the manifest's, or the HDF5 dataset.
-    std::vector<double> angles;
-    if (opt.angles_rad) {
-        angles = *opt.angles_rad;
-        rep.angle_source = "override";
-        validate_angles(angles, where, "options.angles_rad");
-    } else if (!m.angles_rad.empty()) {
-        angles = m.angles_rad;
-        rep.angle_source = m.angles_file.empty() ? "manifest" : "file '" + m.angles_file.string() + "'";
-    } else {
-        angles = detail::hdf5_read_vector(m.angles_file, m.angles_dataset, where);
-        double max_abs = 0.0;
-        for (double& a : angles) {
-            max_abs = std::max(max_abs, std::abs(a));
-            a *= m.angle_unit_to_rad;
-        }
-        if (m.angles_unit == "rad" && max_abs > 4.0 * kPi)
-            throw_error<GeometryError>(where, ": angles.dataset '", m.angles_dataset, "' reaches ", max_abs,
-                                       " with unit rad; expected radians (|angle| <= 4 pi). Degrees? Set the unit to deg");
-        rep.angle_source = "hdf5 " + m.angles_dataset + " (" + m.angles_unit + ")";
-        validate_angles(angles, where, "angles.dataset " + m.angles_dataset);
-    }
-    // A clockwise scanner: u = x cos(-t) + y sin(-t). Negation keeps the angles monotonic.
-    rep.angles_negated = opt.clockwise.value_or(m.angles_clockwise);
-    if (rep.angles_negated) {
-        for (double& a : angles) a = -a;
-        rep.angle_source += ", negated (clockwise)";
-    }
-    if (angles.size() != K)
-        throw_error<ShapeError>(where, ": images has ", K, " frames but angles has ", angles.size(),
-                                "; expected one angle per image, got ", angles.size(), " (angles from ", rep.angle_source, ")");
-
-    // 3. Crop and bin ranges.
+    // 2. Angles, one per view, and the crop/bin ranges.
+    const std::vector<double> angles = load_angles(m, opt, where, K, rep);
     const auto cr = pick(opt.crop_rows, m.crop_rows, std::array<std::size_t, 2>{0, V});
     const auto cc = pick(opt.crop_cols, m.crop_cols, std::array<std::size_t, 2>{0, U});
     const auto bin = opt.bin ? *opt.bin : m.bin;
-    auto check_range = [&](const char* name, std::array<std::size_t, 2> r, std::size_t n, const char* what) {
-        if (r[0] >= r[1] || r[1] > n)
-            throw_error<InvalidArgument>(where, ": preprocess.", name, " is [", r[0], ", ", r[1], "); expected a non-empty "
-                                         "range within the ", n, " detector ", what, ", got end ", r[1]);
-    };
-    check_range("crop_rows", cr, V, "rows");
-    check_range("crop_cols", cc, U, "columns");
-    const std::size_t Vc = cr[1] - cr[0], Uc = cc[1] - cc[0];
-    if (bin[0] < 1 || bin[1] < 1 || bin[0] > Vc || bin[1] > Uc)
-        throw_error<InvalidArgument>(where, ": preprocess.bin is [", bin[0], ", ", bin[1], "]; expected 1 <= bin <= the cropped size ",
-                                     Vc, " x ", Uc);
-    const std::size_t Vo = Vc / bin[0], Uo = Uc / bin[1];
+    check_crop_bin(where, cr, cc, bin, V, U);
+    const std::size_t Vc = cr[1] - cr[0], Uc = cc[1] - cc[0], Vo = Vc / bin[0], Uo = Uc / bin[1];
     if (Vc % bin[0]) rep.notes.push_back("bin " + std::to_string(bin[0]) + " drops the last " + std::to_string(Vc % bin[0]) + " row(s)");
     if (Uc % bin[1]) rep.notes.push_back("bin " + std::to_string(bin[1]) + " drops the last " + std::to_string(Uc % bin[1]) + " column(s)");
     rep.crop_rows = cr;
@@ -220,64 +273,54 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     rep.bin = bin;
     rep.shape = {K, Vo, Uo};
 
-    // 4. Memory, before the big allocation: the set, plus one raw and one cropped view.
+    // 3. Memory, before the big allocation: the set, plus one raw and one cropped view (and the
+    //    whole stored image of a sinogram, which is read at once).
     const std::string shape_text = where + ": projections " + std::to_string(K) + " x " + std::to_string(Vo) + " x " +
                                    std::to_string(Uo) + " float32";
     check_allocation(shape_text.c_str(),
                      (static_cast<double>(K) * static_cast<double>(Vo) * static_cast<double>(Uo) +
-                      2.0 * static_cast<double>(V) * static_cast<double>(U)) * sizeof(float),
+                      2.0 * static_cast<double>(V) * static_cast<double>(U) +
+                      (m.images.sinogram ? static_cast<double>(K) * static_cast<double>(U) : 0.0)) * sizeof(float),
                      opt.memory_limit_bytes);
 
-    // 5. Flat and dark (counts model), cropped like the projections.
-    std::vector<float> flat_c, dark_c;
-    std::vector<std::uint8_t> dead;
-    if (m.model == IntensityModel::counts) {
-        auto fr = detail::open_frames(m.flat, where, V, U);
-        rep.flat_frames = m.flat.kind == FrameSource::Kind::value ? 0 : fr->frames();
-        const auto flat = read_field(*fr, where, m.flat.field, V, U, m.combine, opt.memory_limit_bytes);
-        flat_c.resize(Vc * Uc);
-        crop_view(flat.data(), V, U, cr, cc, flat_c.data());
-        if (m.dark.kind != FrameSource::Kind::none) {
-            auto dr = detail::open_frames(m.dark, where, V, U);
-            rep.dark_frames = m.dark.kind == FrameSource::Kind::value ? 0 : dr->frames();
-            const auto dark = read_field(*dr, where, m.dark.field, V, U, m.combine, opt.memory_limit_bytes);
-            dark_c.resize(Vc * Uc);
-            crop_view(dark.data(), V, U, cr, cc, dark_c.data());
-        }
-        const std::string fd_where = where + ": intensity.flat " + fr->describe(0) +
-                                     (m.dark.kind != FrameSource::Kind::none ? " vs intensity.dark" : "");
-        dead = dead_pixel_mask(flat_c.data(), dark_c.empty() ? nullptr : dark_c.data(), Vc, Uc,
-                               opt.max_bad_pixel_fraction, fd_where.c_str());
-    }
+    // 4. The stages, built (and their options checked) before any view is read.
+    detail::FlatDarkFields fields;
+    if (m.model == IntensityModel::counts) fields = read_flat_dark(m, opt, where, V, U, cr, cc);
+    rep.flat_frames = fields.flat_frames;
+    rep.dark_frames = fields.dark_frames;
+    detail::PipelineSetup setup;
+    setup.where = where;
+    setup.raw_shape = {V, U};
+    setup.crop_rows = cr;
+    setup.crop_cols = cc;
+    setup.bin = bin;
+    setup.views = K;
+    setup.fields = m.model == IntensityModel::counts ? &fields : nullptr;
+    setup.stages = m.stages;
+    if (opt.nonpositive) setup.stages.nonpositive = *opt.nonpositive;
+    if (opt.zingers) setup.stages.zingers = *opt.zingers;
+    if (opt.rings) setup.stages.rings = *opt.rings;
+    setup.angles_rad = angles;
+    setup.center_px = opt.center_of_rotation_px ? opt.center_of_rotation_px : m.center_of_rotation_px;
+    if (opt.estimate_center) setup.center_px.reset();
+    setup.center = opt.center;
+    detail::Pipeline pipeline(setup);
 
-    // 6. The views: read, check, crop, correct, bin.
+    // 5. The views: read each and run the view stages on it; then the stack stages on the set.
     std::vector<float> data(K * Vo * Uo);
-    std::vector<float> raw(V * U), crop(Vc * Uc);
-    CorrectionCounts counts;
+    std::vector<float> view;
+    view.reserve(V * U);
     for (std::size_t i = 0; i < K; ++i) {
-        images->read(i, raw.data());
-        for (std::size_t y = cr[0]; y < cr[1]; ++y)
-            for (std::size_t x = cc[0]; x < cc[1]; ++x) {
-                const float v = raw[y * U + x];
-                if (!std::isfinite(v))
-                    throw_error<InvalidArgument>(where, ": images ", images->describe(i), " has ", v, " at row ", y,
-                                                 ", column ", x, "; expected finite values");
-            }
-        crop_view(raw.data(), V, U, cr, cc, crop.data());
-        if (m.model == IntensityModel::counts) {
-            const std::string view_where = where + ": images " + images->describe(i);
-            flat_dark_correct(crop.data(), flat_c.data(), dark_c.empty() ? nullptr : dark_c.data(), dead.data(), Vc, Uc,
-                              counts, view_where.c_str());
-        }
-        float* out = data.data() + i * Vo * Uo;
-        if (bin[0] == 1 && bin[1] == 1)
-            std::copy(crop.begin(), crop.end(), out);
-        else
-            bin_view(crop.data(), Vc, Uc, bin[0], bin[1], out);
+        view.resize(V * U);
+        images->read(i, view.data());
+        pipeline.run_view(i, view, "images " + images->describe(i));
+        std::copy(view.begin(), view.end(), data.begin() + static_cast<std::ptrdiff_t>(i * Vo * Uo));
     }
-    rep.correction = counts;
+    pipeline.run_stack(data);
+    rep.correction = pipeline.correction();
+    rep.stages = pipeline.reports();
 
-    // 7. Geometry and the centre of rotation.
+    // 6. Geometry.
     ParallelGeometry g;
     g.angles_rad = angles;
     const auto px = opt.pixel_size_mm ? *opt.pixel_size_mm : m.pixel_size_mm;
@@ -288,30 +331,12 @@ LoadResult load_projection_set_from_manifest(const Manifest& m, const LoadOption
     g.center_u_px = 0.5 * static_cast<double>(Uo);
     g.center_v_px = 0.5 * static_cast<double>(Vo);
     if (m.center_row_px) g.center_v_px = column_after_crop_bin(*m.center_row_px, cr[0], bin[0]) + 0.5;
-
-    std::optional<double> given = opt.center_of_rotation_px ? opt.center_of_rotation_px : m.center_of_rotation_px;
-    if (opt.estimate_center) given.reset();
-    double processed = 0.0;
-    if (given) {
-        rep.center_of_rotation_px = *given;
-        processed = column_after_crop_bin(*given, cc[0], bin[1]);
-        if (!std::isfinite(*given) || processed + 0.5 < 0.0 || processed + 0.5 > static_cast<double>(Uo))
-            throw_error<GeometryError>(where, ": detector.center_of_rotation_px is ", *given, " (", processed,
-                                       " after crop/bin); expected an axis on the detector, columns 0 .. ", Uo - 1);
-    } else {
-        CenterEstimate e;
-        try {
-            e = estimate_center_of_rotation(data.data(), K, Vo, Uo, angles, opt.center);
-        } catch (const GeometryError& err) {
-            throw_error<GeometryError>(where, ": detector.center_of_rotation_px is \"estimate\" but ", err.what());
-        }
-        processed = e.center_px;
-        rep.center_of_rotation_px = column_before_crop_bin(processed, cc[0], bin[1]);
-        rep.center_estimated = true;
-        rep.center_estimate = e;
-    }
-    rep.center_processed_px = processed;
-    g.cor_offset_px = processed + 0.5 - g.center_u_px;
+    const detail::CenterResult& centre = pipeline.center();
+    rep.center_of_rotation_px = centre.raw_px;
+    rep.center_processed_px = centre.processed_px;
+    rep.center_estimated = centre.estimated;
+    rep.center_estimate = centre.estimate;
+    g.cor_offset_px = centre.processed_px + 0.5 - g.center_u_px;
     rep.cor_offset_px = g.cor_offset_px;
 
     ProjectionSet set(std::move(data), K, Vo, Uo, std::move(g));

@@ -4,6 +4,7 @@
 #include "io_test_util.hpp"
 
 #include <d2vr/error.hpp>
+#include <d2vr/image_io.hpp>
 #include <d2vr/projection_field.hpp>
 #include <d2vr/projection_io.hpp>
 
@@ -13,7 +14,10 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <limits>
+
+#include <sys/stat.h>
 
 namespace {
 
@@ -267,6 +271,142 @@ TEST_F(BadInput, MemoryIsRefusedBeforeAllocatingWithTheNumber) {
     o.memory_limit_bytes = 256;  // the set needs 4*3*10 floats + two views = 720 bytes
     expect_error<ResourceError>([&] { load_projection_set(manifest, o); },
                                 {"m.json", "projections 4 x 3 x 10 float32", "refused", "MiB"});
+}
+
+// ------------------------------------------------------------------ issue 13: frame readers, stages
+
+/// Writes one single-channel TIFF of `bits` (8/16: values in [0, 1] quantised by write_image; 32: float).
+void write_tiff(const fs::path& p, const std::vector<float>& px, std::size_t rows, std::size_t cols, int bits) {
+    write_image(p.string(), px.data(), cols, rows, 1, bits);
+}
+
+std::vector<float> ramp(std::size_t n, float scale) {
+    std::vector<float> v(n);
+    for (std::size_t k = 0; k < n; ++k) v[k] = scale * (0.2f + 0.6f * static_cast<float>(k % 97) / 97.0f);
+    return v;
+}
+
+TEST_F(BadInput, TruncatedTiffIsAnErrorNamingTheImageNotTheFlat) {
+    // OpenImageIO reads a TIFF whose last strips are cut off "successfully" (zeros, has_error()
+    // set); the loader then saw a view at or below dark and blamed the flat/dark files.
+    const std::size_t rows = 64, cols = 64;
+    for (int i = 0; i < 4; ++i) write_tiff(tmp / ("p_" + std::to_string(i) + ".tif"), ramp(rows * cols, 1.0f), rows, cols, 16);
+    const fs::path cut = tmp / "p_2.tif";
+    fs::resize_file(cut, fs::file_size(cut) / 2);
+    write("{\"d2vr_manifest\": 1, \"angles\": {\"unit\": \"deg\", \"list\": [0, 45, 90, 135]}, \"images\": "
+          "{\"format\": \"folder\", \"pattern\": \"p_*.tif\"}, \"intensity\": {\"model\": \"counts\", \"flat\": 70000}}");
+    try {
+        load_projection_set(manifest);
+        ADD_FAILURE() << "no exception";
+    } catch (const IoError& e) {
+        const std::string msg = e.what();
+        EXPECT_NE(msg.find("images"), std::string::npos) << msg;
+        EXPECT_NE(msg.find("p_2.tif"), std::string::npos) << msg;
+        EXPECT_EQ(msg.find("flat"), std::string::npos) << msg;
+        EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
+    }
+}
+
+TEST_F(BadInput, OneEightBitViewAmongSixteenBitOnesNamesTheFileAndBothTypes) {
+    const std::size_t rows = 3, cols = 10;
+    for (int i = 0; i < 4; ++i)
+        write_tiff(tmp / ("p_" + std::to_string(i) + ".tif"), ramp(rows * cols, 1.0f), rows, cols, i == 3 ? 8 : 16);
+    write(standard("{\"format\": \"folder\", \"pattern\": \"p_*.tif\"}"));
+    expect_error<InvalidArgument>([&] { load_projection_set(manifest); }, {"images", "p_3.tif", "uint8", "uint16"});
+}
+
+TEST_F(BadInput, FifoFramesAreRefusedWithoutOpeningThem) {
+    // Opening a FIFO for reading blocks until a writer comes: the readers look first.
+    const fs::path fifo = tmp / "fifo.tif";
+    ASSERT_EQ(mkfifo(fifo.c_str(), 0600), 0);
+    write(standard("{\"format\": \"folder\", \"files\": [\"fifo.tif\", \"fifo.tif\", \"fifo.tif\", \"fifo.tif\"]}"));
+    expect_error<IoError>([&] { load_projection_set(manifest); }, {"fifo.tif", "FIFO", "regular file"});
+    write(standard("{\"format\": \"raw\", \"file\": \"fifo.tif\", \"dtype\": \"float32\", \"shape\": [4, 3, 10]}"));
+    expect_error<IoError>([&] { load_projection_set(manifest); }, {"fifo.tif", "FIFO"});
+    write(standard("{\"format\": \"hdf5\", \"file\": \"fifo.tif\"}"));
+    expect_error<IoError>([&] { load_projection_set(manifest); }, {"fifo.tif", "FIFO"});
+    write("{\"d2vr_manifest\": 1, \"angles\": {\"unit\": \"deg\", \"list\": [0, 45, 90, 135]}, \"images\": " + folder() +
+          ", \"intensity\": {\"model\": \"counts\", \"flat\": \"fifo.tif\"}}");
+    expect_error<IoError>([&] { load_projection_set(manifest); }, {"intensity.flat", "fifo.tif", "FIFO"});
+}
+
+TEST_F(BadInput, SinogramLayoutNeedsOneImage) {
+    write(standard("{\"format\": \"folder\", \"directory\": \"" + images() + "\", \"layout\": \"sinogram\"}"));
+    expect_error<ShapeError>([&] { load_projection_set(manifest); }, {"images.layout is sinogram", "4 frames", "one 2-D image"});
+    write(standard("{\"format\": \"folder\", \"directory\": \"" + images() + "\", \"layout\": \"sinograms\"}"));
+    expect_error<InvalidArgument>([&] { load_projection_set(manifest); }, {"images.layout", "frames, sinogram"});
+}
+
+TEST(ProjectionIo, SinogramImageLoadsAsAOneRowSet) {
+    // A 2-D float TIFF of views x columns (a neutron or slice scan) is a set of one-row views,
+    // exactly (float32 both ways); as counts with a constant flat it goes through -log.
+    TempDir tmp;
+    const std::size_t views = 12, cols = 20;
+    const ProjectionSet s = blob_set(views, 1, cols, 0.0);
+    write_tiff(tmp / "sino.tif", s.data(), views, cols, 32);
+    std::string angles = "[";
+    for (std::size_t i = 0; i < views; ++i) angles += (i ? ", " : "") + std::to_string(15 * i);
+    angles += "]";
+    const std::string head = "{\"d2vr_manifest\": 1, \"angles\": {\"unit\": \"deg\", \"list\": " + angles +
+                             "}, \"detector\": {\"center_of_rotation_px\": 9.5}, \"images\": {\"format\": \"folder\", "
+                             "\"files\": [\"sino.tif\"], \"layout\": \"sinogram\"}, ";
+    write_text(tmp / "m.json", head + "\"intensity\": {\"model\": \"line-integral\"}}");
+    const LoadResult r = load_projection_set(tmp / "m.json");
+    ASSERT_EQ(r.set.views(), views);
+    ASSERT_EQ(r.set.rows(), 1u);
+    ASSERT_EQ(r.set.cols(), cols);
+    EXPECT_EQ(r.set.data(), s.data());
+    EXPECT_NE(r.report.format.find("sinogram"), std::string::npos);
+
+    std::vector<float> counts(s.data().size());
+    for (std::size_t k = 0; k < counts.size(); ++k) counts[k] = 5000.0f * std::exp(-s.data()[k]);
+    write_tiff(tmp / "sino.tif", counts, views, cols, 32);
+    write_text(tmp / "m.json", head + "\"intensity\": {\"model\": \"counts\", \"flat\": 5000}}");
+    const LoadResult c = load_projection_set(tmp / "m.json");
+    double worst = 0.0;
+    for (std::size_t k = 0; k < counts.size(); ++k) worst = std::max(worst, std::abs(double(c.set.data()[k]) - s.data()[k]));
+    EXPECT_LE(worst, 1e-6);  // exp then -log in float: ~2 roundings of p < 4 (see FlatDarkCorrect)
+}
+
+TEST(ProjectionIo, PreprocessingRunsAsReportedStagesInOrder) {
+    TempDir tmp;
+    const ProjectionSet s = blob_set(8, 4, 24, 0.0);
+    SaveOptions so;
+    so.model = IntensityModel::counts;
+    const fs::path m = save_projection_set(s, tmp / "set", so);
+    auto names = [](const LoadReport& r) {
+        std::vector<std::string> n;
+        for (const auto& st : r.stages) n.push_back(st.name);
+        return n;
+    };
+    LoadOptions o;
+    o.center_of_rotation_px = 11.5;
+    const LoadResult plain = load_projection_set(m, o);
+    EXPECT_EQ(names(plain.report),
+              (std::vector<std::string>{"crop", "flat/dark", "-log", "dead pixels", "centre of rotation"}));
+    for (const auto& st : plain.report.stages) EXPECT_NE(plain.report.summary().find(st.summary), std::string::npos);
+
+    o.zingers = ZingerOptions{true, 6.0, 0.5};
+    o.rings = RingOptions{true, 5};
+    o.bin = std::array<std::size_t, 2>{1, 2};
+    const LoadResult all = load_projection_set(m, o);
+    EXPECT_EQ(names(all.report), (std::vector<std::string>{"crop", "flat/dark", "-log", "dead pixels", "zingers", "bin",
+                                                          "rings", "centre of rotation"}));
+    // The manifest's preprocess block switches the same stages on.
+    std::ifstream in(m);
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string key = "\"intensity\"";
+    text.insert(text.find(key), "\"preprocess\": {\"zingers\": {\"threshold\": 6, \"min_difference\": 0.5}, \"rings\": "
+                                "{\"size\": 5}, \"bin\": [1, 2]},\n  ");
+    write_text(tmp / "m2.json", text);
+    LoadOptions o2;
+    o2.center_of_rotation_px = 11.5;
+    const LoadResult from_manifest = load_projection_set_from_manifest(parse_manifest(text, tmp / "set", "m2"), o2);
+    EXPECT_EQ(names(from_manifest.report), names(all.report));
+    EXPECT_EQ(from_manifest.set.data(), all.set.data());
+    // A bad parameter is refused before any view is read.
+    o.rings = RingOptions{true, 4};
+    expect_error<InvalidArgument>([&] { load_projection_set(m, o); }, {"preprocess.rings.size", "is 4", "odd"});
 }
 
 // ------------------------------------------------------------------ the real scans

@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include <d2vr/preprocess_options.hpp>
+
 namespace d2vr {
 
 /// The only manifest version this build reads and writes.
@@ -53,6 +55,8 @@ struct FrameSource {
     RawLayout raw;                             ///< raw
     double value = 0.0;                        ///< value
     std::string field;                         ///< manifest field it came from ("images", "intensity.flat")
+    /// layout "sinogram": the source holds one 2-D image (views x columns), read as one-row frames.
+    bool sinogram = false;
 };
 
 /// How the counts model turns intensities into line integrals.
@@ -89,11 +93,15 @@ struct Manifest {
     FrameSource images;
     IntensityModel model = IntensityModel::counts;
     FrameSource flat, dark;
+    /// Flats/darks taken after the scan (none: only `flat`/`dark`, taken before): each view gets
+    /// the mean of before and after, weighted linearly by its index (docs/preprocessing.md).
+    FrameSource flat_after, dark_after;
     FrameCombine combine = FrameCombine::mean;
 
     std::optional<std::array<std::size_t, 2>> crop_rows;  ///< [first, end) raw rows kept
     std::optional<std::array<std::size_t, 2>> crop_cols;  ///< [first, end) raw columns kept
     std::array<std::size_t, 2> bin{1, 1};                 ///< [rows, cols] averaged into one pixel
+    StageOptions stages;  ///< preprocess.nonpositive, zingers, rings
 };
 
 /// Reads and validates a manifest file. Throws IoError (unreadable) or InvalidArgument naming

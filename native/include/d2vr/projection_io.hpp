@@ -4,7 +4,9 @@
 // (docs/manifest.md) naming per-view images (TIFF/PNG/EXR through OpenImageIO, 8/16-bit integer or
 // float), a multi-page TIFF, a raw binary stack or an HDF5 dataset; or an HDF5 "Data Exchange"
 // file on its own (/exchange/data, data_white, data_dark, theta, as TomoPy/APS write them).
-// Order of work: read each view -> crop -> flat/dark correction and -log -> bin -> centre of
+// Order of work (a list of stages, each reported; docs/preprocessing.md): read each view ->
+// crop -> flat/dark ratio (interpolated between before/after frames) -> -log -> fill dead pixels
+// and ratios <= 0 -> zingers (optional) -> bin; then on the set: rings (optional) -> centre of
 // rotation (given, or estimated from opposite views). Everything is validated before the big
 // allocation; errors name the file, the field and the value. Saving writes into a temporary
 // folder that is renamed into place, so a failed save leaves nothing half written.
@@ -38,7 +40,18 @@ struct LoadOptions {
     /// Flat pixels at or below dark (dead pixels) beyond this fraction of the detector are an error.
     double max_bad_pixel_fraction = 0.01;
     CenterOptions center;        ///< how an estimate is made
+    /// Optional stages (unset: the manifest's preprocess block; docs/preprocessing.md).
+    std::optional<NonPositiveRatios> nonpositive;  ///< ratios <= 0: fill (default) or clamp
+    std::optional<ZingerOptions> zingers;          ///< zinger removal (off by default)
+    std::optional<RingOptions> rings;              ///< sorting-based ring (stripe) removal (off by default)
     double memory_limit_bytes = 0.0;  ///< 0: check_allocation's default (half of physical memory)
+};
+
+/// What one pre-processing stage did.
+struct StageReport {
+    std::string name;         ///< "crop", "flat/dark", "-log", "dead pixels", "zingers", "bin", "rings", "centre of rotation"
+    std::string summary;      ///< one line: parameters and counts
+    std::size_t changed = 0;  ///< values it replaced or filled (0 where that does not apply)
 };
 
 /// What loading did, for the user to read (nothing here is silent).
@@ -59,6 +72,7 @@ struct LoadReport {
     double cor_offset_px = 0.0;                  ///< as stored in the geometry (see geometry.hpp)
     bool center_estimated = false;
     std::optional<CenterEstimate> center_estimate;
+    std::vector<StageReport> stages;             ///< every pre-processing stage, in the order it ran
     std::vector<std::string> notes;              ///< anything else worth knowing (dropped columns, ...)
     double seconds = 0.0;
     /// A few lines of human-readable text.
