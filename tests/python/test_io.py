@@ -196,10 +196,15 @@ def test_flat_dark_correct_counts_the_clamped():
     flat = np.full((2, 3), 100.0, np.float32)
     dark = np.full((2, 3), 10.0, np.float32)
     raw = np.array([[[55, 10, 5], [19, 100, 120]]], np.float32)
-    p, counts = d2vr.flat_dark_correct(raw, flat, dark)
+    p, counts = d2vr.flat_dark_correct(raw, flat, dark, nonpositive="clamp")
     assert counts["clamped_ratios"] == 2 and counts["ratios_above_one"] == 1
     assert p[0, 0, 0] == pytest.approx(-math.log(0.5), abs=1e-6)
     assert p[0, 0, 1] == pytest.approx(-math.log(0.1), abs=1e-6)  # floor: the smallest positive ratio
+    # The default fills them from their row neighbours instead (no bright "darkest" value).
+    p, counts = d2vr.flat_dark_correct(raw, flat, dark)
+    assert counts["nonpositive_ratios"] == 2 and counts["clamped_ratios"] == 0 and counts["filled_values"] == 2
+    assert p[0, 0, 1] == pytest.approx(-math.log(0.5), abs=1e-6)  # nearest live value at the row's end
+    assert p[0, 0, 2] == pytest.approx(-math.log(0.5), abs=1e-6)
 
 
 def test_validate_manifest_normalises_and_names_problems(tmp_path):
@@ -355,3 +360,99 @@ def test_field_export_releases_the_gil_and_can_cancel(tmp_path):
         d2vr.export_vdb(field, str(tmp_path / "c.vdb"), size=8, progress=lambda f: f < 0.3)
     assert not os.path.exists(tmp_path / "c.vdb")
     assert not [p for p in os.listdir(tmp_path) if ".tmp-" in p]
+
+
+# ---------------------------------------------------------------------------- issue 13: readers, stages
+
+def test_read_image_and_the_loader_read_the_same_raw_counts(tmp_path):
+    # One convention: an integer image reads as its stored values (counts), in read_image as in
+    # the loader; normalize=True gives [0, 1]; float EXR round-trips exactly.
+    oiio = pytest.importorskip("OpenImageIO")
+    counts = np.array([[40000, 1, 65535], [0, 1234, 30000]], np.uint16)
+    write_image(tmp_path / "c.tif", counts, oiio.UINT16)
+    back = d2vr.read_image(str(tmp_path / "c.tif"))
+    assert back.shape == (2, 3, 1) and np.array_equal(back[..., 0], counts.astype(np.float32))
+    assert np.allclose(d2vr.read_image(str(tmp_path / "c.tif"), normalize=True)[..., 0], counts / 65535.0, atol=1e-7)
+    m = {"d2vr_manifest": 1, "angles": {"unit": "deg", "list": [0]}, "detector": {"center_of_rotation_px": 1.0},
+         "images": {"format": "folder", "files": ["c.tif"]}, "intensity": {"model": "line-integral"}}
+    s, _ = d2vr.load_projection_set(m, base_dir=str(tmp_path))
+    assert np.array_equal(s.data[0], back[..., 0])
+    f = np.random.default_rng(3).normal(size=(5, 4, 3)).astype(np.float32)
+    d2vr.write_image(str(tmp_path / "f.exr"), f, bits=32)
+    assert np.array_equal(d2vr.read_image(str(tmp_path / "f.exr")), f)
+
+
+def test_huge_declared_theta_is_refused_before_it_is_read(tmp_path):
+    # A /exchange/theta that declares 2e9 entries (chunked, never written: the file stays small)
+    # is checked against the number of views from its dataspace, before 16 GB are allocated.
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(tmp_path / "big.h5", "w") as f:
+        f["exchange/data"] = np.ones((3, 2, 4), np.float32)
+        f["exchange/data_white"] = np.full((1, 2, 4), 2.0, np.float32)
+        f.create_dataset("exchange/theta", shape=(2_000_000_000,), dtype="f8", chunks=(4096,))
+    t = time.perf_counter()
+    with pytest.raises(d2vr.ShapeError, match="2000000000 entries; expected one angle per view, 3"):
+        d2vr.load_projection_set(str(tmp_path / "big.h5"), center_of_rotation_px=1.5)
+    assert time.perf_counter() - t < 5.0
+
+
+def test_data_exchange_flats_before_and_after_interpolate_a_drift(tmp_path):
+    # APS naming: data_white_pre / data_white_post. The beam decays linearly over the scan: each
+    # view's flat is interpolated between the two, so p comes back to float rounding (2e-6, as in
+    # test_multipage_tiff_raw_big_endian_and_hdf5_integers); the "before" flat alone leaves a
+    # drift of up to log(1 / 0.8) = 0.22.
+    h5py = pytest.importorskip("h5py")
+    views, rows, cols = 7, 2, 6
+    p = np.random.default_rng(4).uniform(0.1, 2.0, size=(views, rows, cols))
+    f0 = np.full((rows, cols), 4000.0)
+    f1 = 0.8 * f0
+    t = np.arange(views) / (views - 1)
+    flat_i = (1 - t)[:, None, None] * f0 + t[:, None, None] * f1
+    with h5py.File(tmp_path / "d.h5", "w") as f:
+        f["exchange/data"] = (flat_i * np.exp(-p)).astype(np.float32)
+        f["exchange/data_white_pre"] = f0[None].astype(np.float32)
+        f["exchange/data_white_post"] = f1[None].astype(np.float32)
+        f["exchange/theta"] = np.linspace(0.0, 180.0, views)
+    s, rep = d2vr.load_projection_set(str(tmp_path / "d.h5"), center_of_rotation_px=2.5)
+    assert np.abs(s.data - p).max() < 2e-6
+    fd = [st for st in rep["stages"] if st["name"] == "flat/dark"][0]
+    assert "1 after the scan, interpolated per view" in fd["summary"]
+    m = {"d2vr_manifest": 1, "angles": {"unit": "deg", "dataset": "/exchange/theta"},
+         "detector": {"center_of_rotation_px": 2.5}, "images": {"format": "hdf5", "file": "d.h5"},
+         "intensity": {"model": "counts", "flat": {"dataset": "/exchange/data_white_pre"}}}
+    s0, _ = d2vr.load_projection_set(m, base_dir=str(tmp_path))
+    assert np.abs(s0.data - p).max() > 0.2
+    m["intensity"]["flat_after"] = {"dataset": "/exchange/data_white_post"}
+    s1, _ = d2vr.load_projection_set(m, base_dir=str(tmp_path))
+    assert np.array_equal(s1.data, s.data)
+
+
+def test_stage_options_from_python_and_their_report(tmp_path):
+    s = small_set()
+    d2vr.save_projection_set(s, str(tmp_path / "set"), model="counts")
+    _, plain = d2vr.load_projection_set(str(tmp_path / "set"))
+    assert [st["name"] for st in plain["stages"]] == ["crop", "flat/dark", "-log", "dead pixels", "centre of rotation"]
+    _, rep = d2vr.load_projection_set(str(tmp_path / "set"), zingers={"threshold": 8, "min_difference": 0.5},
+                                      rings=5, nonpositive="clamp")
+    names = [st["name"] for st in rep["stages"]]
+    assert names == ["crop", "flat/dark", "-log", "dead pixels", "zingers", "rings", "centre of rotation"]
+    assert "median across 5 columns" in rep["stages"][5]["summary"]
+    assert "clamped" in rep["stages"][2]["summary"]
+    assert all(st["summary"] in rep["summary"] for st in rep["stages"])
+    with pytest.raises(d2vr.InvalidArgument, match="zingers.threshold is -1"):
+        d2vr.load_projection_set(str(tmp_path / "set"), zingers=-1.0)
+    with pytest.raises(d2vr.InvalidArgument, match="nonpositive is 'drop'; expected fill or clamp"):
+        d2vr.load_projection_set(str(tmp_path / "set"), nonpositive="drop")
+
+
+def test_sinogram_image_loads_as_one_row_views(tmp_path):
+    oiio = pytest.importorskip("OpenImageIO")
+    sino = small_set(rows=1).data[:, 0, :]  # views x columns
+    write_image(tmp_path / "sino.tif", sino.astype(np.float32), oiio.FLOAT)
+    m = {"d2vr_manifest": 1, "angles": {"unit": "rad", "list": list(np.linspace(0.0, math.pi, sino.shape[0]))},
+         "detector": {"center_of_rotation_px": 21.0},
+         "images": {"format": "multipage-tiff", "file": "sino.tif", "layout": "sinogram"},
+         "intensity": {"model": "line-integral"}}
+    s, rep = d2vr.load_projection_set(m, base_dir=str(tmp_path))
+    assert s.data.shape == (sino.shape[0], 1, sino.shape[1]) and np.array_equal(s.data[:, 0, :], sino)
+    assert json.loads(d2vr.validate_manifest(m, base_dir=str(tmp_path)))["images"]["layout"] == "sinogram"
