@@ -474,16 +474,19 @@ void bind_render(py::module_& m) {
         "(bits 16 half / 32 float), .tif. Written to a temporary file and renamed.");
     m.def(
         "read_image",
-        [](const std::string& path) {
+        [](const std::string& path, bool normalize) {
             FloatImage img;
             {
                 py::gil_scoped_release nogil;
-                img = read_image(path);
+                img = read_image(path, normalize);
             }
             return own(std::move(img.pixels),
                        {py::ssize_t(img.height), py::ssize_t(img.width), py::ssize_t(img.channels)});
         },
-        py::arg("path"), "Read an image as float32 (H, W, C).");
+        py::arg("path"), py::kw_only(), py::arg("normalize") = false,
+        "Read an image as float32 (H, W, C): the stored values (a uint16 pixel of 40000 reads 40000.0, as the\n"
+        "projection loader reads counts); normalize=True scales 8/16-bit integers to [0, 1] (the inverse of\n"
+        "write_image). Float images (EXR) read exactly.");
 }
 
 }  // namespace d2vr::python

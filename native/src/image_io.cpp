@@ -9,6 +9,7 @@
 #include <atomic>
 #include <cctype>
 #include <chrono>
+#include <cstdint>
 #include <filesystem>
 #include <system_error>
 
@@ -104,7 +105,16 @@ void write_image(const std::string& path, const float* pixels, std::size_t width
     }
 }
 
-FloatImage read_image(const std::string& path) {
+FloatImage read_image(const std::string& path, bool normalize) {
+    // Stored values by default, as the projection loader reads them (counts stay counts: a
+    // uint16 pixel of 40000 reads 40000.0); normalize = true gives OpenImageIO's [0, 1] scaling
+    // of integer types (the inverse of write_image's quantisation). Floats are read as they are.
+    std::error_code ec;
+    const auto st = std::filesystem::status(path, ec);
+    if (st.type() != std::filesystem::file_type::regular)
+        throw_error<IoError>("read_image: '", path, "' ",
+                             st.type() == std::filesystem::file_type::not_found ? "does not exist" : "is not a regular file",
+                             "; expected an image file");
     auto in = OIIO::ImageInput::open(path);
     if (!in) throw_error<IoError>("read_image: cannot open '", path, "': ", OIIO::geterror());
     const OIIO::ImageSpec& spec = in->spec();
@@ -113,8 +123,26 @@ FloatImage read_image(const std::string& path) {
     img.height = std::size_t(spec.height);
     img.channels = std::size_t(spec.nchannels);
     img.pixels.resize(img.width * img.height * img.channels);
-    if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::FLOAT, img.pixels.data()))
-        throw_error<IoError>("read_image: reading '", path, "' failed: ", in->geterror());
+    const int nc = spec.nchannels;
+    auto read_stored = [&](auto tag, OIIO::TypeDesc type) {
+        std::vector<decltype(tag)> tmp(img.pixels.size());
+        const bool ok = in->read_image(0, 0, 0, nc, type, tmp.data());
+        std::transform(tmp.begin(), tmp.end(), img.pixels.begin(), [](auto v) { return static_cast<float>(v); });
+        return ok;
+    };
+    bool ok = false;
+    switch (normalize ? int(OIIO::TypeDesc::FLOAT) : int(spec.format.basetype)) {
+        case OIIO::TypeDesc::UINT8: ok = read_stored(std::uint8_t{}, OIIO::TypeDesc::UINT8); break;
+        case OIIO::TypeDesc::INT8: ok = read_stored(std::int8_t{}, OIIO::TypeDesc::INT8); break;
+        case OIIO::TypeDesc::UINT16: ok = read_stored(std::uint16_t{}, OIIO::TypeDesc::UINT16); break;
+        case OIIO::TypeDesc::INT16: ok = read_stored(std::int16_t{}, OIIO::TypeDesc::INT16); break;
+        case OIIO::TypeDesc::UINT32: ok = read_stored(std::uint32_t{}, OIIO::TypeDesc::UINT32); break;
+        case OIIO::TypeDesc::INT32: ok = read_stored(std::int32_t{}, OIIO::TypeDesc::INT32); break;
+        default: ok = in->read_image(0, 0, 0, nc, OIIO::TypeDesc::FLOAT, img.pixels.data()); break;
+    }
+    // A truncated file can read "successfully" with the error state set.
+    if (!ok || in->has_error())
+        throw_error<IoError>("read_image: reading '", path, "' failed (truncated or corrupt?): ", in->geterror());
     in->close();
     return img;
 }

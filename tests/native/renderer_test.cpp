@@ -414,7 +414,7 @@ TEST(ImageIo, WritesAtomicallyAndReadsBack) {
                                           std::tuple{"d2vr_io_test.exr", 32, 0.0}}) {
         const std::string path = dir + "/" + name;
         write_image(path, px.data(), 2, 3, 4, bits);
-        const FloatImage back = read_image(path);
+        const FloatImage back = read_image(path, /*normalize=*/true);  // PNG integers back to [0, 1]
         ASSERT_EQ(back.width, 2u);
         ASSERT_EQ(back.height, 3u);
         ASSERT_EQ(back.channels, 4u);

@@ -209,7 +209,7 @@ def test_write_image_round_trips(tmp_path, gauss_field):
                             ("c.exr", 32, 0.0), ("d.exr", 16, 1e-3)]:
         path = str(tmp_path / name)
         d2vr.write_image(path, rgba, bits=bits)
-        back = d2vr.read_image(path)
+        back = d2vr.read_image(path, normalize=True)  # PNG: 8/16-bit integers back to [0, 1]
         assert back.shape == (6, 5, 4) and back.dtype == np.float32
         # PNG stores straight alpha: the half-transparent pixel is un- and re-premultiplied, which
         # can cost one more quantisation step (half a step each way, doubled by the alpha of 1/2).

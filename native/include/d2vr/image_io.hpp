@@ -25,7 +25,9 @@ struct FloatImage {
 /// extension (.png, .exr, .tif/.tiff). bits: 8/16 for PNG, 16/32 for EXR, 8/16/32 for TIFF.
 void write_image(const std::string& path, const float* pixels, std::size_t width, std::size_t height,
                  std::size_t channels = 4, int bits = 8);
-/// Reads an image as float (8/16-bit formats scaled to [0, 1]).
-FloatImage read_image(const std::string& path);
+/// Reads an image as float: the stored values (an 8/16-bit pixel keeps its integer value, e.g.
+/// 40000.0, as projection counts are read), or with `normalize` integer types scaled to [0, 1]
+/// (undoing write_image's quantisation). Float images (EXR, float TIFF) read exactly as stored.
+FloatImage read_image(const std::string& path, bool normalize = false);
 
 }  // namespace d2vr
