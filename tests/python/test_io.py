@@ -456,3 +456,11 @@ def test_sinogram_image_loads_as_one_row_views(tmp_path):
     s, rep = d2vr.load_projection_set(m, base_dir=str(tmp_path))
     assert s.data.shape == (sino.shape[0], 1, sino.shape[1]) and np.array_equal(s.data[:, 0, :], sino)
     assert json.loads(d2vr.validate_manifest(m, base_dir=str(tmp_path)))["images"]["layout"] == "sinogram"
+    # As counts, with the flat frames stored as the rows of one image (layout sinogram too): the
+    # rows are combined (mean of 3000, 5000, 7000 = 5000) like any flat frames.
+    write_image(tmp_path / "sino.tif", (5000.0 * np.exp(-sino)).astype(np.float32), oiio.FLOAT)
+    write_image(tmp_path / "flats.tif", np.repeat([[3000.0], [5000.0], [7000.0]], sino.shape[1], 1).astype(np.float32),
+                oiio.FLOAT)
+    m["intensity"] = {"model": "counts", "flat": {"file": "flats.tif", "layout": "sinogram"}}
+    c, rep = d2vr.load_projection_set(m, base_dir=str(tmp_path))
+    assert rep["flat_frames"] == 3 and np.abs(c.data[:, 0, :] - sino).max() < 2e-6
