@@ -439,6 +439,12 @@ def test_stage_options_from_python_and_their_report(tmp_path):
     assert "median across 5 columns" in rep["stages"][5]["summary"]
     assert "clamped" in rep["stages"][2]["summary"]
     assert all(st["summary"] in rep["summary"] for st in rep["stages"])
+    m = json.loads(d2vr.validate_manifest(str(tmp_path / "set" / "manifest.json")))
+    m["preprocess"] = {"nonpositive": "clamp", "zingers": {"threshold": 8, "min_difference": 0.5}, "rings": {"size": 5}}
+    back = json.loads(d2vr.validate_manifest(m, base_dir=str(tmp_path / "set")))
+    assert back["preprocess"] == m["preprocess"]  # the manifest round-trips the stage switches
+    _, rep2 = d2vr.load_projection_set(m, base_dir=str(tmp_path / "set"))
+    assert [st["summary"] for st in rep2["stages"]] == [st["summary"] for st in rep["stages"]]
     with pytest.raises(d2vr.InvalidArgument, match="zingers.threshold is -1"):
         d2vr.load_projection_set(str(tmp_path / "set"), zingers=-1.0)
     with pytest.raises(d2vr.InvalidArgument, match="nonpositive is 'drop'; expected fill or clamp"):
