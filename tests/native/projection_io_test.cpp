@@ -305,6 +305,13 @@ TEST_F(BadInput, TruncatedTiffIsAnErrorNamingTheImageNotTheFlat) {
         EXPECT_EQ(msg.find("flat"), std::string::npos) << msg;
         EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
     }
+    // A truncated flat is named as the flat (its field and file), the views being fine.
+    write_tiff(cut, ramp(rows * cols, 1.0f), rows, cols, 16);
+    write_tiff(tmp / "flat.tif", std::vector<float>(rows * cols, 70000.0f), rows, cols, 32);
+    fs::resize_file(tmp / "flat.tif", fs::file_size(tmp / "flat.tif") / 2);
+    write("{\"d2vr_manifest\": 1, \"angles\": {\"unit\": \"deg\", \"list\": [0, 45, 90, 135]}, \"images\": "
+          "{\"format\": \"folder\", \"pattern\": \"p_*.tif\"}, \"intensity\": {\"model\": \"counts\", \"flat\": \"flat.tif\"}}");
+    expect_error<IoError>([&] { load_projection_set(manifest); }, {"intensity.flat", "flat.tif"});
 }
 
 TEST_F(BadInput, OneEightBitViewAmongSixteenBitOnesNamesTheFileAndBothTypes) {
