@@ -314,6 +314,20 @@ TEST_F(BadInput, TruncatedTiffIsAnErrorNamingTheImageNotTheFlat) {
     expect_error<IoError>([&] { load_projection_set(manifest); }, {"intensity.flat", "flat.tif"});
 }
 
+TEST_F(BadInput, StageParametersAndAGivenCentreNameTheirValueAndRange) {
+    // Checked when the stages are built, before the views are read.
+    write(standard("{\"format\": \"multipage-tiff\", \"file\": \"good/images/proj_00000.tif\"}", "[0]"));
+    LoadOptions o;
+    o.center_of_rotation_px = 1e6;
+    expect_error<GeometryError>([&] { load_projection_set(manifest, o); }, {"center_of_rotation_px is 1000000", "columns 0 .. 9"});
+    o.center_of_rotation_px = 4.5;
+    o.zingers = ZingerOptions{true, 0.0, 0.0};
+    expect_error<InvalidArgument>([&] { load_projection_set(manifest, o); }, {"preprocess.zingers.threshold is 0"});
+    o.zingers.reset();
+    o.rings = RingOptions{true, 11};
+    expect_error<InvalidArgument>([&] { load_projection_set(manifest, o); }, {"preprocess.rings.size is 11", "3 .. 10"});
+}
+
 TEST_F(BadInput, OneEightBitViewAmongSixteenBitOnesNamesTheFileAndBothTypes) {
     const std::size_t rows = 3, cols = 10;
     for (int i = 0; i < 4; ++i)
