@@ -5,6 +5,7 @@
 
 #include <d2vr/atomic_file.hpp>
 #include <d2vr/error.hpp>
+#include <d2vr/file_checks.hpp>
 
 #include <OpenImageIO/imageio.h>
 #include <hdf5.h>
@@ -25,30 +26,13 @@ namespace {
 
 std::string quoted(const fs::path& p) { return "'" + p.string() + "'"; }
 
-/// What a path is, for messages ("a FIFO", "a directory", ...).
-const char* file_kind(fs::file_type t) {
-    switch (t) {
-        case fs::file_type::directory: return "a directory";
-        case fs::file_type::fifo: return "a FIFO (named pipe)";
-        case fs::file_type::socket: return "a socket";
-        case fs::file_type::block: return "a block device";
-        case fs::file_type::character: return "a character device";
-        case fs::file_type::symlink: return "a dangling symbolic link";
-        default: return "not a regular file";
-    }
-}
-
-/// Throws IoError unless `file` is an existing regular file (following symbolic links). Checked
-/// with fs::status before any open: opening a FIFO would block forever, a device may never end.
+/// Throws IoError unless `file` exists and is a regular file (detail::require_regular_file says
+/// what else it is; checked before any open: opening a FIFO would block forever).
 void require_regular(const fs::path& file, const std::string& where, const std::string& field, const char* expected) {
     std::error_code ec;
-    const fs::file_status st = fs::status(file, ec);
-    if (st.type() == fs::file_type::not_found || (ec && st.type() == fs::file_type::none))
+    if (!fs::exists(file, ec) && !ec)
         throw_error<IoError>(where, ": ", field, " file ", quoted(file), " does not exist; expected ", expected);
-    if (ec) throw_error<IoError>(where, ": ", field, " file ", quoted(file), " cannot be examined: ", ec.message());
-    if (st.type() != fs::file_type::regular)
-        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " is ", file_kind(st.type()), "; expected ",
-                             expected, " (a regular file)");
+    require_regular_file(file, where, field + " file");
 }
 
 // ---------------------------------------------------------------- OpenImageIO
