@@ -320,7 +320,7 @@ TEST_F(BadInput, StageParametersAndAGivenCentreNameTheirValueAndRange) {
     write(standard("{\"format\": \"multipage-tiff\", \"file\": \"good/images/proj_00000.tif\"}", "[0]"));
     LoadOptions o;
     o.center_of_rotation_px = 1e6;
-    expect_error<GeometryError>([&] { load_projection_set(manifest, o); }, {"center_of_rotation_px is 1000000", "columns 0 .. 9"});
+    expect_error<GeometryError>([&] { load_projection_set(manifest, o); }, {"center_of_rotation_px is 1000000", "strictly inside the detector", "(-0.5, 9.5)"});
     o.center_of_rotation_px = 4.5;
     o.zingers = ZingerOptions{true, 0.0, 0.0};
     expect_error<InvalidArgument>([&] { load_projection_set(manifest, o); }, {"preprocess.zingers.threshold is 0"});
