@@ -3,6 +3,7 @@
 // and OpenVDB export. Heavy calls release the GIL; reports come back as plain dicts.
 #include "bindings.hpp"
 
+#include <d2vr/atomic_file.hpp>
 #include <d2vr/center_of_rotation.hpp>
 #include <d2vr/grid_field.hpp>
 #include <d2vr/manifest.hpp>
@@ -190,6 +191,16 @@ std::array<double, 3> vec3(const char* where, const char* name, const py::object
 }  // namespace
 
 void bind_io(py::module_& m) {
+    m.def(
+        "write_text",
+        [](const py::object& path_obj, const std::string& text) {
+            const std::string path = fs_path(path_obj);
+            py::gil_scoped_release nogil;
+            detail::write_file_atomically(path, text, "write_text");
+        },
+        py::arg("path"), py::arg("text"),
+        "Write text (UTF-8) to path complete or not at all: a temporary beside it, checked writes, fsync,\n"
+        "rename, fsync of the folder (the same durable write as write_image). Raises d2vr.IoError.");
     m.def(
         "load_projection_set",
         [](py::object source, py::object angles_rad, py::object angles_deg, std::optional<double> center_of_rotation_px,

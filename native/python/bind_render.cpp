@@ -472,6 +472,11 @@ void bind_render(py::module_& m) {
 
     // ---- images
     m.def(
+        "image_bits", [](const py::object& path, int bits) { return image_bits(fs_path(path), bits); },
+        py::arg("path"), py::arg("bits") = 0,
+        "The bit depth write_image uses for path: bits checked against the extension's format (raises\n"
+        "d2vr.InvalidArgument), or its default for bits=0 (8 for PNG/TIFF, 32 for EXR).");
+    m.def(
         "write_image",
         [](const py::object& path_obj, const py::object& pixels_obj, int bits) {
             const std::string path = fs_path(path_obj);

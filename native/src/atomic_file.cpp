@@ -238,6 +238,12 @@ void AtomicFile::commit() {
     }
 }
 
+void write_file_atomically(const fs::path& target, const std::string& bytes, const std::string& where) {
+    AtomicFile file(target, where);
+    file.file().write(bytes.data(), bytes.size());
+    file.commit();
+}
+
 // ---------------------------------------------------------------- AtomicDir
 
 AtomicDir::AtomicDir(const fs::path& target, std::string where) : m_target(fs::absolute(target)), m_where(std::move(where)) {

@@ -28,6 +28,7 @@ std::string extension_of(const std::string& path) {
 }
 
 OIIO::TypeDesc pixel_type(const std::string& path, const std::string& ext, int bits) {
+    if (bits == 0) bits = ext == ".exr" ? 32 : 8;  // the formats' defaults (image_bits)
     if (ext == ".png") {
         if (bits == 8) return OIIO::TypeDesc::UINT8;
         if (bits == 16) return OIIO::TypeDesc::UINT16;
@@ -199,6 +200,12 @@ void write_oiio_images(OutputFile& file, const std::string& format_path, const O
 }  // namespace d2vr::detail
 
 namespace d2vr {
+
+int image_bits(const std::string& path, int bits) {
+    const std::string ext = extension_of(path);
+    const OIIO::TypeDesc type = pixel_type(path, ext, bits);
+    return type == OIIO::TypeDesc::UINT8 ? 8 : type == OIIO::TypeDesc::UINT16 || type == OIIO::TypeDesc::HALF ? 16 : 32;
+}
 
 void write_image(const std::string& path, const float* pixels, std::size_t width, std::size_t height,
                  std::size_t channels, int bits) {

@@ -9,6 +9,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 import d2vr  # noqa: F401 - fails early here if the module is not importable
 
 CHILD = textwrap.dedent(r'''
@@ -46,6 +48,10 @@ CHILD = textwrap.dedent(r'''
         d2vr.save_projection_set(s_small, p, format=fmt)
         cases.append((fmt, p, lambda p=p, fmt=fmt: d2vr.save_projection_set(s_big, p, format=fmt, overwrite=True)))
 
+    p = os.path.join(out, "stats.json")
+    d2vr.write_text(p, "{}")
+    cases.append(("stats.json", p, lambda p=p: d2vr.write_text(p, "x" * (64 * 1024))))
+
     good = {name: tree(p) for name, p, _ in cases}
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
@@ -71,9 +77,26 @@ def test_writes_under_a_file_size_limit_raise_and_keep_the_old_target(tmp_path):
     assert proc.returncode == 0, proc.stderr
     results = json.loads(proc.stdout.strip().splitlines()[-1])
     assert results.pop("temporaries") == []
-    assert len(results) == 8
+    assert len(results) == 9  # 3 images, a VDB, 4 set formats, a text file (render statistics)
     for name, r in results.items():
         assert r["raised"] == "IoError" and r["oserror"], (name, r)
         assert "File too large" in r["message"], (name, r["message"])
         assert "\n" not in r["message"]
         assert r["unchanged"], name
+
+
+def test_write_text_replaces_whole_and_image_bits_follow_the_native_rules(tmp_path):
+    p = tmp_path / "stats.json"
+    d2vr.write_text(str(p), "old")
+    d2vr.write_text(p, '{"a": 1}')
+    assert p.read_text() == '{"a": 1}' and [f.name for f in tmp_path.iterdir()] == ["stats.json"]
+    with pytest.raises(d2vr.IoError, match="write_text"):
+        d2vr.write_text(str(tmp_path / "missing" / "x.json"), "x")
+    # One rule for bit depths (native image_io.cpp), used by write_image and the CLIs alike.
+    assert [d2vr.image_bits(n) for n in ("a.png", "a.tif", "a.exr")] == [8, 8, 32]
+    assert d2vr.image_bits("a.exr", 16) == 16 and d2vr.image_bits("a.TIFF", 32) == 32
+    for name, bits in (("a.png", 32), ("a.exr", 8), ("a.tif", 12)):
+        with pytest.raises(d2vr.InvalidArgument, match=f"bits {bits} not supported"):
+            d2vr.image_bits(name, bits)
+    with pytest.raises(d2vr.InvalidArgument, match="unsupported extension"):
+        d2vr.image_bits("a.jpg")

@@ -312,7 +312,7 @@ def test_render_cli_prints_one_line_for_d2vr_errors(tmp_path):
     ("--stats-json", "file.txt/stats.json", "is not a folder"),
     ("--out", ".", "is a folder"),
     ("--out", "x.jpeg", "unsupported extension"),
-    ("--bits", "12", "--bits: 12"),
+    ("--bits", "12", "--bits: write_image: bits 12 not supported for PNG"),
 ])
 def test_render_cli_checks_outputs_before_any_work(tmp_path, opt, value, fragment):
     (tmp_path / "file.txt").write_text("")

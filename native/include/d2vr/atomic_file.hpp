@@ -97,6 +97,10 @@ private:
     OutputFile m_file;
 };
 
+/// Writes `bytes` to `target` through an AtomicFile (complete or not at all): for small text
+/// outputs such as a render's statistics JSON. `where` starts the messages.
+void write_file_atomically(const std::filesystem::path& target, const std::string& bytes, const std::string& where);
+
 /// A folder that appears at `target` complete or not at all. Files inside are written with
 /// OutputFile (each fsync'd); commit() fsyncs every folder of the tree, renames it into place
 /// (an existing target moves aside first and goes after) and fsyncs the parent.

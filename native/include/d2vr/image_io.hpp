@@ -23,6 +23,11 @@ struct FloatImage {
     std::vector<float> pixels;
 };
 
+/// The bit depth write_image uses for `path`: `bits`, checked against what the extension's format
+/// stores (throws InvalidArgument naming both), or the format's default when bits = 0 (8 for
+/// PNG/TIFF, 32 for EXR). Lets a caller refuse an output before doing any work.
+int image_bits(const std::string& path, int bits = 0);
+
 /// Writes `pixels` (height * width * channels floats) to `path`; the format comes from the
 /// extension (.png, .exr, .tif/.tiff). bits: 8/16 for PNG, 16/32 for EXR, 8/16/32 for TIFF.
 void write_image(const std::string& path, const float* pixels, std::size_t width, std::size_t height,

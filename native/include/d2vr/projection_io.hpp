@@ -51,7 +51,7 @@ struct LoadOptions {
     std::optional<NonPositiveRatios> nonpositive;  ///< ratios <= 0: fill (default) or clamp
     std::optional<ZingerOptions> zingers;          ///< zinger removal (off by default)
     std::optional<RingOptions> rings;              ///< sorting-based ring (stripe) removal (off by default)
-    double memory_limit_bytes = 0.0;  ///< 0: check_allocation's default (half of physical memory)
+    double memory_limit_bytes = 0.0;  ///< 0: the process-wide memory budget (d2vr::memory_budget(): RAM, cgroup, rlimits, D2VR_MEMORY_LIMIT)
 };
 
 /// What one pre-processing stage did.

@@ -151,23 +151,17 @@ def check_output_path(path: str, option: str, extensions: Optional[tuple] = None
 def check_image_bits(path: str, bits: Optional[int]) -> int:
     """The bit depth for ``path`` (default 8 for PNG/TIFF, 32 for EXR); raises d2vr.InvalidArgument
     for one the format cannot store, before any work."""
-    # (The formats' depths as native/src/image_io.cpp's pixel_type accepts them.)
-    low = path.lower()
-    exr = low.endswith(".exr")
-    if bits is None:
-        return 32 if exr else 8
-    allowed = (16, 32) if exr else (8, 16, 32) if low.endswith((".tif", ".tiff")) else (8, 16)
-    if bits not in allowed:
-        raise _d.InvalidArgument(f"--bits: {bits} for '{os.path.basename(path)}'; expected one of "
-                                 f"{', '.join(map(str, allowed))}")
-    return bits
+    try:
+        return _d.image_bits(path, bits or 0)  # the formats' rules live in native/src/image_io.cpp
+    except _d.InvalidArgument as e:
+        raise _d.InvalidArgument(f"--bits: {e}") from None
 
 
 def write_text(path: str, text: str) -> None:
-    """Writes ``text`` to ``path``, making missing folders (checked by check_output_path)."""
+    """Writes ``text`` to ``path`` complete or not at all (d2vr.write_text), making missing
+    folders (checked by check_output_path)."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w") as f:
-        f.write(text)
+    _d.write_text(path, text)
 
 
 def run_main(prog: str, main: Callable[[], int]) -> int:
