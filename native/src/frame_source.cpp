@@ -105,8 +105,57 @@ bool read_values(OIIO::ImageInput& in, int subimage, OIIO::TypeDesc format, std:
     return ok && !in.has_error();
 }
 
+/// OpenEXR 3.1 allocates whatever a header attribute declares (a 200-byte file claiming a 2 GB
+/// string attribute made it allocate 2 GB; found by `make fuzz`). So before OpenImageIO opens an
+/// OpenEXR file, walk its header(s) and refuse an attribute larger than the rest of the file.
+/// Layout: magic 76 2f 31 01, version (bit 12: multi-part), then per header the attributes
+/// name\0 type\0 size(int32 LE) value[size], ended by an empty name; multi-part files end with
+/// an empty header.
+void check_exr_header(const fs::path& file, const std::string& where, const std::string& field) {
+    std::ifstream in(file, std::ios::binary);
+    unsigned char head[8];
+    if (!in.read(reinterpret_cast<char*>(head), 8) || head[0] != 0x76 || head[1] != 0x2f || head[2] != 0x31 || head[3] != 0x01)
+        return;  // not OpenEXR (or too short): OpenImageIO decides
+    std::error_code ec;
+    const std::uint64_t size = fs::file_size(file, ec);
+    const bool multipart = (head[5] & 0x10) != 0;
+    auto bad = [&](const std::string& what) {
+        throw_error<IoError>(where, ": ", field, " file ", quoted(file), " is not a valid OpenEXR file: ", what,
+                             "; expected a complete header (truncated or corrupt?)");
+    };
+    auto read_name = [&](std::string& out) {
+        out.clear();
+        for (char c; in.get(c);) {
+            if (c == '\0') return true;
+            if (out.size() >= 255) bad("a header name longer than 255 bytes");
+            out.push_back(c);
+        }
+        return false;
+    };
+    for (int header = 0; header < 1 << 16; ++header) {
+        std::string name, type;
+        std::size_t attributes = 0;
+        for (;; ++attributes) {
+            if (!read_name(name)) bad("the header ends inside an attribute name");
+            if (name.empty()) break;
+            if (!read_name(type)) bad("the header ends inside the type of attribute '" + name + "'");
+            unsigned char n[4];
+            if (!in.read(reinterpret_cast<char*>(n), 4)) bad("the header ends before the size of '" + name + "'");
+            const std::uint32_t bytes = std::uint32_t(n[0]) | std::uint32_t(n[1]) << 8 | std::uint32_t(n[2]) << 16 |
+                                        std::uint32_t(n[3]) << 24;
+            const auto pos = static_cast<std::uint64_t>(in.tellg());
+            if (bytes > size - std::min(size, pos))
+                bad("attribute '" + name + "' declares " + std::to_string(bytes) + " bytes, more than the " +
+                    std::to_string(size - std::min(size, pos)) + " left in the file");
+            in.seekg(static_cast<std::streamoff>(bytes), std::ios::cur);
+        }
+        if (!multipart || attributes == 0) return;  // single part: one header; multi-part: ends with an empty one
+    }
+}
+
 std::unique_ptr<OIIO::ImageInput> open_image(const fs::path& file, const std::string& where, const std::string& field) {
     require_regular(file, where, field, "an image file");
+    check_exr_header(file, where, field);
     auto in = OIIO::ImageInput::open(file.string());
     if (!in || in->has_error()) {
         const std::string err = oiio_error(in.get());

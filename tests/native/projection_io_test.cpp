@@ -315,6 +315,27 @@ TEST_F(BadInput, TruncatedTiffIsAnErrorNamingTheImageNotTheFlat) {
     expect_error<IoError>([&] { load_projection_set(manifest); }, {"intensity.flat", "flat.tif"});
 }
 
+TEST_F(BadInput, ExrHeaderAttributeLargerThanTheFileIsRefusedBeforeOpenExrAllocatesIt) {
+    // Found by make fuzz: OpenEXR 3.1 allocated a 2 GB string for a 200-byte file whose header
+    // declares a 2 GB attribute. The loader walks the header first and refuses it.
+    const std::size_t rows = 4, cols = 4;
+    const std::vector<float> px(rows * cols, 1.0f);
+    for (int i = 0; i < 2; ++i) write_image((tmp / ("p_" + std::to_string(i) + ".exr")).string(), px.data(), cols, rows, 1, 32);
+    write("{\"d2vr_manifest\": 1, \"angles\": {\"unit\": \"deg\", \"list\": [0, 90]}, \"detector\": "
+          "{\"center_of_rotation_px\": 1.5}, \"images\": {\"format\": \"folder\", \"pattern\": \"p_*.exr\"}, \"intensity\": {\"model\": \"line-integral\"}}");
+    EXPECT_NO_THROW(load_projection_set(manifest));  // a valid header passes the walk
+    std::string bad("\x76\x2f\x31\x01\x02\x00\x00\x00", 8);
+    bad += std::string("capDate\0string\0", 15);
+    bad += std::string("\x13\x00\x00\x76", 4);  // 0x76000013 bytes: ~2 GB
+    bad += std::string(64, 'x');
+    std::ofstream(tmp / "p_1.exr", std::ios::binary | std::ios::trunc) << bad;
+    expect_error<IoError>([&] { load_projection_set(manifest); },
+                          {"images", "p_1.exr", "attribute 'capDate' declares 1979711507 bytes", "left in the file"});
+    // A header cut off inside an attribute name is refused the same way.
+    std::ofstream(tmp / "p_1.exr", std::ios::binary | std::ios::trunc) << std::string("\x76\x2f\x31\x01\x02\x00\x00\x00" "chan", 12);
+    expect_error<IoError>([&] { load_projection_set(manifest); }, {"p_1.exr", "ends inside an attribute name"});
+}
+
 TEST_F(BadInput, StageParametersAndAGivenCentreNameTheirValueAndRange) {
     // Checked when the stages are built, before the views are read.
     write(standard("{\"format\": \"multipage-tiff\", \"file\": \"good/images/proj_00000.tif\"}", "[0]"));
