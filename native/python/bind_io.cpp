@@ -13,13 +13,13 @@
 
 #include <filesystem>
 #include <fstream>
+#include <numbers>
 
 namespace d2vr::python {
 
 namespace {
 
 namespace fs = std::filesystem;
-constexpr double kPi = 3.14159265358979323846;
 
 py::dict center_dict(const CenterEstimate& e) {
     py::dict d;
@@ -110,7 +110,7 @@ std::optional<std::vector<double>> angles_arg(const py::object& rad, const py::o
     if (!rad.is_none()) return rad.cast<std::vector<double>>();
     if (!deg.is_none()) {
         auto v = deg.cast<std::vector<double>>();
-        for (double& a : v) a *= kPi / 180.0;
+        for (double& a : v) a *= std::numbers::pi / 180.0;
         return v;
     }
     return std::nullopt;

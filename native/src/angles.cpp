@@ -5,12 +5,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 namespace d2vr {
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kTurn = 2.0 * kPi;
+constexpr double kTurn = 2.0 * std::numbers::pi;
 }  // namespace
 
 void check_angle_unit(const std::vector<double>& a, const std::string& unit, const std::string& where,
@@ -20,23 +20,25 @@ void check_angle_unit(const std::vector<double>& a, const std::string& unit, con
     const double span_rad = *hi - *lo;
     if (!std::isfinite(span_rad)) return;  // validate_angles names the bad value
     if (unit == "rad" && span_rad > kTurn + kUnitCheckTurnMarginRad)
-        throw_error<GeometryError>(where, ": ", field, " spans ", span_rad, " rad (", span_rad * 180.0 / kPi,
+        throw_error<GeometryError>(where, ": ", field, " spans ", span_rad, " rad (",
+                                   span_rad * 180.0 / std::numbers::pi,
                                    " deg) stated as rad; expected at most 2 pi + 10 deg (one turn). This looks like "
                                    "degrees: state the unit as deg (the numbers span ", span_rad,
                                    " degrees), or ", override_hint);
-    const double span_numbers = span_rad * 180.0 / kPi;  // the numbers as written, in degrees
+    const double span_numbers = span_rad * 180.0 / std::numbers::pi;  // the numbers as written, in degrees
     if (unit == "deg" && a.size() > kUnitCheckMinViews && span_numbers <= kTurn * (1.0 + 1e-9))
         throw_error<GeometryError>(where, ": ", field, " spans ", span_numbers, " deg over ", a.size(),
                                    " views stated as deg; expected more than 2 pi (6.283) degrees for a scan of more than ",
                                    kUnitCheckMinViews, " views. This looks like radians (", span_numbers,
-                                   " rad = ", span_numbers * 180.0 / kPi, " deg): state the unit as rad, or ", override_hint);
+                                   " rad = ", span_numbers * 180.0 / std::numbers::pi,
+                                   " deg): state the unit as rad, or ", override_hint);
 }
 
 bool last_view_repeats_first(const std::vector<double>& a) {
     if (a.size() < 3) return false;
     const double d = std::remainder(a.back() - a.front(), kTurn);  // in [-pi, pi]
     // A genuine full turn moved at least most of the way round: 0 deg then 0.001 deg is not a repeat.
-    return std::abs(d) <= kRepeatedEndViewToleranceRad && std::abs(a.back() - a.front()) > kPi;
+    return std::abs(d) <= kRepeatedEndViewToleranceRad && std::abs(a.back() - a.front()) > std::numbers::pi;
 }
 
 std::vector<std::size_t> select_views(const ViewSelection& s, std::size_t views, const std::string& where) {

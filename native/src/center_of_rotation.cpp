@@ -8,12 +8,12 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numbers>
 #include <numeric>
 
 namespace d2vr {
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
 constexpr const char* kWhere = "estimate_center_of_rotation";
 
 /// Mean squared difference a[j] - b'[j + s] (b' = b mirrored) over rows and the overlap of
@@ -111,23 +111,24 @@ CenterEstimate estimate_center_of_rotation(const float* data, std::size_t views,
     std::size_t best_a = 0, best_b = 0;
     for (std::size_t i = 0; i < views; ++i)
         for (std::size_t j = i + 1; j < views; ++j) {
-            double d = std::fmod(std::abs(angles[j] - angles[i]), 2.0 * kPi);
-            const double gap = std::abs(d - kPi);
+            double d = std::fmod(std::abs(angles[j] - angles[i]), 2.0 * std::numbers::pi);
+            const double gap = std::abs(d - std::numbers::pi);
             if (gap < best_gap) {
                 best_gap = gap;
                 best_a = i;
                 best_b = j;
             }
-            if (gap <= opt.tolerance_deg * kPi / 180.0) pairs.push_back({i, j, gap});
+            if (gap <= opt.tolerance_deg * std::numbers::pi / 180.0) pairs.push_back({i, j, gap});
         }
     if (pairs.empty())
         throw_error<GeometryError>(kWhere, ": no two views are 180 deg apart within ", opt.tolerance_deg,
                                    " deg; expected an opposite pair, got closest views ", best_a, " and ", best_b, " (",
-                                   angles[best_a] * 180.0 / kPi, " and ", angles[best_b] * 180.0 / kPi,
+                                   angles[best_a] * 180.0 / std::numbers::pi, " and ",
+                                   angles[best_b] * 180.0 / std::numbers::pi,
                                    " deg). Give the centre of rotation instead");
     // Only pairs as good as the best (a pair 1 deg off 180 rotates features by r * 1 deg and biases
     // the match); among those, up to max_pairs spread evenly over the scan, the best one first.
-    const double slack = std::max(0.0, opt.pair_slack_deg) * kPi / 180.0;
+    const double slack = std::max(0.0, opt.pair_slack_deg) * std::numbers::pi / 180.0;
     std::vector<Pair> good;
     for (const Pair& p : pairs)
         if (p.gap <= best_gap + slack) good.push_back(p);
@@ -143,7 +144,9 @@ CenterEstimate estimate_center_of_rotation(const float* data, std::size_t views,
     CenterEstimate est;
     est.view_a = pairs[0].a;
     est.view_b = pairs[0].b;
-    est.pair_gap_deg = (std::fmod(std::abs(angles[pairs[0].b] - angles[pairs[0].a]), 2.0 * kPi) - kPi) * 180.0 / kPi;
+    est.pair_gap_deg =
+        (std::fmod(std::abs(angles[pairs[0].b] - angles[pairs[0].a]), 2.0 * std::numbers::pi) - std::numbers::pi) *
+        180.0 / std::numbers::pi;
     const std::size_t nr = r1 - r0;
     for (const Pair& p : pairs) {
         double res = 0.0;

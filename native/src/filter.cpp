@@ -28,8 +28,6 @@ namespace d2vr {
 
 namespace {
 
-constexpr double k_pi = std::numbers::pi;
-
 // ---- FFTW plan cache ------------------------------------------------------------------------
 // FFTW's planner is not thread-safe, its executor is: plans are made once per length under a
 // mutex and then executed concurrently with the new-array interface on per-thread buffers.
@@ -133,7 +131,7 @@ void check_options(const char* where, const FilterOptions& o) {
 double window_value(FilterWindow w, double nu, double d) {
     if (nu > 0.5 * d) return 0.0;
     if (nu == 0.0) return 1.0;
-    const double x = k_pi * nu / d;  // = w / (2 d) in iradon's notation, w = 2 pi nu
+    const double x = std::numbers::pi * nu / d;  // = w / (2 d) in iradon's notation, w = 2 pi nu
     switch (w) {
         case FilterWindow::ram_lak: return 1.0;
         case FilterWindow::shepp_logan: return std::sin(x) / x;
@@ -199,7 +197,7 @@ std::vector<double> ramp_response(std::size_t n_fft, const FilterOptions& option
     const std::size_t n = n_fft;
     const std::size_t half = n / 2;  // largest circular distance
     std::vector<double> cos_table(n);
-    for (std::size_t k = 0; k < n; ++k) cos_table[k] = std::cos(2.0 * k_pi * double(k) / double(n));
+    for (std::size_t k = 0; k < n; ++k) cos_table[k] = std::cos(2.0 * std::numbers::pi * double(k) / double(n));
     std::vector<double> response(half + 1);
     for (std::size_t k = 0; k <= half; ++k) {
         // R[k] = sum_j h_c[j] cos(2 pi k j / n); distances d and n - d pair up except d = n/2
@@ -207,7 +205,7 @@ std::vector<double> ramp_response(std::size_t n_fft, const FilterOptions& option
         double acc = 0.0;
         const std::size_t d_top = (half % 2 == 1) ? half : half - 1;  // largest odd distance
         for (std::size_t d = d_top; d >= 1 && d <= half; d -= 2) {
-            const double hd = -1.0 / (k_pi * k_pi * double(d) * double(d));
+            const double hd = -1.0 / (std::numbers::pi * std::numbers::pi * double(d) * double(d));
             const double mult = (n % 2 == 0 && d == half) ? 1.0 : 2.0;
             acc += mult * hd * cos_table[(k * d) % n];
         }
@@ -253,7 +251,7 @@ FilteredProjections filter_projections(const ProjectionSet& set, const FilterOpt
     std::vector<float> gain(n_spec), dgain(n_spec);
     for (std::size_t k = 0; k < n_spec; ++k) {
         gain[k] = static_cast<float>(response[k] / double(n));
-        dgain[k] = static_cast<float>(2.0 * k_pi * double(k) / double(n));
+        dgain[k] = static_cast<float>(2.0 * std::numbers::pi * double(k) / double(n));
     }
     // (FFTW's c2r ignores that imaginary part anyway; zeroing it states the intent.)
     if (n % 2 == 0) dgain[n / 2] = 0.0f;

@@ -4,13 +4,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <numeric>
 
 namespace d2vr {
-
-namespace {
-constexpr double kPi = 3.14159265358979323846;
-}
 
 std::vector<ViewMatrix> parallel_view_matrices(const ParallelGeometry& g) {
     std::vector<ViewMatrix> out;
@@ -39,7 +36,7 @@ bool is_uniform_half_turn(const std::vector<double>& angles_rad) {
     if (k < 2) return k == 1;
     std::vector<double> a(angles_rad);
     std::sort(a.begin(), a.end());
-    const double step = kPi / static_cast<double>(k);
+    const double step = std::numbers::pi / static_cast<double>(k);
     for (std::size_t i = 1; i < k; ++i)
         if (std::abs(a[i] - a[i - 1] - step) > 1e-6) return false;
     return true;
@@ -55,7 +52,7 @@ std::vector<double> angular_weights(const std::vector<double>& angles_rad, Angul
     if (w == AngularWeighting::automatic)
         w = is_uniform_half_turn(angles_rad) ? AngularWeighting::uniform : AngularWeighting::gaps;
     if (w == AngularWeighting::uniform || k == 1)
-        return std::vector<double>(k, kPi / static_cast<double>(k));
+        return std::vector<double>(k, std::numbers::pi / static_cast<double>(k));
 
     // Gaps: each view stands for the arc half-way to its neighbours. Parallel rays at th and
     // th + pi are the same line, so angles live on a circle of circumference pi; a scan covering
@@ -74,27 +71,27 @@ std::vector<double> angular_weights(const std::vector<double>& angles_rad, Angul
     // a half-turn scan. (Comparing with the mean gap instead sent most random or non-uniform
     // half-turn sets, and a uniform set with one extra view, down the limited-angle branch, with
     // weights summing to 0.92-0.98 pi.)
-    if (span + mean_gap >= 2.0 * kPi - 1e-6) {
+    if (span + mean_gap >= 2.0 * std::numbers::pi - 1e-6) {
         // Full turn: circle of circumference 2 pi, halved.
         for (std::size_t j = 0; j < k; ++j) {
-            const double prev = j == 0 ? angles_rad[order[k - 1]] - 2.0 * kPi : angles_rad[order[j - 1]];
-            const double next = j + 1 == k ? angles_rad[order[0]] + 2.0 * kPi : angles_rad[order[j + 1]];
+            const double prev = j == 0 ? angles_rad[order[k - 1]] - 2.0 * std::numbers::pi : angles_rad[order[j - 1]];
+            const double next = j + 1 == k ? angles_rad[order[0]] + 2.0 * std::numbers::pi : angles_rad[order[j + 1]];
             out[order[j]] = 0.25 * (next - prev);
         }
-    } else if (span + std::max(mean_gap, 2.0 * max_gap) >= kPi - 1e-6) {
+    } else if (span + std::max(mean_gap, 2.0 * max_gap) >= std::numbers::pi - 1e-6) {
         // Half turn (or more, up to a full one): fold onto the circle of circumference pi.
         // Views beyond 180 degrees overlap earlier ones; each view's weight is its half-gaps on
         // that circle, so an overlapping pair shares its arc.
         std::vector<std::pair<double, std::size_t>> folded(k);
         for (std::size_t i = 0; i < k; ++i) {
-            double a = std::fmod(angles_rad[i] - first, kPi);
-            if (a < 0) a += kPi;
+            double a = std::fmod(angles_rad[i] - first, std::numbers::pi);
+            if (a < 0) a += std::numbers::pi;
             folded[i] = {a, i};
         }
         std::sort(folded.begin(), folded.end());
         for (std::size_t j = 0; j < k; ++j) {
-            const double prev = j == 0 ? folded[k - 1].first - kPi : folded[j - 1].first;
-            const double next = j + 1 == k ? folded[0].first + kPi : folded[j + 1].first;
+            const double prev = j == 0 ? folded[k - 1].first - std::numbers::pi : folded[j - 1].first;
+            const double next = j + 1 == k ? folded[0].first + std::numbers::pi : folded[j + 1].first;
             out[folded[j].second] = 0.5 * (next - prev);
         }
     } else {

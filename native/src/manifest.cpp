@@ -13,6 +13,7 @@
 #include <cmath>
 #include <fstream>
 #include <initializer_list>
+#include <numbers>
 #include <set>
 #include <sstream>
 #include <utility>
@@ -24,7 +25,6 @@ using nlohmann::json;
 
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
 constexpr const char* kWhere = "load_projection_set";
 
 std::string join(std::initializer_list<const char*> names) {
@@ -321,7 +321,7 @@ void parse_angles(const Reader& r, const json& a, Manifest& m) {
             r.fail("angles.unit_check", "must be true or false; expected a boolean, got ", type_name(a["unit_check"]));
         m.angles_unit_check = a["unit_check"].get<bool>();
     }
-    const double to_rad = m.angles_unit == "deg" ? kPi / 180.0 : 1.0;
+    const double to_rad = m.angles_unit == "deg" ? std::numbers::pi / 180.0 : 1.0;
     m.angle_unit_to_rad = to_rad;
     const bool has_list = a.contains("list"), has_ssc = a.contains("start") || a.contains("step") || a.contains("count");
     const bool has_file = a.contains("file") && !a.contains("dataset"), has_dataset = a.contains("dataset");
@@ -610,11 +610,13 @@ void validate_angles(const std::vector<double>& a, const std::string& where, con
     const bool up = a[1] > a[0];
     for (std::size_t i = 1; i < a.size(); ++i) {
         if (a[i] == a[i - 1])
-            throw_error<GeometryError>(where, ": ", field, "[", i, "] = ", field, "[", i - 1, "] = ", a[i] * 180.0 / kPi,
+            throw_error<GeometryError>(where, ": ", field, "[", i, "] = ", field, "[", i - 1,
+                                       "] = ", a[i] * 180.0 / std::numbers::pi,
                                        " deg is a duplicate; expected strictly monotonic angles, one per view");
         if ((a[i] > a[i - 1]) != up)
-            throw_error<GeometryError>(where, ": ", field, "[", i, "] = ", a[i] * 180.0 / kPi, " deg after ",
-                                       a[i - 1] * 180.0 / kPi, " deg is not monotonic; expected strictly ",
+            throw_error<GeometryError>(where, ": ", field, "[", i, "] = ", a[i] * 180.0 / std::numbers::pi,
+                                       " deg after ",
+                                       a[i - 1] * 180.0 / std::numbers::pi, " deg is not monotonic; expected strictly ",
                                        up ? "increasing" : "decreasing", " angles, one per view");
     }
 }
@@ -705,7 +707,7 @@ Manifest parse_manifest_text(const std::string& text, const fs::path& base_dir, 
         if (h5.empty()) r.fail("angles", "is missing; expected {\"unit\": \"deg\", \"list\": [...]} or start/step/count");
         m.angles_dataset = "/exchange/theta";  // Data Exchange: degrees
         m.angles_unit = "deg";
-        m.angle_unit_to_rad = kPi / 180.0;
+        m.angle_unit_to_rad = std::numbers::pi / 180.0;
     } else {
         parse_angles(r, root["angles"], m);
     }
@@ -921,7 +923,7 @@ std::string manifest_to_json(const Manifest& m) {
         a["dataset"] = m.angles_dataset;
         a["file"] = relative_to(m.angles_file, m.base_dir);
     } else {
-        const double from_rad = m.angles_unit == "deg" ? 180.0 / kPi : 1.0;
+        const double from_rad = m.angles_unit == "deg" ? 180.0 / std::numbers::pi : 1.0;
         const auto& v = m.angles_rad;
         // Uniform steps are written as start/step/count (compact, and exact to ~1e-15 rad).
         bool uniform = v.size() >= 3;

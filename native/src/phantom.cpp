@@ -21,8 +21,6 @@ namespace {
 
 using Vec3 = std::array<double, 3>;
 
-constexpr double kPi = std::numbers::pi;
-
 double dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
 bool finite3(const Vec3& v) {
@@ -81,8 +79,8 @@ bool ml_inside(double x, double y, double z) { return x * x + y * y <= 1.0 && st
 double ml_value_unit(double fm, double alpha, double x, double y, double z) {
     if (!ml_inside(x, y, z)) return 0.0;
     const double r = std::sqrt(x * x + y * y);
-    const double rho_r = std::cos(2.0 * kPi * fm * std::cos(kPi * r / 2.0));
-    return (1.0 - std::sin(kPi * z / 2.0) + alpha * (1.0 + rho_r)) / (2.0 * (1.0 + alpha));
+    const double rho_r = std::cos(2.0 * std::numbers::pi * fm * std::cos(std::numbers::pi * r / 2.0));
+    return (1.0 - std::sin(std::numbers::pi * z / 2.0) + alpha * (1.0 + rho_r)) / (2.0 * (1.0 + alpha));
 }
 
 }  // namespace
@@ -210,10 +208,10 @@ std::array<double, 3> MarschnerLobb::gradient_at(const std::array<double, 3>& p)
     //              =  pi^2 f sin(2 pi f cos(pi r/2)) sin(pi r/2).
     // d rho / dx = alpha * norm * (d rho_r / dr) * x / r; sin(pi r/2)/r -> pi/2 as r -> 0 (so the
     // radial term is finite and vanishes with x, y at the axis).
-    const double sin_over_r = r < 1e-8 ? kPi / 2.0 : std::sin(kPi * r / 2.0) / r;
-    const double radial =
-        m_alpha * norm * kPi * kPi * m_fm * std::sin(2.0 * kPi * m_fm * std::cos(kPi * r / 2.0)) * sin_over_r;
-    const double dz = -norm * (kPi / 2.0) * std::cos(kPi * z / 2.0);
+    const double sin_over_r = r < 1e-8 ? std::numbers::pi / 2.0 : std::sin(std::numbers::pi * r / 2.0) / r;
+    const double radial = m_alpha * norm * std::numbers::pi * std::numbers::pi * m_fm *
+                          std::sin(2.0 * std::numbers::pi * m_fm * std::cos(std::numbers::pi * r / 2.0)) * sin_over_r;
+    const double dz = -norm * (std::numbers::pi / 2.0) * std::cos(std::numbers::pi * z / 2.0);
     // Chain rule for the unit->mm scaling.
     return {radial * x / m_scale, radial * y / m_scale, dz / m_scale};
 }
@@ -256,21 +254,21 @@ double MarschnerLobb::line_integral(const std::array<double, 3>& o, const std::a
     //    that point; the scanner's horizontal rays are symmetric and need one side only.
     const double len = s1 - s0;
     const double zm = O[2] + 0.5 * (s0 + s1) * u[2];
-    const double xz = kPi * u[2] * len / 4.0;
+    const double xz = std::numbers::pi * u[2] * len / 4.0;
     const double sinc = std::abs(xz) < 1e-8 ? 1.0 : std::sin(xz) / xz;
-    const double z_part = len * (1.0 - std::sin(kPi * zm / 2.0) * sinc);
+    const double z_part = len * (1.0 - std::sin(std::numbers::pi * zm / 2.0) * sinc);
 
     double radial = 0.0;  // integral of 1 + rho_r over the chord
     if (a < 1e-300) {
         const double r0 = std::sqrt(std::min(O[0] * O[0] + O[1] * O[1], 1.0));
-        radial = len * (1.0 + std::cos(2.0 * kPi * m_fm * std::cos(kPi * r0 / 2.0)));
+        radial = len * (1.0 + std::cos(2.0 * std::numbers::pi * m_fm * std::cos(std::numbers::pi * r0 / 2.0)));
     } else {
         const double sc = -b / a;  // closest approach to the axis
         const double pcx = O[0] + sc * u[0], pcy = O[1] + sc * u[1];
         const double rc2 = std::min(pcx * pcx + pcy * pcy, 1.0);
         auto g = [&](double w) {
             const double r = std::sqrt(std::min(rc2 + a * w * w, 1.0));  // ends sit on the wall
-            return 1.0 + std::cos(2.0 * kPi * m_fm * std::cos(kPi * r / 2.0));
+            return 1.0 + std::cos(2.0 * std::numbers::pi * m_fm * std::cos(std::numbers::pi * r / 2.0));
         };
         // The integrand is analytic in w and >= 0, so Gauss-Kronrod converges quickly and
         // relative accuracy per panel gives it for the sum. The radial phase 2 pi f cos(pi r/2)
@@ -341,7 +339,7 @@ EllipsoidPhantom EllipsoidPhantom::shepp_logan(SheppLoganVariant variant, double
         Ellipsoid e;
         e.center = {x0 * scale_mm, y0 * scale_mm, z0 * scale_mm};
         e.semi_axes = {a * scale_mm, b * scale_mm, c * scale_mm};
-        e.angle_rad = angle_deg * kPi / 180.0;
+        e.angle_rad = angle_deg * std::numbers::pi / 180.0;
         e.density = density;
         list.push_back(e);
     };
@@ -493,7 +491,8 @@ double GaussianPhantom::line_integral(const std::array<double, 3>& o, const std:
         const double along = dot(r, u);
         const Vec3 perp{r[0] - along * u[0], r[1] - along * u[1], r[2] - along * u[2]};
         const double dist2 = dot(perp, perp);
-        sum += g.amplitude * std::sqrt(2.0 * kPi) * g.sigma_mm * std::exp(-dist2 / (2.0 * g.sigma_mm * g.sigma_mm));
+        sum += g.amplitude * std::sqrt(2.0 * std::numbers::pi) * g.sigma_mm *
+               std::exp(-dist2 / (2.0 * g.sigma_mm * g.sigma_mm));
     }
     return sum;
 }

@@ -19,6 +19,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <numbers>
 #include <sstream>
 
 namespace d2vr {
@@ -26,8 +27,6 @@ namespace d2vr {
 namespace fs = std::filesystem;
 
 namespace {
-
-constexpr double kPi = 3.14159265358979323846;
 
 std::string lower(std::string s) {
     std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
@@ -95,7 +94,7 @@ Manifest data_exchange_manifest(const fs::path& file, const LoadOptions& opt) {
     if (opt.hdf5_angle_unit != "deg" && opt.hdf5_angle_unit != "rad")
         throw_error<InvalidArgument>(where, ": hdf5_angle_unit is '", opt.hdf5_angle_unit, "'; expected deg or rad");
     m.angles_unit = opt.hdf5_angle_unit;
-    m.angle_unit_to_rad = opt.hdf5_angle_unit == "deg" ? kPi / 180.0 : 1.0;
+    m.angle_unit_to_rad = opt.hdf5_angle_unit == "deg" ? std::numbers::pi / 180.0 : 1.0;
     if (!opt.angles_rad) {
         if (!detail::hdf5_has_dataset(m.path, "/exchange/theta"))
             throw_error<InvalidArgument>(where, ": /exchange/theta is missing; expected the view angles (or pass angles)");
@@ -162,8 +161,8 @@ ViewPlan plan_views(const Manifest& m, const LoadOptions& opt, std::size_t K, co
     if (last_view_repeats_first(plan.angles_rad)) {
         std::ostringstream note;
         note.precision(6);
-        note << "view " << plan.kept.back() << " (" << plan.angles_rad.back() * 180.0 / kPi << " deg) repeats view "
-             << plan.kept.front() << " (" << plan.angles_rad.front() * 180.0 / kPi
+        note << "view " << plan.kept.back() << " (" << plan.angles_rad.back() * 180.0 / std::numbers::pi
+             << " deg) repeats view " << plan.kept.front() << " (" << plan.angles_rad.front() * 180.0 / std::numbers::pi
              << " deg) a full turn later; dropped (the repeated end view of a 360 deg scan)";
         rep.notes.push_back(note.str());
         plan.kept.pop_back();
@@ -503,7 +502,7 @@ fs::path save_projection_set(const ProjectionSet& set, const fs::path& dir_in, c
         m.center_row_px = g.center_v_px - 0.5;
         m.model = opt.model;
         std::vector<double> theta_deg(K);
-        for (std::size_t i = 0; i < K; ++i) theta_deg[i] = g.angles_rad[i] * 180.0 / kPi;
+        for (std::size_t i = 0; i < K; ++i) theta_deg[i] = g.angles_rad[i] * 180.0 / std::numbers::pi;
         switch (opt.format) {
             case SaveOptions::Format::folder: {
                 const std::string ext = opt.extension.empty() || opt.extension[0] == '.' ? opt.extension : "." + opt.extension;

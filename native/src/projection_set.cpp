@@ -4,11 +4,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 namespace d2vr {
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
 
 void validate(const std::vector<float>& data, std::size_t views, std::size_t rows, std::size_t cols,
               const ParallelGeometry& g) {
@@ -31,8 +31,8 @@ void validate(const std::vector<float>& data, std::size_t views, std::size_t row
     // Duplicates modulo a full turn measure the same rays twice and would double their weight.
     std::vector<std::pair<double, std::size_t>> wrapped(views);
     for (std::size_t i = 0; i < views; ++i) {
-        double a = std::fmod(g.angles_rad[i], 2.0 * kPi);
-        if (a < 0) a += 2.0 * kPi;
+        double a = std::fmod(g.angles_rad[i], 2.0 * std::numbers::pi);
+        if (a < 0) a += 2.0 * std::numbers::pi;
         wrapped[i] = {a, i};
     }
     std::sort(wrapped.begin(), wrapped.end());
@@ -40,10 +40,10 @@ void validate(const std::vector<float>& data, std::size_t views, std::size_t row
         const auto& a = wrapped[j];
         const auto& b = wrapped[(j + 1) % views];
         double gap = b.first - a.first;
-        if (j + 1 == views) gap += 2.0 * kPi;
+        if (j + 1 == views) gap += 2.0 * std::numbers::pi;
         if (views > 1 && std::abs(gap) < 1e-9)
             throw_error<GeometryError>(where, ": geometry.angles_rad has a duplicate angle (views ", std::min(a.second, b.second),
-                                       " and ", std::max(a.second, b.second), ", ", a.first * 180.0 / kPi,
+                                       " and ", std::max(a.second, b.second), ", ", a.first * 180.0 / std::numbers::pi,
                                        " deg); expected distinct angles modulo 360 deg. Merge or drop the repeated view");
     }
     auto positive = [&](const char* name, double v) {

@@ -7,6 +7,7 @@
 // Angles are radians; view indices are 0-based indices of the stored views.
 #include <array>
 #include <cstddef>
+#include <numbers>
 #include <optional>
 #include <string>
 #include <vector>
@@ -19,12 +20,12 @@ inline constexpr std::size_t kMaxViews = 1000000;
 
 /// A span stated as radians may exceed a full turn by this much (10 degrees: an overshoot of a few
 /// views); beyond it the numbers are taken to be degrees.
-inline constexpr double kUnitCheckTurnMarginRad = 10.0 * 3.14159265358979323846 / 180.0;
+inline constexpr double kUnitCheckTurnMarginRad = 10.0 * std::numbers::pi / 180.0;
 /// Degrees whose numbers span at most a full turn's radians (2 pi) with more than this many views
 /// are taken to be radians (a real scan of 51+ views over < 6.3 degrees does not exist).
 inline constexpr std::size_t kUnitCheckMinViews = 50;
 /// The last view repeats the first when their angles agree modulo 360 degrees within this (0.01 deg).
-inline constexpr double kRepeatedEndViewToleranceRad = 0.01 * 3.14159265358979323846 / 180.0;
+inline constexpr double kRepeatedEndViewToleranceRad = 0.01 * std::numbers::pi / 180.0;
 
 /// Refuses angles whose span does not fit the unit they were stated in ("deg" or "rad"), with
 /// what was probably meant: a span over 2 pi + 10 deg stated as rad ("looks like degrees"), or a
