@@ -41,9 +41,9 @@ find_package(GTest REQUIRED)
 
 add_library(d2vr_warnings INTERFACE)
 target_compile_options(d2vr_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow)
-# Vectorisation of the gather loops: `omp simd` hints, and no FP trap semantics (GCC will not
-# vectorise floor() + float->int conversions otherwise). Results are unchanged (no fast-math).
-target_compile_options(d2vr_warnings INTERFACE -fopenmp-simd -fno-trapping-math -fno-math-errno)
+# Vectorisation of the gather loops: no FP trap semantics (GCC will not vectorise floor() +
+# float->int conversions otherwise). Results are unchanged (no fast-math).
+target_compile_options(d2vr_warnings INTERFACE -fno-trapping-math -fno-math-errno)
 if(D2VR_NATIVE_ARCH)
   target_compile_options(d2vr_warnings INTERFACE -march=native)
 endif()

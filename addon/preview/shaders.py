@@ -21,8 +21,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 MAX_UBO_VIEWS = 300
 
 # std140: only vec4 / mat4 members, so the Python packing is a flat float array.
-PARAMS_FIELDS = ("mvp0", "mvp1", "mvp2", "mvp3", "box_lo", "box_hi", "eye", "view_dir", "light", "detector",
-                 "table", "views", "tf", "surface", "shading", "grid_size")
 PARAMS_STRUCT = """
 struct D2vrParams {
   mat4 mvp;        /* data (mm) -> clip */

@@ -31,7 +31,6 @@
 
 #include <algorithm>
 #include <bit>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -777,7 +776,6 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
                                         long(size[a]));
             }
         }
-    std::atomic<std::size_t> slabs_done{0};
     tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
         long z0, z1;
         voxels(2, box.lo[2] + double(iz) * h[2] - widen[2], box.lo[2] + double(iz + 1) * h[2] + widen[2], z0, z1);
@@ -809,7 +807,6 @@ MinMaxOctree MinMaxOctree::build(const GridField& field, int depth, const Progre
                 hi[leaf] = up(u + margin);
             }
         }
-        slabs_done.fetch_add(1);
     });
     if (progress && !progress(0.95))
         throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");

@@ -167,7 +167,7 @@ struct Context {
 
 int side_of(float g) { return g == g ? (g >= 0.0f ? 1 : -1) : 0; }
 
-enum class Phase : std::uint8_t { all, prefix, walk, done };
+enum class Phase : std::uint8_t { all, walk, done };
 
 struct RayState {
     RayState() {}  // user-provided, so vector<RayState>(n) does not zero the walkers' stacks first
@@ -293,7 +293,6 @@ void TileRenderer::setup_ray(RayState& r, std::size_t i, std::size_t j) {
     r.n = std::int64_t(std::min(steps, 1e9)) + 1;
     r.live = true;
     if (m_c.tree && r.walker.start(*m_c.tree, r.o, r.d, t0, t1)) {
-        r.phase = Phase::prefix;
         r.k_exit = r.first_at_or_after(r.walker.t_exit(), m_c.inv_dt);
         // Samples before the octree box (only from rounding: the domain lies inside the box).
         r.run0 = 0;
@@ -410,7 +409,6 @@ bool TileRenderer::next_run(RayState& r, std::uint32_t id, std::size_t& got) {
                 return true;
             }
         }
-        case Phase::prefix:
         case Phase::done: return false;
     }
     return false;
