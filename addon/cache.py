@@ -19,7 +19,7 @@ import bpy
 from . import native
 
 
-class SourceMissing(OSError):
+class SourceMissing(native.UserError, OSError):
     """The object's source file or folder is not where the object says (moved or deleted)."""
 
 

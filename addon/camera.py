@@ -16,7 +16,7 @@ import numpy as np
 from . import native
 
 
-class CameraError(ValueError):
+class CameraError(native.UserError, ValueError):
     """A camera or object transform D2VR cannot render through."""
 
 

@@ -86,13 +86,30 @@ def location() -> str:
     return os.path.dirname(getattr(_module, "__file__", "") or "") if _module else ""
 
 
+class UserError(Exception):
+    """A mistake in the user's scene, settings or files that the add-on itself finds (the d2vr
+    package raises d2vr.Error for those it finds). Each subclass also derives from the matching
+    builtin, as d2vr's errors do."""
+
+
+class InvalidInput(UserError, ValueError):
+    """A setting or data the add-on refuses (a transfer function range upside down, ...)."""
+
+
+class FileError(UserError, OSError):
+    """A file operation of the add-on itself failed (a temporary folder it makes, ...)."""
+
+
 def is_user_error(exc: BaseException) -> bool:
     """Whether an exception is a D2VR user error (reported in the UI) rather than a bug.
 
-    d2vr.Error subclasses other than InternalError, and OSError/ValueError raised while reading
-    user files, are user errors; everything else (InternalError, TypeError, ...) is a bug and
-    must propagate with its traceback.
+    d2vr.Error subclasses other than InternalError, and the add-on's own UserError, are user
+    errors; everything else (InternalError, a plain ValueError, OSError or TypeError, ...) is a
+    bug and must propagate with its traceback. Where a file operation of the add-on itself can
+    fail, it raises FileError (a UserError) from the OSError.
     """
+    if isinstance(exc, UserError):
+        return True
     m = _module
     if m is not None:
         internal = getattr(m, "InternalError", None)
@@ -101,4 +118,4 @@ def is_user_error(exc: BaseException) -> bool:
         base = getattr(m, "Error", None)
         if base is not None and isinstance(exc, base):
             return True
-    return isinstance(exc, (OSError, ValueError, MemoryError))
+    return False

@@ -92,6 +92,6 @@ def transfer_function(obj, pixel_mm: float):
     table = np.asarray(lut(obj), dtype=np.float32)
     vmin, vmax = float(p.tf_vmin), float(p.tf_vmax)
     if not vmax > vmin:
-        raise ValueError(f"D2VR transfer function of '{obj.name}': From ({vmin:g}) must be below To ({vmax:g})")
+        raise native.InvalidInput(f"D2VR transfer function of '{obj.name}': From ({vmin:g}) must be below To ({vmax:g})")
     return d2vr.TransferFunction.from_lut(table, vmin, vmax, unit="opacity_per_step",
                                           reference_step_mm=reference_step_mm(obj, pixel_mm))

@@ -117,13 +117,18 @@ def render_cycles(context, vol_obj, samples: int, resolution) -> tuple[np.ndarra
     saved = dict(engine=r.engine, film=r.film_transparent, path=r.filepath, fmt=r.image_settings.file_format,
                  depth=r.image_settings.color_depth, mode=r.image_settings.color_mode,
                  rx=r.resolution_x, ry=r.resolution_y, pct=r.resolution_percentage)
+    # Made first: nothing of the scene is changed yet if this fails.
+    try:
+        out = os.path.join(tempfile.mkdtemp(prefix="d2vr_cycles_"), "grid.exr")
+    except OSError as e:
+        raise native.FileError(f"D2VR compare: cannot make a temporary folder for the Cycles render in "
+                               f"'{tempfile.gettempdir()}': {e}") from e
     hidden = []
     for o in scene.objects:
         if o is not vol_obj and o.type not in {"CAMERA"} and not o.hide_render:
             hidden.append(o)
             o.hide_render = True
     cyc = scene.cycles if hasattr(scene, "cycles") else None
-    out = os.path.join(tempfile.mkdtemp(prefix="d2vr_cycles_"), "grid.exr")
     try:
         r.engine = "CYCLES"
         cyc = scene.cycles

@@ -13,6 +13,7 @@ import numpy as np
 
 import gpu
 
+from .. import native
 from . import shaders
 
 #: Most array layers a texture may have (GL_MAX_ARRAY_TEXTURE_LAYERS is >= 2048 on current GL).
@@ -59,8 +60,8 @@ class Resources:
     def _upload_field(self, field, matrix_texture) -> None:
         k = int(field.views)
         if k > MAX_LAYERS:
-            raise ValueError(f"D2VR preview: {k} views; the GPU preview takes at most {MAX_LAYERS} "
-                             f"(use the CPU renderer, or bin the set)")
+            raise native.InvalidInput(f"D2VR preview: {k} views; the GPU preview takes at most {MAX_LAYERS} "
+                                      f"(use the CPU renderer, or bin the set)")
         tables = field.packed_tables(False)
         data = tables["data"]
         _, rows_p, pitch = data.shape

@@ -76,3 +76,42 @@ def test_registered_engine_and_menus():
     assert "D2VR" in {e.bl_idname for e in bpy.types.RenderEngine.__subclasses__()}
     bpy.context.scene.render.engine = "D2VR"
     assert bpy.context.scene.render.engine == "D2VR"
+
+
+def test_only_d2vr_and_addon_user_errors_are_reported_others_propagate():
+    """Operators report d2vr.Error (not InternalError) and the add-on's own UserError classes; a
+    plain ValueError or OSError is a bug and keeps its traceback (issue 11)."""
+    import pytest
+
+    from d2vr_blender import cache, camera, native
+    from d2vr_blender.operators.common import reports_user_errors
+
+    d2vr = native.module()
+    for e in (d2vr.InvalidArgument("x"), d2vr.IoError("x"), d2vr.Cancelled("x"), camera.CameraError("x"),
+              cache.SourceMissing("x"), native.InvalidInput("x"), native.FileError("x")):
+        assert native.is_user_error(e), type(e).__name__
+    for e in (ValueError("x"), OSError("x"), FileNotFoundError("x"), MemoryError(), TypeError("x"),
+              d2vr.InternalError("x")):
+        assert not native.is_user_error(e), type(e).__name__
+    assert issubclass(native.InvalidInput, ValueError) and issubclass(native.FileError, OSError)
+
+    class Op:
+        def __init__(self):
+            self.reports = []
+
+        def report(self, kind, msg):
+            self.reports.append((kind, msg))
+
+    def raising(exc):
+        @reports_user_errors
+        def execute(self, context):
+            raise exc
+        return execute
+
+    op = Op()
+    assert raising(camera.CameraError("no camera"))(op, None) == {"CANCELLED"}
+    assert op.reports == [({"ERROR"}, "no camera")]
+    with pytest.raises(ValueError, match="a bug"):
+        raising(ValueError("a bug"))(op, None)
+    with pytest.raises(OSError, match="a bug"):
+        raising(OSError("a bug"))(op, None)
