@@ -72,9 +72,8 @@ def remove_object(obj) -> None:
         bpy.data.textures.remove(tex)
 
 
-def auto_window(obj, samples: int = 20000) -> tuple[float, float]:
-    """A value window from the field's values inside its domain (1st..99th percentile: a small, very
-    dense part, like the bright inclusion of the Savu sample, saturates instead of washing out the rest)."""
+def _field_samples(obj, samples: int = 20000):
+    """The field's finite values at random points inside its covered domain."""
     d2vr = native.module()
     f = cache.field(obj)
     s, _ = cache.projection_set(obj)
@@ -82,13 +81,63 @@ def auto_window(obj, samples: int = 20000) -> tuple[float, float]:
     z0, z1 = s.covered_z_mm
     pts = d2vr.random_points("cylinder", 0.98 * r, z0 + 0.01 * (z1 - z0), z1 - 0.01 * (z1 - z0), samples, 1)
     v = f.values(pts)
-    v = v[np.isfinite(v)]
+    return v[np.isfinite(v)]
+
+
+def _ordered(lo: float, hi: float) -> tuple[float, float]:
+    return (float(lo), float(hi)) if hi > lo else (float(lo), float(lo) + 1.0)
+
+
+def auto_window(obj, samples: int = 20000) -> tuple[float, float]:
+    """A value window (field units) from the field's values inside its domain (1st..99th percentile: a
+    small, very dense part, like the bright inclusion of the Savu sample, saturates instead of washing
+    out the rest). The transfer function's From..To and the iso value start from it."""
+    v = _field_samples(obj, samples)
     if v.size == 0:
         return 0.0, 1.0
-    lo, hi = np.percentile(v, [1.0, 99.0])
-    if not hi > lo:
-        hi = lo + 1.0
-    return float(lo), float(hi)
+    return _ordered(*np.percentile(v, [1.0, 99.0]))
+
+
+# The margin above the largest sampled value of the MIP window: a ray's maximum over thousands of
+# samples exceeds the maximum of the random samples the window is taken from.
+MIP_HEADROOM = 0.05
+
+
+def mip_window(obj, samples: int = 20000) -> tuple[float, float]:
+    """The MIP window (field units): 1st percentile of the field's values to their largest value (plus
+    MIP_HEADROOM of the range): a MIP shows each ray's largest value, the top of the field's range."""
+    v = _field_samples(obj, samples)
+    if v.size == 0:
+        return 0.0, 1.0
+    lo, top = float(np.percentile(v, 1.0)), float(v.max())
+    return _ordered(lo, top + MIP_HEADROOM * (top - lo))
+
+
+DRR_PERCENTILE = 99.5
+
+
+def drr_window(obj, max_values: int = 1 << 20) -> tuple[float, float]:
+    """The DRR window (mm x field unit, the units of a line integral): 0 to the DRR_PERCENTILE-th
+    percentile of the projection set's values, which are the line integrals through the sample."""
+    s, _ = cache.projection_set(obj)
+    d = np.asarray(s.data).ravel()
+    d = d[:: max(1, d.size // max_values)]
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return 0.0, 1.0
+    return _ordered(0.0, np.percentile(d, DRR_PERCENTILE))
+
+
+def set_default_windows(obj) -> tuple[float, float]:
+    """Sets the transfer function's From..To, the iso value and the MIP and DRR windows from the data
+    (each in its mode's units); returns the field window (From, To)."""
+    p = obj.d2vr
+    lo, hi = auto_window(obj)
+    p.tf_vmin, p.tf_vmax = lo, hi
+    p.iso_value = lo + 0.5 * (hi - lo)
+    p.window = mip_window(obj)
+    p.drr_window = drr_window(obj)
+    return lo, hi
 
 
 def finish_import(context, obj, mode: str | None = None, preset: str = "CT_WINDOW") -> None:
@@ -97,10 +146,7 @@ def finish_import(context, obj, mode: str | None = None, preset: str = "CT_WINDO
     sync_box(obj)
     s = mm_to_scene_units(context.scene)
     obj.scale = (s, s, s)
-    lo, hi = auto_window(obj)
-    p.tf_vmin, p.tf_vmax = lo, hi
-    p.window = (lo, hi)
-    p.iso_value = lo + 0.5 * (hi - lo)
+    set_default_windows(obj)
     tex = transfer.ensure_texture(obj)
     transfer.apply_preset(tex, preset)
     if mode:

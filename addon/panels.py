@@ -56,8 +56,10 @@ class D2VR_PT_main(bpy.types.Panel):
             row = layout.row()
             row.prop(p, "shade")
             row.prop(p, "surface_color", text="")
-        elif p.mode in {"MIP", "DRR"}:
+        elif p.mode == "MIP":
             layout.prop(p, "window")
+        elif p.mode == "DRR":
+            layout.prop(p, "drr_window")
         row = layout.row(align=True)
         row.operator("d2vr.render_active", text="Render image", icon="RENDER_STILL")
         row.operator("d2vr.frame_camera", text="", icon="CAMERA_DATA")

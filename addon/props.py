@@ -134,8 +134,11 @@ class D2VR_PG_object(bpy.types.PropertyGroup):
                                    description="Slab thickness the ramp's alpha is the opacity of (0: one "
                                                "detector pixel)", update=_redraw)
     window: FloatVectorProperty(name="Window", size=2, default=(0.0, 1.0),
-                                description="Values shown black to white in MIP and DRR (equal: no window)",
+                                description="Field values shown black to white in MIP (equal: no window)",
                                 update=_redraw)
+    drr_window: FloatVectorProperty(name="Window", size=2, default=(0.0, 1.0),
+                                    description="Line integrals (mm x field unit) shown black to white in DRR "
+                                                "(equal: no window)", update=_redraw)
     step_mm: FloatProperty(name="Step (mm)", default=0.0, min=0.0, precision=5,
                            description="Ray step; 0: half a detector pixel", update=_redraw)
     octree_depth: IntProperty(name="Octree depth", default=0, min=0, max=10,
@@ -189,3 +192,9 @@ def unregister_extra() -> None:
 # Names the d2vr package uses for the enum values above.
 def mode_name(p) -> str:
     return p.mode.lower()
+
+
+def mode_window(p) -> tuple[float, float]:
+    """The value window of the object's mode: DRR's is in line-integral units, MIP's in field units."""
+    w = p.drr_window if p.mode == "DRR" else p.window
+    return float(w[0]), float(w[1])

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from . import cache, camera, native, transfer
+from . import cache, camera, native, props, transfer
 
 
 def pixel_mm(obj) -> float:
@@ -30,7 +30,7 @@ def settings(obj, fld=None):
     s.iso_value = float(p.iso_value)
     s.shade = bool(p.shade)
     s.surface_color = tuple(float(c) for c in p.surface_color)
-    s.value_window = (float(p.window[0]), float(p.window[1]))
+    s.value_window = props.mode_window(p)
     s.culling = "auto" if p.use_culling else "off"
     s.octree_depth = int(p.octree_depth)
     if p.mode == "DVR":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
-from .. import camera, objects, transfer
+from .. import camera, objects, props, transfer
 from .common import OnActiveVolume, active_volume, reports_user_errors
 
 
@@ -26,7 +26,7 @@ class D2VR_OT_transfer_preset(OnActiveVolume, bpy.types.Operator):
 
 
 class D2VR_OT_auto_window(OnActiveVolume, bpy.types.Operator):
-    """Set the transfer function's From..To and the MIP/DRR window from the data's value range"""
+    """Set the transfer function's From..To (and, in MIP or DRR, that mode's window) from the data's value range"""
 
     bl_idname = "d2vr.auto_window"
     bl_label = "Window from data"
@@ -38,8 +38,12 @@ class D2VR_OT_auto_window(OnActiveVolume, bpy.types.Operator):
         lo, hi = objects.auto_window(obj)
         p = obj.d2vr
         p.tf_vmin, p.tf_vmax = lo, hi
-        p.window = (lo, hi)
-        self.report({"INFO"}, f"D2VR: window {lo:.4g} .. {hi:.4g}")
+        if p.mode == "MIP":
+            p.window = objects.mip_window(obj)
+        elif p.mode == "DRR":
+            p.drr_window = objects.drr_window(obj)
+        w = props.mode_window(p)
+        self.report({"INFO"}, f"D2VR: From..To {lo:.4g} .. {hi:.4g}" + (f", window {w[0]:.4g} .. {w[1]:.4g}" if p.mode in ("MIP", "DRR") else ""))
         return {"FINISHED"}
 
 

@@ -21,7 +21,7 @@ import numpy as np
 import bpy
 import gpu
 
-from .. import cache, native, rendering, transfer
+from .. import cache, native, props, rendering, transfer
 from . import renderer
 from .resources import Resources
 
@@ -117,7 +117,7 @@ def slice_settings(obj, fld, moving: bool) -> tuple[renderer.SliceSettings, floa
     s = renderer.SliceSettings(
         mode=p.mode, source="PROJ" if p.preview_source == "D2VR" else "GRID", spacing_mm=spacing, origin_mm=0.0,
         iso=float(p.iso_value), shade=bool(p.shade), surface_color=tuple(p.surface_color),
-        window=(float(p.window[0]), float(p.window[1])), tf_range=(float(p.tf_vmin), float(p.tf_vmax)),
+        window=props.mode_window(p), tf_range=(float(p.tf_vmin), float(p.tf_vmax)),
         view_first=0, view_stride=stride, interpolation=p.interpolation, gradient=p.gradient, clamp_output=True)
     return s, res
 
@@ -146,7 +146,7 @@ def prepare(obj, s: renderer.SliceSettings):
 
 def _props_signature(obj) -> tuple:
     p = obj.d2vr
-    keys = ("mode", "iso_value", "shade", "window", "tf_vmin", "tf_vmax", "tf_reference_mm", "step_mm",
+    keys = ("mode", "iso_value", "shade", "window", "drr_window", "tf_vmin", "tf_vmax", "tf_reference_mm", "step_mm",
             "preview_source", "preview_quality", "preview_slices", "preview_resolution", "preview_orbit_views",
             "preview_grid_size", "interpolation", "filter", "cutoff", "surface_color")
     out = []

@@ -1,0 +1,31 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Defaults of a fresh import: each mode's window in that mode's units, menus, units, messages."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import bpy
+
+from conftest import add_phantom, set_resolution
+
+# A default render may saturate (value >= the window's top) this fraction of the covered pixels.
+MAX_SATURATED = 0.05
+
+
+@pytest.mark.parametrize("phantom", ["MARSCHNER_LOBB", "SHEPP_LOGAN"])
+@pytest.mark.parametrize("mode", ["MIP", "DRR"])
+def test_default_window_does_not_saturate(scene, mode, phantom):
+    from d2vr_blender import camera, rendering
+
+    obj = add_phantom(views=24, size=24, radius_mm=10.0, phantom=phantom, mode=mode)
+    set_resolution(scene, 40, 32)
+    bpy.ops.d2vr.frame_camera()
+    rgba, _ = rendering.render_object(obj, camera.from_blender(scene.camera, scene, obj))
+    covered = rgba[..., 3] > 0
+    assert covered.sum() > 100
+    value = rgba[..., 0][covered]  # rgb = (v - lo) / (hi - lo), unclamped
+    saturated = float(np.mean(value >= 1.0))
+    assert saturated <= MAX_SATURATED, (mode, phantom, saturated, tuple(obj.d2vr.window), tuple(obj.d2vr.drr_window))
+    assert value.max() > 0.5  # and not dark: the window is near the image's range
+
