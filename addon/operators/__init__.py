@@ -16,9 +16,9 @@ classes = (
 
 def register_extra() -> None:
     bpy.types.TOPBAR_MT_file_import.append(import_projections.menu_import)
-    bpy.types.VIEW3D_MT_add.append(import_projections.menu_add)
+    bpy.types.VIEW3D_MT_volume_add.append(import_projections.menu_add)
 
 
 def unregister_extra() -> None:
-    bpy.types.VIEW3D_MT_add.remove(import_projections.menu_add)
+    bpy.types.VIEW3D_MT_volume_add.remove(import_projections.menu_add)
     bpy.types.TOPBAR_MT_file_import.remove(import_projections.menu_import)

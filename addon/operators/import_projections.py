@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""File > Import > CT projection set (D2VR), Add > D2VR phantom, and Reload."""
+"""File > Import > CT projection set (D2VR), Add > Volume > D2VR phantom, and Reload."""
 from __future__ import annotations
 
 import os

@@ -29,3 +29,13 @@ def test_default_window_does_not_saturate(scene, mode, phantom):
     assert saturated <= MAX_SATURATED, (mode, phantom, saturated, tuple(obj.d2vr.window), tuple(obj.d2vr.drr_window))
     assert value.max() > 0.5  # and not dark: the window is near the image's range
 
+
+def _d2vr_entries(menu) -> list:
+    return [f for f in menu._dyn_ui_initialize() if "d2vr" in getattr(f, "__module__", "")]
+
+
+def test_phantom_is_under_add_volume_not_the_top_of_add():
+    from d2vr_blender.operators import import_projections
+
+    assert _d2vr_entries(bpy.types.VIEW3D_MT_volume_add) == [import_projections.menu_add]
+    assert _d2vr_entries(bpy.types.VIEW3D_MT_add) == []
