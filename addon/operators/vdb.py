@@ -35,6 +35,18 @@ def grid_field(obj, resolution: int, filter_name: str = "OBJECT"):
     return d2vr.GridField.reconstruct(f, int(resolution), lo=list(lo), hi=list(hi))
 
 
+# Viewport density of a new Volume object: its box is drawn, and the smoke only in Solid/Material
+# display if the user asks for it (obj.display_type), and then faint.
+VIEWPORT_DENSITY = 0.1
+
+
+def light_viewport_display(vol_obj) -> None:
+    """A new Volume object draws only its bounds in the viewport: its full density draw makes
+    every redraw about 10x slower on software OpenGL. Renders (Cycles, EEVEE) are unaffected."""
+    vol_obj.display_type = "BOUNDS"
+    vol_obj.data.display.density = VIEWPORT_DENSITY
+
+
 def import_volume(context, obj, path: str):
     """A Volume object of the .vdb at `path`, placed exactly over obj (same matrix_world)."""
     name = f"{obj.name} grid"
@@ -42,6 +54,7 @@ def import_volume(context, obj, path: str):
     if vol_obj is None or vol_obj.type != "VOLUME" or vol_obj.name not in context.scene.objects:
         vol = bpy.data.volumes.new(name)
         vol_obj = bpy.data.objects.new(name, vol)
+        light_viewport_display(vol_obj)
         context.collection.objects.link(vol_obj)
     vol = vol_obj.data
     vol.filepath = path

@@ -39,3 +39,15 @@ def test_phantom_is_under_add_volume_not_the_top_of_add():
 
     assert _d2vr_entries(bpy.types.VIEW3D_MT_volume_add) == [import_projections.menu_add]
     assert _d2vr_entries(bpy.types.VIEW3D_MT_add) == []
+
+
+def test_exported_volume_is_light_in_the_viewport_and_rendered(scene, tmp_path):
+    from d2vr_blender.operators import vdb
+
+    add_phantom(views=16, size=16, radius_mm=1.0)
+    obj = bpy.context.view_layer.objects.active
+    assert bpy.ops.d2vr.export_vdb(filepath=str(tmp_path / "g.vdb"), resolution=8) == {"FINISHED"}
+    vol_obj = obj.d2vr.vdb_object
+    assert vol_obj.display_type == "BOUNDS"
+    assert vol_obj.data.display.density == pytest.approx(vdb.VIEWPORT_DENSITY)
+    assert not vol_obj.hide_render and not vol_obj.hide_viewport and vol_obj.visible_get()
