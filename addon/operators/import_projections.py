@@ -19,8 +19,10 @@ class _VolumeOptions:
     cutoff: FloatProperty(name="Cut-off", default=1.0, min=0.01, max=1.0)
     interpolation: EnumProperty(name="Interpolation", items=props.INTERPOLATIONS, default="LINEAR")
     mode: EnumProperty(name="Mode", items=props.MODES, default="DVR")
-    set_scene_units: BoolProperty(name="Scene in millimetres", default=True,
-                                  description="Make one scene unit one millimetre (lengths shown in mm)")
+    set_scene_units: BoolProperty(name="Scene in millimetres", default=False,
+                                  description="Change the scene's units so that one scene unit is one millimetre "
+                                              "(lengths shown in mm). Off: the scene's units are left as they are "
+                                              "and the object is scaled to its true size in them")
     frame_camera: BoolProperty(name="Frame with camera", default=False,
                                description="Add (or move) the scene camera to frame the box")
 

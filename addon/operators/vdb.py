@@ -60,6 +60,7 @@ def import_volume(context, obj, path: str):
     vol.filepath = path
     vol.grids.load()
     vol.render.precision = "FULL"
+    vol.render.space = "WORLD"  # density per scene unit, as material_for makes it (OBJECT: per mm)
     vol_obj.matrix_world = obj.matrix_world.copy()
     # The object's scale maps its data millimetres to scene units.
     volume_material.material_for(vol_obj, obj, camera.uniform_scale(obj.matrix_world))

@@ -56,10 +56,10 @@ def d2vr():
 
 
 def add_phantom(views: int = 24, size: int = 24, radius_mm: float = 10.0, phantom: str = "MARSCHNER_LOBB",
-                mode: str = "DVR", margin: float = 1.1):
-    """A small scanned phantom as a D2VR object (the active object)."""
+                mode: str = "DVR", margin: float = 1.1, **options):
+    """A small scanned phantom as a D2VR object (the active object); options: more operator options."""
     r = bpy.ops.d2vr.add_phantom(phantom=phantom, views=views, size=size, radius_mm=radius_mm, mode=mode,
-                                 margin=margin)
+                                 margin=margin, **options)
     assert r == {"FINISHED"}
     return bpy.context.view_layer.objects.active
 

@@ -51,3 +51,17 @@ def test_exported_volume_is_light_in_the_viewport_and_rendered(scene, tmp_path):
     assert vol_obj.display_type == "BOUNDS"
     assert vol_obj.data.display.density == pytest.approx(vdb.VIEWPORT_DENSITY)
     assert not vol_obj.hide_render and not vol_obj.hide_viewport and vol_obj.visible_get()
+
+
+def _units(scene) -> dict:
+    us = scene.unit_settings
+    return {k: getattr(us, k) for k in ("system", "scale_length", "length_unit", "mass_unit", "time_unit")}
+
+
+def test_import_with_defaults_leaves_the_scene_units_unchanged(scene):
+    before = _units(scene)
+    obj = add_phantom(views=8, size=8, radius_mm=10.0, margin=1.0)
+    assert _units(scene) == before
+    assert obj.scale[0] == pytest.approx(0.001 / scene.unit_settings.scale_length)  # true size in the scene's units
+    for op in (bpy.ops.d2vr.add_phantom, bpy.ops.d2vr.import_projections):
+        assert op.get_rna_type().properties["set_scene_units"].default is False

@@ -19,13 +19,13 @@ def box_of(obj):
 
 
 def test_phantom_object_is_a_box_at_physical_size(scene):
-    obj = add_phantom(views=16, size=16, radius_mm=10.0)
+    obj = add_phantom(views=16, size=16, radius_mm=10.0, set_scene_units=True)
     from d2vr_blender import cache
 
     lo, hi = box_of(obj)  # the detector covers the radius with a 10 % margin
     np.testing.assert_allclose(lo, [-11, -11, -11], atol=1e-5)
     np.testing.assert_allclose(hi, [11, 11, 11], atol=1e-5)
-    # Scene in millimetres: one unit per mm, so the object's scale is 1 and lengths show in mm.
+    # Scene in millimetres (asked for): one unit per mm, so the object's scale is 1 and lengths show in mm.
     assert scene.unit_settings.length_unit == "MILLIMETERS"
     np.testing.assert_allclose(obj.scale[:], [1, 1, 1], rtol=1e-6)
     assert len(obj.data.polygons) == 0 and len(obj.data.edges) == 12

@@ -53,7 +53,7 @@ def test_engine_matches_samples_render_py(scene, tmp_path, d2vr):
     lo, hi = [-1.0] * 3, [1.0] * 3  # render.py frames the phantom's own bounds (ML: the unit cube)
     w, h = 40, 32
     data_cam = d2vr.Camera.frame_box(lo, hi, math.radians(35), math.radians(25), w, h, "perspective", 50.0, 1.05)
-    obj = add_phantom(views=24, size=24, radius_mm=1.0, mode="ISO")
+    obj = add_phantom(views=24, size=24, radius_mm=1.0, mode="ISO", set_scene_units=True)  # camera in mm
     obj.d2vr.iso_value = 0.5
     set_resolution(scene, w, h)
     cam_data = bpy.data.cameras.new("cam")
