@@ -13,9 +13,8 @@ bl_info = {
     "author": "D2VR contributors",
     "version": (0, 1, 0),
     "blender": (3, 4, 0),
-    "location": "File > Import > CT projection set (D2VR); View3D > Sidebar > D2VR; Render engine D2VR",
+    "location": "File > Import > CT projection set (D2VR); 3D Viewport > Sidebar (N) > D2VR tab; Render engine D2VR",
     "description": "Import CT projection sets, preview them on the GPU and render them with the D2VR renderer",
-    "doc_url": "",
     "category": "Import-Export",
 }
 

@@ -117,12 +117,15 @@ def _load(obj, progress: Callable[[float], Any] | None):
         return make_phantom(p.phantom, p.phantom_views, p.phantom_size, p.phantom_radius_mm, p.phantom_noise,
                             p.phantom_margin, progress=progress)
     path = source_path(obj)
-    if not path:
-        raise SourceMissing(f"D2VR object '{obj.name}' has no source; set Object > D2VR > Source")
-    if not os.path.exists(path):
+    if not path or not os.path.exists(path):
+        from .panels import source_location  # (panels imports this module)
+
+        where = f"with '{obj.name}' active, in {source_location()}"
+        if not path:
+            raise SourceMissing(f"D2VR object '{obj.name}' has no source; set it {where}")
         raise SourceMissing(
             f"D2VR: the source of '{obj.name}' is not found at '{path}' (moved or deleted?); "
-            f"set Object > D2VR > Source to where it is now")
+            f"set it to where it is now {where}")
     # The loader recognises folders without manifest.json (Savu's layout) itself; `path` is absolute.
     s, report = d2vr.load_projection_set(path, **load_options(p))
     return s, dict(report)

@@ -190,3 +190,23 @@ class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):
 
 
 classes = (D2VR_PT_main, D2VR_PT_source, D2VR_PT_reconstruction, D2VR_PT_transfer, D2VR_PT_preview, D2VR_PT_grid)
+
+
+# Where the panels are, for messages that send the user there: built from the registered
+# bl_category and bl_labels (one place: a renamed panel renames the messages).
+SIDEBAR = "3D Viewport > Sidebar (N)"
+_BY_ID = {c.__name__: c for c in classes}
+
+
+def ui_path(cls) -> str:
+    """The UI path of a D2VR panel, e.g. '3D Viewport > Sidebar (N) > D2VR tab > D2VR > Source'."""
+    labels, c = [], cls
+    while c is not None:
+        labels.insert(0, c.bl_label)
+        c = _BY_ID.get(getattr(c, "bl_parent_id", ""))
+    return f"{SIDEBAR} > {cls.bl_category} tab > " + " > ".join(labels)
+
+
+def source_location() -> str:
+    """Where a D2VR object's source is set (its Source subpanel, with the object active)."""
+    return ui_path(D2VR_PT_source)

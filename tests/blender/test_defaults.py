@@ -65,3 +65,60 @@ def test_import_with_defaults_leaves_the_scene_units_unchanged(scene):
     assert obj.scale[0] == pytest.approx(0.001 / scene.unit_settings.scale_length)  # true size in the scene's units
     for op in (bpy.ops.d2vr.add_phantom, bpy.ops.d2vr.import_projections):
         assert op.get_rna_type().properties["set_scene_units"].default is False
+
+
+def _panel_chain_ok(path: str) -> bool:
+    """'3D Viewport > Sidebar (N) > <category> tab[ > <label> > <label>...]' names registered panels."""
+    from d2vr_blender import panels
+
+    head, _, rest = path.partition(panels.SIDEBAR + " > ")
+    assert not head and rest, path
+    tab, *labels = rest.split(" > ")
+    assert tab.endswith(" tab"), path
+    category = tab[: -len(" tab")]
+    if not any(getattr(c, "bl_category", None) == category for c in bpy.types.Panel.__subclasses__()):
+        return False
+    parent = ""
+    for label in labels:
+        found = [c for c in bpy.types.Panel.__subclasses__()
+                 if getattr(c, "bl_category", None) == category and c.bl_label == label
+                 and getattr(c, "bl_parent_id", "") == parent and getattr(c, "bl_space_type", "") == "VIEW_3D"
+                 and getattr(c, "bl_region_type", "") == "UI"]
+        if len(found) != 1:
+            return False
+        parent = found[0].__name__
+    return True
+
+
+def test_messages_name_registered_panels_and_no_missing_docs(scene):
+    import os
+    import re
+
+    import d2vr_blender
+    from d2vr_blender import cache, panels
+
+    obj = add_phantom(views=8, size=8, radius_mm=1.0)
+    obj.d2vr.source_kind, obj.d2vr.source = "FILE", ""
+    cache.clear(obj)
+    messages = []
+    for source in ("", "/nonexistent/d2vr/set"):
+        obj.d2vr.source = source
+        with pytest.raises(cache.SourceMissing) as e:
+            cache.field(obj)
+        messages.append(str(e.value))
+    messages.append(d2vr_blender.bl_info["location"].split("; ")[1])
+    for m in messages:
+        paths = re.findall(re.escape(panels.SIDEBAR) + r"(?: > [^;,()']+?)+(?= \(|$|;|,|\)|')", m)
+        assert paths, m
+        for path in paths:
+            assert _panel_chain_ok(path.strip()), (path, m)
+    # No message of the add-on's own sources names a place that does not exist: the old
+    # "Object > D2VR" (there is no such menu or tab) or a docs/ file (the zip has no docs).
+    root = os.path.dirname(d2vr_blender.__file__)
+    for dirpath, dirs, files in os.walk(root):
+        dirs[:] = [d for d in dirs if d not in ("d2vr", "__pycache__")]  # d2vr/: the bundled package
+        for name in files:
+            if name.endswith(".py"):
+                text = open(os.path.join(dirpath, name), encoding="utf-8").read()
+                assert "Object > D2VR" not in text and "docs/" not in text, name
+    assert "doc_url" not in d2vr_blender.bl_info or d2vr_blender.bl_info["doc_url"].startswith("http")
