@@ -42,8 +42,11 @@ class D2VR_OT_auto_window(OnActiveVolume, bpy.types.Operator):
             p.window = objects.mip_window(obj)
         elif p.mode == "DRR":
             p.drr_window = objects.drr_window(obj)
-        w = props.mode_window(p)
-        self.report({"INFO"}, f"D2VR: From..To {lo:.4g} .. {hi:.4g}" + (f", window {w[0]:.4g} .. {w[1]:.4g}" if p.mode in ("MIP", "DRR") else ""))
+        msg = f"D2VR: From..To {lo:.4g} .. {hi:.4g}"
+        if p.mode in ("MIP", "DRR"):
+            w = props.mode_window(p)
+            msg += f", {p.mode} window {w[0]:.4g} .. {w[1]:.4g}"
+        self.report({"INFO"}, msg)
         return {"FINISHED"}
 
 

@@ -30,6 +30,21 @@ def test_default_window_does_not_saturate(scene, mode, phantom):
     assert value.max() > 0.5  # and not dark: the window is near the image's range
 
 
+
+def test_window_from_data_resets_the_modes_own_window(scene):
+    from d2vr_blender import objects
+
+    obj = add_phantom(views=16, size=16, radius_mm=10.0, mode="DRR")
+    p = obj.d2vr
+    want_drr, want_mip = tuple(p.drr_window), tuple(p.window)
+    assert want_drr[1] > 2.0 * want_mip[1]  # line integrals over ~20 mm, not field values
+    p.drr_window = p.window = (0.0, 0.1)
+    assert bpy.ops.d2vr.auto_window() == {"FINISHED"}
+    assert tuple(p.drr_window) == pytest.approx(want_drr) and tuple(p.window) == (0.0, pytest.approx(0.1))
+    p.mode = "MIP"
+    assert bpy.ops.d2vr.auto_window() == {"FINISHED"}
+    assert tuple(p.window) == pytest.approx(objects.mip_window(obj))
+
 def _d2vr_entries(menu) -> list:
     return [f for f in menu._dyn_ui_initialize() if "d2vr" in getattr(f, "__module__", "")]
 
