@@ -90,7 +90,8 @@ def setup_scene(a):
     p = obj.d2vr
     if a.window:
         p.tf_vmin, p.tf_vmax = a.window
-        p.window = a.window
+        p.window = a.window      # MIP, in f
+        p.drr_window = a.window  # DRR, in line-integral units: --window sets whichever mode renders
     if a.iso is not None:
         p.iso_value = a.iso
     elif not a.set and a.phantom != "shepp-logan":

@@ -340,7 +340,8 @@ LoadResult load_projection_set(const fs::path& path_in, const LoadOptions& optio
             }
             throw_error<IoError>("load_projection_set: folder '", path.string(),
                                  "' has no manifest.json and no known layout (Savu: tiffs/ and angles.txt); expected a "
-                                 "projection set folder (docs/manifest.md)");
+                                 "projection set folder: a manifest.json (D2VR's manifest format), a Savu folder, or an "
+                                 "HDF5 Data Exchange file");
         }
     }
     if (is_hdf5_name(p)) return load_projection_set_from_manifest(data_exchange_manifest(p, options), options);
