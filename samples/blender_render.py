@@ -108,8 +108,8 @@ def setup_scene(a):
 
 
 def main(argv=None) -> int:
-    blender_common.enable_addon(parse_args(blender_common.script_args(argv)).addon)
     a = parse_args(blender_common.script_args(argv))
+    blender_common.enable_addon(a.addon)
     from d2vr import render_cli
 
     return render_cli.run_main("blender_render.py", lambda: run(a))
@@ -122,10 +122,7 @@ def run(a) -> int:
     from d2vr import render_cli
 
     # Output paths first: a bad one must not cost an import and a render.
-    out = render_cli.check_output_path(a.out, "--out", render_cli.IMAGE_EXTENSIONS)
-    bits = render_cli.check_image_bits(out, a.bits)
-    if a.stats_json:
-        render_cli.check_output_path(a.stats_json, "--stats-json")
+    out, bits = render_cli.check_render_outputs(a.out, a.bits, a.stats_json)
     if a.blend:
         render_cli.check_output_path(a.blend, "--blend", (".blend",))
     t0 = time.perf_counter()

@@ -63,11 +63,7 @@ def main(argv=None) -> int:
 
 
 def run(args) -> int:
-    # Output paths first: a bad one must not cost a render.
-    out = render_cli.check_output_path(args.out, "--out", render_cli.IMAGE_EXTENSIONS)
-    bits = render_cli.check_image_bits(out, args.bits)
-    if args.stats_json:
-        render_cli.check_output_path(args.stats_json, "--stats-json")
+    out, bits = render_cli.check_render_outputs(args.out, args.bits, args.stats_json)
     if not args.zoom > 0:
         print("render.py: --zoom must be positive", file=sys.stderr)
         return 2

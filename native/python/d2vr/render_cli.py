@@ -157,6 +157,16 @@ def check_image_bits(path: str, bits: Optional[int]) -> int:
         raise _d.InvalidArgument(f"--bits: {e}") from None
 
 
+def check_render_outputs(out: str, bits: Optional[int], stats_json: Optional[str] = None) -> tuple:
+    """A render CLI's outputs, checked before any work (a bad one must not cost a render): the
+    image path and its bit depth, and the statistics JSON if given. Returns (out, bits)."""
+    out = check_output_path(out, "--out", IMAGE_EXTENSIONS)
+    bits = check_image_bits(out, bits)
+    if stats_json:
+        check_output_path(stats_json, "--stats-json")
+    return out, bits
+
+
 def write_text(path: str, text: str) -> None:
     """Writes ``text`` to ``path`` complete or not at all (d2vr.write_text), making missing
     folders (checked by check_output_path)."""
