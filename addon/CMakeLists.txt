@@ -16,8 +16,16 @@ add_custom_command(
   COMMENT "Staging the Blender add-on in ${D2VR_ADDON_STAGED}")
 add_custom_target(d2vr_addon ALL DEPENDS ${PROJECT_BINARY_DIR}/addon/staged.stamp)
 add_dependencies(d2vr_addon _native d2vr_python)
+# The release zip carries the self-contained wheel (scripts/build_wheel.py: its own CMake build in
+# build/wheel/cmake with portable flags and OpenImageIO from the index, repaired by auditwheel),
+# not the build tree's module, which needs this machine's libraries.
+set(D2VR_WHEEL_DIST ${PROJECT_BINARY_DIR}/wheel/dist)
+add_custom_target(d2vr_wheel
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/build_wheel.py --build ${PROJECT_BINARY_DIR}
+  COMMENT "Building the self-contained d2vr wheel in ${PROJECT_BINARY_DIR}/wheel"
+  USES_TERMINAL)
 add_custom_target(d2vr_addon_zip
   COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/addon_package.py zip ${D2VR_ADDON_ZIP}
-          --staged ${D2VR_ADDON_STAGED}
-  DEPENDS d2vr_addon
+          --staged ${D2VR_ADDON_STAGED} --wheel ${D2VR_WHEEL_DIST}
+  DEPENDS d2vr_addon d2vr_wheel
   COMMENT "Packing ${D2VR_ADDON_ZIP}")

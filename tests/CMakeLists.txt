@@ -59,6 +59,14 @@ if(D2VR_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 
+# The self-contained wheel (`make addon` builds it): nothing outside it and the manylinux policy is
+# needed or loaded, and the Python suite passes against it in a clean venv (NumPy 2).
+add_test(NAME wheel_self_contained
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/wheel/run_wheel_tests.py
+          --wheel-dir ${PROJECT_BINARY_DIR}/wheel/dist --venv ${PROJECT_BINARY_DIR}/wheel/test-venv
+          --source ${PROJECT_SOURCE_DIR} --oiio-wheel ${PROJECT_BINARY_DIR}/wheel/downloads)
+set_tests_properties(wheel_self_contained PROPERTIES LABELS wheel TIMEOUT 900)
+
 # The Blender add-on (staged into build/addon/d2vr_blender) and its tests: pytest inside
 # `blender -b --factory-startup` (label blender) and the GPU preview under xvfb-run (label gpu).
 add_subdirectory(${PROJECT_SOURCE_DIR}/addon ${PROJECT_BINARY_DIR}/addon)

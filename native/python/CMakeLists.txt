@@ -17,3 +17,8 @@ add_custom_target(d2vr_python ALL
   DEPENDS ${D2VR_PY_FILES}
   COMMENT "Copying the d2vr Python package")
 add_dependencies(_native d2vr_python)
+# The wheel (scikit-build-core, scripts/build_wheel.py) installs the same package: d2vr/*.py + _native.
+if(SKBUILD)
+  install(TARGETS _native LIBRARY DESTINATION d2vr)
+  install(FILES ${D2VR_PY_FILES} DESTINATION d2vr)
+endif()
