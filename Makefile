@@ -20,7 +20,10 @@ configure: deps $(BUILD)/CMakeCache.txt
 build: configure
 	cmake --build $(BUILD) -j $(JOBS)
 
+# Every test, the release zip's included: it is built first (the self-contained wheel: its own
+# portable CMake build in $(BUILD)/wheel, incremental like the main one).
 test: build
+	cmake --build $(BUILD) --target d2vr_addon_zip
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)
 
 bench: build

@@ -75,8 +75,22 @@ def build_raw_wheel(venv: str, wheel_dir: str, sdk: str, jobs: int) -> str:
     return wheels[0]
 
 
+def _contents_digest(wheel: str) -> str:
+    """Changes when a file in the wheel does (not when only its zip timestamps do)."""
+    with zipfile.ZipFile(wheel) as zf:
+        items = sorted((i.filename, i.CRC, i.file_size) for i in zf.infolist()
+                       if not i.filename.endswith("/RECORD"))
+    return hashlib.sha256(repr(items).encode()).hexdigest()
+
+
 def repair(venv: str, raw_wheel: str, wheel_dir: str, sdk: str) -> str:
     dist = os.path.join(wheel_dir, "dist")
+    stamp = os.path.join(wheel_dir, "raw.sha256")
+    digest = _contents_digest(raw_wheel)
+    done = glob.glob(os.path.join(dist, "d2vr-*.whl"))
+    if len(done) == 1 and os.path.isfile(stamp) and open(stamp).read().strip() == digest:
+        print(f"build_wheel: {done[0]} is up to date", flush=True)
+        return done[0]
     shutil.rmtree(dist, ignore_errors=True)
     env = dict(os.environ)
     env["LD_LIBRARY_PATH"] = os.path.join(sdk, "lib")  # where auditwheel finds libOpenImageIO
@@ -85,6 +99,8 @@ def repair(venv: str, raw_wheel: str, wheel_dir: str, sdk: str) -> str:
     wheels = glob.glob(os.path.join(dist, "d2vr-*.whl"))
     if len(wheels) != 1:
         raise SystemExit(f"build_wheel: expected one repaired wheel in {dist}, got {wheels}")
+    with open(stamp, "w") as f:
+        f.write(digest + "\n")
     return wheels[0]
 
 

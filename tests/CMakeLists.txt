@@ -67,6 +67,15 @@ add_test(NAME wheel_self_contained
           --source ${PROJECT_SOURCE_DIR} --oiio-wheel ${PROJECT_BINARY_DIR}/wheel/downloads)
 set_tests_properties(wheel_self_contained PROPERTIES LABELS wheel TIMEOUT 900)
 
+# The release zip (`make addon`) in Blender 3.4 as a user installs it: a legacy add-on in an empty
+# user folder, no build tree on any path; the add-on unpacks its wheel and renders.
+add_test(NAME blender34_release_zip
+  COMMAND blender -b --factory-startup --python ${CMAKE_CURRENT_SOURCE_DIR}/blender/release_zip_legacy.py
+          -- ${PROJECT_BINARY_DIR}/d2vr_blender-${PROJECT_VERSION}.zip ${PROJECT_BINARY_DIR})
+set_tests_properties(blender34_release_zip PROPERTIES LABELS "blender;wheel" TIMEOUT 300
+  ENVIRONMENT "BLENDER_USER_SCRIPTS=${PROJECT_BINARY_DIR}/blender34-user/scripts;BLENDER_USER_CONFIG=${PROJECT_BINARY_DIR}/blender34-user/config"
+  ENVIRONMENT_MODIFICATION "PYTHONPATH=unset:")
+
 # The Blender add-on (staged into build/addon/d2vr_blender) and its tests: pytest inside
 # `blender -b --factory-startup` (label blender) and the GPU preview under xvfb-run (label gpu).
 add_subdirectory(${PROJECT_SOURCE_DIR}/addon ${PROJECT_BINARY_DIR}/addon)
