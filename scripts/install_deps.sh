@@ -9,7 +9,8 @@ PACKAGES=(
   libopenvdb-dev libboost-iostreams-dev python3-openvdb
   libglm-dev
   libopenimageio-dev python3-openimageio openimageio-tools
-  pybind11-dev python3-dev python3-numpy python3-pytest
+  pybind11-dev python3-dev python3-venv python3-numpy python3-pytest
+  libfmt-dev libimath-dev ninja-build   # the wheel's build: OpenImageIO headers, scikit-build-core
   python3-h5py python3-skimage python3-matplotlib
   libtbb-dev libfftw3-dev libhdf5-dev
   nlohmann-json3-dev
