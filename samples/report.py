@@ -49,13 +49,14 @@ sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
 
-import report_plots as rp  # noqa: E402
 
 
 def _import_d2vr():
     try:
         import d2vr  # noqa: F401
+        import d2vr.consistency  # noqa: F401
         import d2vr.render_cli  # noqa: F401
+        import d2vr.tradeoff  # noqa: F401
     except ImportError as e:  # pragma: no cover - a user who skipped `make build`
         sys.exit(f"report: cannot import d2vr ({e}); run `make build` and set PYTHONPATH=build/python")
     return d2vr
@@ -63,6 +64,10 @@ def _import_d2vr():
 
 d2vr = _import_d2vr()
 rc = d2vr.render_cli
+tradeoff = d2vr.tradeoff
+drr_consistency = d2vr.consistency.drr_consistency
+
+import report_plots as rp  # noqa: E402  (after d2vr: it imports d2vr.tradeoff)
 
 FULL = {
     "scans": [(32, 32), (64, 64), (128, 64), (128, 128)],
@@ -205,57 +210,6 @@ def data_errors(field, truth, pts, gradients: bool) -> dict:
     return {"data_rms": e["rms"], "data_max": e["max_abs"],
             "grad_mean_deg": e["grad_mean_deg"] if gradients else math.nan,
             "grad_p95_deg": e["grad_p95_deg"] if gradients else math.nan, "t_eval_1m": t_eval}
-
-
-# ---- DRR self-consistency ----------------------------------------------------------------------
-
-def view_camera(pset, i: int):
-    """An orthographic camera whose pixel (c, V-1-r) ray is the ray of detector pixel (r, c) of view
-    i (parallel beam, square pixels), or None if the pixels are not square."""
-    g = pset.geometry
-    if abs(g.du_mm - g.dv_mm) > 1e-9 * g.du_mm:
-        return None
-    m = np.asarray(pset.matrices[i], dtype=np.float64).reshape(3, 4)
-    gu = np.array([m[0, 0], m[0, 1], 0.0])
-    norm = float(np.linalg.norm(gu))
-    a = gu / norm
-    d = np.array([-a[1], a[0], 0.0])
-    U, V = pset.cols, pset.rows
-    centre = a * (U / 2 - m[0, 3]) / norm + np.array([0, 0, (V / 2 - m[1, 3]) / m[1, 2]])
-    z = np.cross(a, [0, 0, 1.0])
-    loc = centre - 10.0 * max(U * g.du_mm, V * g.dv_mm) * d
-    mw = np.eye(4)
-    mw[:3, 0], mw[:3, 1], mw[:3, 2], mw[:3, 3] = a, [0, 0, 1.0], z, loc
-    return d2vr.Camera(type="orthographic", matrix_world=mw, ortho_scale=max(U, V) * g.du_mm, resolution_x=U,
-                       resolution_y=V, clip_start_mm=0.0, clip_end_mm=1e6), a, norm, m
-
-
-def drr_consistency(field, pset, views: list[int]) -> dict:
-    """Relative RMS of re-projected line integrals (DRR through `field`) against the measured
-    projections, over detector pixels whose rays lie inside the reconstruction cylinder."""
-    num = den = 0.0
-    per_view = []
-    t0 = now()
-    for i in views:
-        vc = view_camera(pset, i)
-        if vc is None:
-            return {"skipped": "detector pixels not square"}
-        cam, a, norm, m = vc
-        img, _ = d2vr.render(field, cam, d2vr.RenderSettings(mode="drr"))
-        drr = img[::-1, :, 0].astype(np.float64)  # image row j <-> detector row V-1-j
-        meas = np.asarray(pset.data[i], dtype=np.float64)
-        U, V = pset.cols, pset.rows
-        s = (np.arange(U) + 0.5 - m[0, 3]) / norm
-        zr = (np.arange(V) + 0.5 - m[1, 3]) / m[1, 2]
-        zlo, zhi = pset.covered_z_mm
-        mask = (np.abs(s)[None, :] < 0.95 * pset.covered_radius_mm) & (((zr > zlo + 1e-9) & (zr < zhi - 1e-9))[:, None])
-        mask &= np.isfinite(drr) & (img[::-1, :, 3] > 0)
-        dd = (drr - meas)[mask]
-        num += float(np.sum(dd * dd))
-        den += float(np.sum(meas[mask] ** 2))
-        per_view.append(float(np.sqrt(np.mean(dd * dd)) / max(1e-30, np.sqrt(np.mean(meas[mask] ** 2)))))
-    return {"views": views, "relative_rms": math.sqrt(num / den) if den > 0 else math.nan, "per_view": per_view,
-            "seconds": now() - t0}
 
 
 # ---- the sweep -------------------------------------------------------------------------------
@@ -417,13 +371,13 @@ def write_outputs(out: str, cfg: dict, rows: list[dict], extra: dict, savu_res: 
                                 "err_label": "1 - SSIM", "time_keys": tk})
             key = f"{name}_{mode}"
             fronts[key] = [{"t_total": t, "img_rms": e, "config": r["config"]}
-                           for t, e, r in rp.pareto_front((r["t_total"], r["img_rms"], r) for r in sel)]
+                           for t, e, r in tradeoff.pareto_front((r["t_total"], r["img_rms"], r) for r in sel)]
             tmin = min(r["t_total"] for r in sel)
             tmax = max(r["t_total"] for r in sel)
             budgets = [float(x) for x in np.geomspace(tmin, tmax, 8)]
             budgets_all[key] = {
-                "with_setup": rp.crossover_table(sel, "t_total", "img_rms", budgets),
-                "render_only": rp.crossover_table(sel, "t_render", "img_rms",
+                "with_setup": tradeoff.crossover_table(sel, "t_total", "img_rms", budgets),
+                "render_only": tradeoff.crossover_table(sel, "t_render", "img_rms",
                                                   [float(x) for x in np.geomspace(min(r["t_render"] for r in sel),
                                                                                   max(r["t_render"] for r in sel), 8)]),
             }
@@ -498,7 +452,7 @@ def write_markdown(out: str, rows: list[dict], summary: dict) -> None:
     for key, front in summary["pareto_fronts"].items():
         name, mode = key.split("_")
         lines += [f"## {names[name]} {mode}: Pareto front (image RMS vs setup + render time)", ""]
-        lines.append(rp.markdown_table(front, [("config", "configuration", ""), ("t_total", "seconds", ".3f"),
+        lines.append(tradeoff.markdown_table(front, [("config", "configuration", ""), ("t_total", "seconds", ".3f"),
                                                 ("img_rms", "image RMS", ".4f")]))
         lines.append("")
         lines += [f"Best per time budget (setup + render; grids include their FBP):", ""]
@@ -506,7 +460,7 @@ def write_markdown(out: str, rows: list[dict], summary: dict) -> None:
         for b in summary["best_per_budget"][key]["with_setup"]:
             tab.append({"budget": b["budget_s"], "d2vr": b["d2vr"]["error"] if b["d2vr"] else math.nan,
                         "grid": b["grid"]["error"] if b["grid"] else math.nan, "winner": b["winner"] or "-"})
-        lines.append(rp.markdown_table(tab, [("budget", "budget (s)", ".3f"), ("d2vr", "best D2VR RMS", ".4f"),
+        lines.append(tradeoff.markdown_table(tab, [("budget", "budget (s)", ".3f"), ("d2vr", "best D2VR RMS", ".4f"),
                                              ("grid", "best grid RMS", ".4f"), ("winner", "winner", "")]))
         lines.append("")
     # Amortisation.
@@ -514,7 +468,7 @@ def write_markdown(out: str, rows: list[dict], summary: dict) -> None:
     for key, a in summary["amortisation"].items():
         name, mode = key.split("_")
         lines += [f"{names[name]} {mode}, against {a['d2vr']}:", ""]
-        lines.append(rp.markdown_table(a["grids"], [("grid", "grid", ""), ("grid_img_rms", "grid image RMS", ".4f"),
+        lines.append(tradeoff.markdown_table(a["grids"], [("grid", "grid", ""), ("grid_img_rms", "grid image RMS", ".4f"),
                                                     ("d2vr_img_rms", "D2VR image RMS", ".4f"),
                                                     ("grid_extra_setup_s", "extra one-time (s)", ".3f"),
                                                     ("d2vr_extra_per_frame_s", "D2VR extra per frame (s)", ".3f"),
@@ -530,7 +484,7 @@ def write_markdown(out: str, rows: list[dict], summary: dict) -> None:
             sel.append(dict(r, field=(f"d2vr {r['interpolation']} ({r['gradient']} gradient)" if r["method"] == "d2vr"
                                       else f"grid {r['N']}^3"),
                             phantom_name=names[r["phantom"]]))
-    lines.append(rp.markdown_table(sel, [("phantom_name", "phantom", ""), ("K", "K", "d"), ("U", "U", "d"),
+    lines.append(tradeoff.markdown_table(sel, [("phantom_name", "phantom", ""), ("K", "K", "d"), ("U", "U", "d"),
                                          ("field", "field", ""), ("data_rms", "RMS", ".4f"), ("data_max", "max", ".3f"),
                                          ("grad_mean_deg", "grad mean (deg)", ".2f"),
                                          ("t_recon", "FBP (s)", ".3f"), ("t_eval_1m", "s / 1e6 values", ".3f")]))

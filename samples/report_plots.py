@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Plots and tables for samples/report.py: log-log error-vs-time scatter plots with the Pareto
-front marked (one colour per method), the Pareto analysis itself, and the Markdown table."""
+"""Plots for samples/report.py: log-log error-vs-time scatter plots with the Pareto front marked
+(one colour per method). The analysis itself (fronts, budgets, tables) is d2vr.tradeoff."""
 from __future__ import annotations
 
 import math
-from typing import Iterable, Optional
+
+from d2vr.tradeoff import pareto_front
 
 # Method families and their colours (one colour per method; grids share one hue per
 # interpolation, markers tell N apart).
@@ -23,40 +24,6 @@ GRID_MARKERS = {16: "v", 32: "s", 48: "p", 64: "D", 128: "^", 256: "o"}
 def family(row: dict) -> str:
     spectral = " spectral-gradient" if row.get("gradient") == "spectral" else ""
     return f"{row['method']} {row['interpolation']}{spectral}"
-
-
-def pareto_front(points: Iterable[tuple[float, float, dict]]) -> list[tuple[float, float, dict]]:
-    """Points (time, error, row) not dominated by any other (less time and less error), by time."""
-    pts = sorted((p for p in points if p[0] > 0 and p[1] > 0 and math.isfinite(p[1])), key=lambda p: (p[0], p[1]))
-    front, best = [], math.inf
-    for p in pts:
-        if p[1] < best:
-            front.append(p)
-            best = p[1]
-    return front
-
-
-def best_within(rows: list[dict], time_key: str, err_key: str, budget: float, fam_prefix: str) -> Optional[dict]:
-    """The row of lowest error among those of a method family prefix ('d2vr', 'grid') that fit in
-    the time budget, or None."""
-    ok = [r for r in rows if r["method"].startswith(fam_prefix) and r[time_key] <= budget and math.isfinite(r[err_key])]
-    return min(ok, key=lambda r: r[err_key]) if ok else None
-
-
-def crossover_table(rows: list[dict], time_key: str, err_key: str, budgets: list[float]) -> list[dict]:
-    """For each budget, the best D2VR and the best grid configuration (errors and names)."""
-    out = []
-    for b in budgets:
-        d = best_within(rows, time_key, err_key, b, "d2vr")
-        g = best_within(rows, time_key, err_key, b, "grid")
-        winner = None
-        if d and g:
-            winner = "d2vr" if d[err_key] < g[err_key] else "grid"
-        elif d or g:
-            winner = "d2vr" if d else "grid"
-        out.append({"budget_s": b, "d2vr": d and {"error": d[err_key], "config": d["config"]},
-                    "grid": g and {"error": g[err_key], "config": g["config"]}, "winner": winner})
-    return out
 
 
 def plot_error_vs_time(path: str, panels: list[dict], title: str, dpi: int = 110) -> None:
@@ -120,20 +87,3 @@ def plot_error_vs_time(path: str, panels: list[dict], title: str, dpi: int = 110
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
-
-
-def markdown_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
-    """A Markdown table; columns are (key, header, format)."""
-    head = "| " + " | ".join(h for _k, h, _f in columns) + " |"
-    sep = "|" + "|".join("---:" if f else "---" for _k, _h, f in columns) + "|"
-    lines = [head, sep]
-    for r in rows:
-        cells = []
-        for k, _h, f in columns:
-            v = r.get(k, "")
-            if f and isinstance(v, (int, float)):
-                cells.append("–" if isinstance(v, float) and not math.isfinite(v) else format(v, f))
-            else:
-                cells.append(str(v))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)

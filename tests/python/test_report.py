@@ -1,20 +1,21 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""samples/report.py (error against run time): the Pareto and budget helpers on known data, and a
-tiny end-to-end run that writes every output (the --quick run is the ctest `sample_report`)."""
+"""Error against run time: d2vr.tradeoff's Pareto and budget helpers on known data, and a tiny
+end-to-end run of samples/report.py that writes every output (the --quick run is the ctest
+`sample_report`)."""
 from __future__ import annotations
 
 import csv
 import json
 import math
 import os
+import subprocess
 import sys
 
 import pytest
 
-ROOT = os.environ.get("D2VR_SOURCE_DIR", os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-sys.path.insert(0, os.path.join(ROOT, "samples"))
+from d2vr import tradeoff as rp
 
-import report_plots as rp  # noqa: E402
+ROOT = os.environ.get("D2VR_SOURCE_DIR", os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
 
 def row(method, t, e, **kw):
@@ -52,9 +53,10 @@ def test_markdown_table_formats_and_marks_missing_values():
 def tiny_report(tmp_path_factory):
     pytest.importorskip("matplotlib")
     pytest.importorskip("skimage")
-    import report
     out = tmp_path_factory.mktemp("report")
-    assert report.main(["--tiny", "--quiet", "--out", str(out)]) == 0
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "samples", "report.py"), "--tiny", "--quiet", "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
     return out
 
 
