@@ -6,6 +6,8 @@ import numpy as np
 
 import bpy
 
+from . import compat
+
 
 def to_image(name: str, rgba: np.ndarray):
     """Writes (H, W, 4) float pixels into a float image `name` (made or resized); returns it."""
@@ -17,7 +19,7 @@ def to_image(name: str, rgba: np.ndarray):
     if img is None:
         img = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True)
     img.alpha_mode = "PREMUL"
-    img.colorspace_settings.name = "Linear"
+    img.colorspace_settings.name = compat.LINEAR_COLORSPACE
     pixels = np.ascontiguousarray(np.flipud(rgba[..., :4]), dtype=np.float32)  # Blender rows are bottom-up
     img.pixels.foreach_set(pixels.ravel())
     img.update()

@@ -9,11 +9,11 @@ import sys
 
 import bpy
 
-from . import native
+from . import compat, native
 
 
 def _addon_name() -> str:
-    return __package__ or "d2vr_blender"
+    return compat.ADDON_PACKAGE
 
 
 class D2VR_AP_preferences(bpy.types.AddonPreferences):

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import rendering, transfer
+from . import compat, rendering, transfer
 
 
 def _copy_ramp(src, dst) -> None:
@@ -36,7 +36,7 @@ def build(material, obj, scene_units_per_mm: float, grid_name: str = "density") 
     """(Re)builds `material`'s node tree from D2VR object `obj`'s transfer function."""
     p = obj.d2vr
     tex = transfer.ensure_texture(obj)
-    material.use_nodes = True
+    compat.enable_nodes(material)
     nt = material.node_tree
     nt.nodes.clear()
     n = nt.nodes

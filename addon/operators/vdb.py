@@ -13,7 +13,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-from .. import cache, camera, images, native, props, rendering, volume_material
+from .. import cache, camera, compat, images, native, props, rendering, volume_material
 from .common import OnActiveVolume, active_volume, reports_user_errors
 
 FILTER_ITEMS = [("OBJECT", "As object", "The object's own filter")] + props.FILTERS
@@ -150,6 +150,7 @@ def render_cycles(context, vol_obj, samples: int, resolution) -> tuple[np.ndarra
                        den=cyc.use_denoising, adaptive=cyc.use_adaptive_sampling)
         cyc.samples, cyc.device, cyc.filter_width = int(samples), "CPU", 0.01
         cyc.use_denoising, cyc.use_adaptive_sampling = False, False
+        restore_volumes = compat.cycles_ray_marching(cyc)
         r.film_transparent = True
         r.resolution_x, r.resolution_y, r.resolution_percentage = resolution[0], resolution[1], 100
         r.image_settings.file_format = "OPEN_EXR"
@@ -162,6 +163,7 @@ def render_cycles(context, vol_obj, samples: int, resolution) -> tuple[np.ndarra
         for k, v in saved_c.items():
             setattr(cyc, {"samples": "samples", "device": "device", "filt": "filter_width", "den": "use_denoising",
                           "adaptive": "use_adaptive_sampling"}[k], v)
+        restore_volumes()
     finally:
         for o in hidden:
             o.hide_render = False

@@ -9,6 +9,8 @@ import pytest
 
 import bpy
 
+from addon_module import ADDON, is_bpy_module, refresh_alias
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 SHARED_DATA = os.environ.get("D2VR_SHARED_DATA") or os.path.normpath(os.path.join(ROOT, "..", "shared", "data"))
@@ -19,13 +21,22 @@ collect_ignore = ["test_vdb_import.py"]
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "gpu: needs a GPU context (run under xvfb-run, not -b)")
+    config.addinivalue_line("markers", "blender_binary: starts a Blender executable (not in Blender as a module)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if is_bpy_module():  # pip's bpy has no executable: its command line cannot be tested
+        skip = pytest.mark.skip(reason="Blender as a Python module has no Blender executable")
+        for item in items:
+            if "blender_binary" in item.keywords:
+                item.add_marker(skip)
 
 
 def free_gpu() -> None:
     """Frees the preview's GPU objects (Blender may crash at exit if scripts still hold them)."""
     import sys
 
-    mod = sys.modules.get("d2vr_blender.preview.draw")
+    mod = sys.modules.get(f"{ADDON}.preview.draw")
     if mod is not None and hasattr(mod, "free_all"):
         mod.free_all()
 
@@ -34,6 +45,7 @@ def free_gpu() -> None:
 def scene():
     """An empty scene (and an empty D2VR cache) for every test."""
     bpy.ops.wm.read_homefile(use_empty=True)
+    refresh_alias()
     from d2vr_blender import cache
 
     cache.clear()

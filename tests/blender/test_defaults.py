@@ -121,7 +121,10 @@ def test_messages_name_registered_panels_and_no_missing_docs(scene):
         with pytest.raises(cache.SourceMissing) as e:
             cache.field(obj)
         messages.append(str(e.value))
-    messages.append(d2vr_blender.bl_info["location"].split("; ")[1])
+    # Blender 4.2+ deletes an extension's bl_info (its manifest, which has no location, replaces it).
+    bl_info = getattr(d2vr_blender, "bl_info", None)
+    if bl_info is not None:
+        messages.append(bl_info["location"].split("; ")[1])
     for m in messages:
         paths = re.findall(re.escape(panels.SIDEBAR) + r"(?: > [^;,()']+?)+(?= \(|$|;|,|\)|')", m)
         assert paths, m
@@ -136,4 +139,4 @@ def test_messages_name_registered_panels_and_no_missing_docs(scene):
             if name.endswith(".py"):
                 text = open(os.path.join(dirpath, name), encoding="utf-8").read()
                 assert "Object > D2VR" not in text and "docs/" not in text, name
-    assert "doc_url" not in d2vr_blender.bl_info or d2vr_blender.bl_info["doc_url"].startswith("http")
+    assert bl_info is None or "doc_url" not in bl_info or bl_info["doc_url"].startswith("http")

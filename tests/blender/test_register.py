@@ -10,8 +10,9 @@ import sys
 
 import addon_utils
 import bpy
+import pytest
 
-ADDON = "d2vr_blender"
+from addon_module import ADDON
 
 
 def footprint() -> dict:
@@ -25,7 +26,8 @@ def footprint() -> dict:
         "scene_prop": hasattr(bpy.types.Scene, "d2vr"),
         "handlers": handlers,
         "import_menu": sum("d2vr" in getattr(f, "__module__", "") for f in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()),
-        "engines": sorted(e.bl_idname for e in bpy.types.RenderEngine.__subclasses__() if "D2VR" in e.bl_idname),
+        "engines": sorted(e.bl_idname for e in bpy.types.RenderEngine.__subclasses__()
+                          if "D2VR" in getattr(e, "bl_idname", "")),  # 4.x: HydraRenderEngine has none
     }
 
 
@@ -46,6 +48,7 @@ def test_register_unregister_twice_leaves_nothing_behind():
         assert footprint() == on
 
 
+@pytest.mark.blender_binary
 def test_without_native_module_only_preferences_register(tmp_path):
     """A copy of the add-on without its bundled d2vr/, in a fresh Blender with no d2vr on the path."""
     addon = os.environ.get("D2VR_TEST_ADDON")
@@ -73,7 +76,7 @@ def test_without_native_module_only_preferences_register(tmp_path):
 
 
 def test_registered_engine_and_menus():
-    assert "D2VR" in {e.bl_idname for e in bpy.types.RenderEngine.__subclasses__()}
+    assert "D2VR" in {getattr(e, "bl_idname", "") for e in bpy.types.RenderEngine.__subclasses__()}
     bpy.context.scene.render.engine = "D2VR"
     assert bpy.context.scene.render.engine == "D2VR"
 

@@ -123,6 +123,7 @@ def test_cancel_stops_a_render(scene, d2vr):
         rendering.render_object(obj, camera.from_blender(scene.camera, scene, obj), cancel=flag)
 
 
+@pytest.mark.blender_binary
 def test_command_line_frame_and_animation(scene, tmp_path):
     """blender -b scene.blend -E D2VR -f 1 and -a (a turntable): rendered by the add-on, with the
     data re-loaded from the object's source in the new process."""

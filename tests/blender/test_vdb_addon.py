@@ -24,14 +24,18 @@ def test_export_vdb_volume_sits_on_the_box(scene, tmp_path, d2vr):
     vol = vol_obj.data
     assert vol.grids.load() and "density" in [g.name for g in vol.grids]
     assert vol.render.precision == "FULL"
-    # Blender's volume bounds are the voxel centres at leaf (8^3) granularity: with 16 voxels a
-    # side and every voxel active, [lo + h/2, hi - h/2] (see test_vdb_import.py).
+    # Blender's volume bounds are at leaf (8^3) granularity: with 16 voxels a side and every voxel
+    # active, the voxel centres [lo + h/2, hi - h/2] before 5.0, the voxel boxes [lo, hi] from 5.0
+    # (compat.VOLUME_BOUNDS_INSET_VOXELS; see test_vdb_import.py).
+    from d2vr_blender import compat
+
     dg = bpy.context.evaluated_depsgraph_get()
     corners = np.array([tuple(c) for c in vol_obj.evaluated_get(dg).bound_box])
     h = 20.0 / 16
+    inset = compat.VOLUME_BOUNDS_INSET_VOXELS * h
     # Voxels outside the reconstruction circle are 0 and inactive, but the box's leaves stay.
-    np.testing.assert_allclose(corners.min(axis=0), [-10 + h / 2] * 3, atol=1e-4)
-    np.testing.assert_allclose(corners.max(axis=0), [10 - h / 2] * 3, atol=1e-4)
+    np.testing.assert_allclose(corners.min(axis=0), [-10 + inset] * 3, atol=1e-4)
+    np.testing.assert_allclose(corners.max(axis=0), [10 - inset] * 3, atol=1e-4)
     g = d2vr.read_vdb_grid(path)
     np.testing.assert_allclose(g["voxel_size"], [h] * 3, rtol=1e-6)
     # Its material shows the grid through the D2VR transfer function (absorption + emission).

@@ -1,0 +1,184 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Runs the tests of tests/blender in Blender as a Python module (pip's `bpy` 4.2+), with the
+add-on installed from its zip as an extension (started by launch.py --bpy).
+
+    VENV/bin/python tests/blender/run_bpy.py --zip build/d2vr_blender-0.1.0.zip [-- pytest args]
+
+1. `import bpy` (the caller has pointed BLENDER_USER_RESOURCES, HOME, ... at a temporary folder
+   and removed PYTHONPATH and LD_LIBRARY_PATH, so only the installed extension provides d2vr);
+2. installs the zip with bpy.ops.extensions.package_install_files into the user_default repo,
+   enabled on install, and checks that it registered and that `d2vr` was imported from inside
+   the extension (never from the build tree);
+3. lists the shared libraries the add-on brought into the process (with
+   D2VR_REQUIRE_SELF_CONTAINED=1 any outside the extension and the manylinux policy fails);
+4. runs the same pytest suite as Blender 3.4 (`d2vr_blender` imports alias the extension's
+   modules; tests marked gpu are skipped: no GPU drawing in background mode);
+5. disables the extension (nothing of it left registered) and uninstalls it (its folder gone).
+Exit code: pytest's, or 1 if a step around it failed.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import zipfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = "user_default"
+
+# Libraries a manylinux_2_28 wheel may need from the system (auditwheel's policy list) plus the
+# dynamic loader; anything else the add-on loads must come from inside the extension.
+MANYLINUX_POLICY = {
+    "libgcc_s.so.1", "libstdc++.so.6", "libm.so.6", "libdl.so.2", "librt.so.1", "libc.so.6", "libnsl.so.1",
+    "libutil.so.1", "libpthread.so.0", "libresolv.so.2", "libX11.so.6", "libXext.so.6", "libXrender.so.1",
+    "libICE.so.6", "libSM.so.6", "libGL.so.1", "libgobject-2.0.so.0", "libgthread-2.0.so.0",
+    "libglib-2.0.so.0", "ld-linux-x86-64.so.2",
+}
+
+
+def loaded_libraries() -> set[str]:
+    """Paths of the shared objects mapped into this process."""
+    out = set()
+    with open("/proc/self/maps", encoding="utf-8") as f:
+        for line in f:
+            parts = line.split(None, 5)
+            if len(parts) == 6 and ".so" in parts[5]:
+                out.add(os.path.realpath(parts[5].strip()))
+    return out
+
+
+def manifest_id(zip_path: str) -> str:
+    """The extension id of the zip's blender_manifest.toml (at the root or in one top folder)."""
+    import tomllib
+
+    with zipfile.ZipFile(zip_path) as z:
+        names = [n for n in z.namelist() if n.rstrip("/").split("/")[-1] == "blender_manifest.toml"
+                 and n.count("/") <= 1]
+        if not names:
+            raise SystemExit(f"run_bpy: {zip_path} has no blender_manifest.toml at its root or in one top folder")
+        return tomllib.loads(z.read(sorted(names, key=len)[0]).decode("utf-8"))["id"]
+
+
+def repo():
+    """The user_default extension repository (repos are keyed by their display name)."""
+    import bpy
+
+    found = [r for r in bpy.context.preferences.extensions.repos if r.module == REPO]
+    check(len(found) == 1, f"no extension repository {REPO!r}")
+    return found[0]
+
+
+def check(ok: bool, msg: str) -> None:
+    if not ok:
+        raise SystemExit(f"run_bpy: {msg}")
+
+
+def install(zip_path: str) -> tuple[str, str]:
+    """Installs and enables the zip; returns (add-on module name, extension folder)."""
+    import addon_utils
+    import bpy
+
+    pkg_id = manifest_id(zip_path)
+    module = f"bl_ext.{REPO}.{pkg_id}"
+    t0 = time.perf_counter()
+    r = bpy.ops.extensions.package_install_files(filepath=zip_path, repo=REPO, enable_on_install=True)
+    check(r == {"FINISHED"}, f"package_install_files({zip_path}) returned {r}")
+    check(addon_utils.check(module) == (True, True), f"{module} did not enable: {addon_utils.check(module)}")
+    repo_dir = repo().directory
+    ext_dir = os.path.join(repo_dir, pkg_id)
+    print(f"run_bpy: installed {os.path.basename(zip_path)} as {module} in {time.perf_counter() - t0:.2f} s",
+          flush=True)
+    return module, ext_dir
+
+
+def check_d2vr_source(ext_dir: str) -> None:
+    """d2vr is the extension's: bundled in its folder or installed from its wheels/ (which Blender
+    puts in the repo's .local site-packages)."""
+    import bpy
+
+    d2vr = sys.modules.get("d2vr")
+    check(d2vr is not None and hasattr(d2vr, "ProjectionSet"), "the add-on enabled but d2vr was not imported")
+    where = os.path.realpath(d2vr.__file__)
+    repo_dir = os.path.realpath(repo().directory)
+    allowed = [os.path.realpath(ext_dir), os.path.join(repo_dir, ".local")]
+    check(any(where.startswith(a + os.sep) for a in allowed),
+          f"d2vr was imported from {where}; expected inside the extension ({' or '.join(allowed)})")
+    print(f"run_bpy: d2vr {getattr(d2vr, '__version__', '?')} from {os.path.dirname(where)}", flush=True)
+
+
+def check_libraries(new: set[str], ext_dir: str) -> int:
+    """Prints the libraries the add-on loaded; counts those neither bundled nor in the policy."""
+    import bpy
+
+    repo_dir = os.path.realpath(repo().directory)
+    build = os.environ.get("D2VR_BUILD_DIR", "")
+    outside = []
+    for lib in sorted(new):
+        bundled = lib.startswith(repo_dir + os.sep)
+        if build and lib.startswith(os.path.realpath(build) + os.sep):
+            raise SystemExit(f"run_bpy: {lib} was loaded from the build tree; only the extension may provide it")
+        if not bundled and os.path.basename(lib) not in MANYLINUX_POLICY:
+            outside.append(lib)
+    print(f"run_bpy: the add-on loaded {len(new)} shared libraries, {len(new) - len(outside)} bundled or in the "
+          f"manylinux policy, {len(outside)} from the system", flush=True)
+    if outside and os.environ.get("D2VR_REQUIRE_SELF_CONTAINED") == "1":
+        for lib in outside:
+            print(f"run_bpy:   not bundled: {lib}")
+        return len(outside)
+    return 0
+
+
+def remove(module: str, pkg_id: str, ext_dir: str) -> None:
+    import addon_utils
+    import bpy
+
+    addon_utils.disable(module, default_set=True)
+    check(addon_utils.check(module)[1] is False, f"{module} is still enabled after disable")
+    left = [n for n in dir(bpy.types) if "D2VR" in n]
+    check(not left and not hasattr(bpy.types.Object, "d2vr"), f"registered after disable: {left}")
+    repos = list(bpy.context.preferences.extensions.repos)
+    r = bpy.ops.extensions.package_uninstall(repo_index=repos.index(repo()), pkg_id=pkg_id)
+    check(r == {"FINISHED"}, f"package_uninstall({pkg_id}) returned {r}")
+    check(not os.path.exists(ext_dir), f"{ext_dir} is still there after package_uninstall")
+    check(module not in bpy.context.preferences.addons, f"{module} is still in the preferences' add-ons")
+    print(f"run_bpy: disabled and removed {module}", flush=True)
+
+
+def main() -> int:
+    argv = sys.argv[1:]
+    pytest_args = argv[argv.index("--") + 1:] if "--" in argv else []
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--zip", default=os.environ.get("D2VR_ADDON_ZIP", ""))
+    a = ap.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
+    check(bool(a.zip) and os.path.isfile(a.zip), f"add-on zip {a.zip!r} not found; run `make addon` "
+                                                 "or pass --zip / D2VR_ADDON_ZIP")
+    zip_path = os.path.abspath(a.zip)
+    t0 = time.perf_counter()
+    import bpy
+
+    print(f"run_bpy: bpy {bpy.app.version_string} (Python {sys.version.split()[0]}) imported in "
+          f"{time.perf_counter() - t0:.2f} s", flush=True)
+    before = loaded_libraries()
+    module, ext_dir = install(zip_path)
+    check_d2vr_source(ext_dir)
+    bad = check_libraries(loaded_libraries() - before, ext_dir)
+
+    sys.path.insert(0, HERE)
+    os.environ["D2VR_TEST_ADDON_MODULE"] = module
+    os.environ["D2VR_TEST_BPY"] = "1"
+    os.environ["D2VR_TEST_ADDON"] = ext_dir
+    import addon_module
+
+    addon_module.ADDON = module
+    addon_module.install_alias(module)
+    import pytest
+
+    rc = int(pytest.main([HERE, "-q", "-p", "no:cacheprovider", "-W", "ignore::DeprecationWarning",
+                          "-m", "not gpu", *pytest_args]))
+    remove(module, manifest_id(zip_path), ext_dir)
+    return rc or (1 if bad else 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
