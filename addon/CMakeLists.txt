@@ -4,6 +4,7 @@
 # Included from tests/CMakeLists.txt, which registers its Blender tests.
 set(D2VR_ADDON_STAGED ${PROJECT_BINARY_DIR}/addon/d2vr_blender)
 set(D2VR_ADDON_ZIP ${PROJECT_BINARY_DIR}/d2vr_blender-${PROJECT_VERSION}.zip)
+set(D2VR_ADDON_ZIP ${D2VR_ADDON_ZIP} PARENT_SCOPE)  # the Blender 4.5/5.0 tests install this zip
 file(GLOB_RECURSE D2VR_ADDON_SOURCES CONFIGURE_DEPENDS
   ${PROJECT_SOURCE_DIR}/addon/*.py ${PROJECT_SOURCE_DIR}/addon/*.toml ${PROJECT_SOURCE_DIR}/shaders/*.glsl)
 file(GLOB D2VR_ADDON_PY_PACKAGE CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/native/python/d2vr/*.py)

@@ -79,3 +79,22 @@ add_test(NAME sample_blender_demo
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
           --script ${PROJECT_SOURCE_DIR}/samples/blender_demo.py -- --quick --out ${PROJECT_BINARY_DIR}/blender_demo_quick)
 set_tests_properties(sample_blender_demo PROPERTIES LABELS "samples;blender" SKIP_RETURN_CODE 77 TIMEOUT 300)
+
+# The same suite in Blender 4.5 and 5.0 as Python modules (pip's bpy, pinned in scripts/bpy_env.py;
+# wheels cached in build/bpy/wheels, venvs build/bpy/venv-<series>, made once), with the add-on zip
+# installed as an extension (labels blender45, blender50). The zip is packed first (fixture
+# d2vr_zip); set D2VR_ADDON_ZIP in the environment to test another zip.
+add_test(NAME blender_addon_zip COMMAND ${CMAKE_COMMAND} --build ${PROJECT_BINARY_DIR} --target d2vr_addon_zip)
+set_tests_properties(blender_addon_zip PROPERTIES LABELS "blender45;blender50" FIXTURES_SETUP d2vr_zip TIMEOUT 300)
+foreach(series 4.5 5.0)
+  string(REPLACE "." "" tag ${series})
+  add_test(NAME bpy_env_${tag}
+    COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/bpy_env.py ensure ${series} --build ${PROJECT_BINARY_DIR})
+  # The first run downloads ~370 MB and installs ~1 GB; later runs only compare the pins.
+  set_tests_properties(bpy_env_${tag} PROPERTIES LABELS blender${tag} FIXTURES_SETUP bpy${tag} TIMEOUT 1800)
+  add_test(NAME blender${tag}_addon
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --bpy ${series}
+            --zip ${D2VR_ADDON_ZIP} --build ${PROJECT_BINARY_DIR} --timeout 600)
+  set_tests_properties(blender${tag}_addon PROPERTIES LABELS blender${tag} FIXTURES_REQUIRED "d2vr_zip;bpy${tag}"
+                       TIMEOUT 660)
+endforeach()

@@ -13,8 +13,8 @@ Without --gpu: `blender -b --factory-startup` (background; GPU tests are skipped
 `xvfb-run blender --factory-startup` (Mesa llvmpipe OpenGL), running only tests marked gpu.
 With --script: runs that script instead (the samples' ctest entries), same isolation.
 With --bpy SERIES: Blender as a Python module (pip's bpy, pinned in scripts/bpy_env.py) in the
-venv build/bpy/venv-SERIES (made on first use), running run_bpy.py, which installs --zip (default
-$D2VR_ADDON_ZIP) as an extension; BLENDER_USER_RESOURCES is temporary too, and PYTHONPATH and
+venv build/bpy/venv-SERIES (made on first use), running run_bpy.py, which installs --zip (or
+$D2VR_ADDON_ZIP, which overrides it) as an extension; BLENDER_USER_RESOURCES is temporary too, and PYTHONPATH and
 LD_LIBRARY_PATH are removed so only the installed extension can provide d2vr.
 Exit code 77 (ctest: skipped) when blender or xvfb-run is not installed.
 """
@@ -53,9 +53,10 @@ def run_bpy(a, tmp: str) -> int:
     sys.path.insert(0, os.path.join(ROOT, "scripts"))
     import bpy_env
 
-    zip_path = os.path.abspath(a.zip) if a.zip else ""
+    zip_arg = os.environ.get("D2VR_ADDON_ZIP") or a.zip  # the environment wins: ctest passes the default zip
+    zip_path = os.path.abspath(zip_arg) if zip_arg else ""
     if not zip_path or not os.path.isfile(zip_path):
-        print(f"launch.py: add-on zip {a.zip!r} not found; run `make addon` or pass --zip / D2VR_ADDON_ZIP")
+        print(f"launch.py: add-on zip {zip_arg!r} not found; run `make addon` or pass --zip / D2VR_ADDON_ZIP")
         return 2
     t0 = time.perf_counter()
     python = bpy_env.ensure(a.build, a.bpy, os.environ.get("D2VR_BPY_FIND_LINKS", ""))
@@ -82,8 +83,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--addon", default="", help="the staged add-on folder (build/addon/d2vr_blender)")
     ap.add_argument("--bpy", default="", help="run in Blender as a Python module of this series (4.5, 5.0) instead")
-    ap.add_argument("--zip", default=os.environ.get("D2VR_ADDON_ZIP", ""),
-                    help="with --bpy: the add-on zip to install as an extension (default $D2VR_ADDON_ZIP)")
+    ap.add_argument("--zip", default="", help="with --bpy: the add-on zip to install as an extension "
+                                              "($D2VR_ADDON_ZIP, when set, overrides it)")
     ap.add_argument("--build", default=os.path.join(ROOT, "build"), help="with --bpy: the build folder (venvs)")
     ap.add_argument("--blender", default=shutil.which("blender") or "", help="blender executable")
     ap.add_argument("--gpu", action="store_true", help="run the GPU tests under xvfb-run")

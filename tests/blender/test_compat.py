@@ -57,7 +57,8 @@ def test_compare_renders_cycles_volumes_by_ray_marching_and_restores_the_setting
 
 
 def test_volume_bounds_inset_matches_this_blender(scene, tmp_path, d2vr):
-    """A 16^3 grid with every voxel active over [-1, 1]^3: Blender's box is inset by
+    """A 16^3 grid with every voxel active over [-1, 1]^3, exported and imported back with
+    Blender's own Volume import: Blender's box is inset by
     VOLUME_BOUNDS_INSET_VOXELS voxels (voxel centres before 5.0, voxel boxes from 5.0)."""
     import numpy as np
 
@@ -67,11 +68,9 @@ def test_volume_bounds_inset_matches_this_blender(scene, tmp_path, d2vr):
     grid = d2vr.GridField(data, [-1.0] * 3, [1.0] * 3)
     path = str(tmp_path / "ones.vdb")
     d2vr.export_vdb(grid, path)
-    vol = bpy.data.volumes.new("ones")
-    vol.filepath = path
-    obj = bpy.data.objects.new("ones", vol)
-    scene.collection.objects.link(obj)
-    assert vol.grids.load()
+    assert bpy.ops.object.volume_import(filepath=path, align="WORLD", location=(0.0, 0.0, 0.0)) == {"FINISHED"}
+    obj = bpy.context.view_layer.objects.active
+    assert obj.type == "VOLUME" and obj.data.grids.load() and "density" in [g.name for g in obj.data.grids]
     corners = np.array([tuple(c) for c in obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).bound_box])
     h = 2.0 / 16
     inset = compat.VOLUME_BOUNDS_INSET_VOXELS * h

@@ -43,6 +43,20 @@ def test_engine_result_equals_native_render(scene, tmp_path, mode):
     np.testing.assert_array_equal(got, want)  # float EXR of the Render Result: bit for bit
 
 
+def test_f12_render_result_equals_native_render(scene, tmp_path):
+    """F12 (render.render() without write_still): the Render Result image holds the engine's
+    pixels; saved as a float EXR they equal the native render bit for bit."""
+    import d2vr
+
+    obj = framed_scene(scene, "DVR")
+    r = scene.render
+    r.image_settings.file_format, r.image_settings.color_mode, r.image_settings.color_depth = "OPEN_EXR", "RGBA", "32"
+    assert bpy.ops.render.render() == {"FINISHED"}
+    path = str(tmp_path / "result.exr")
+    bpy.data.images["Render Result"].save_render(path)
+    np.testing.assert_array_equal(d2vr.read_image(path), native_image(scene, obj))
+
+
 def test_engine_matches_samples_render_py(scene, tmp_path, d2vr):
     """The same scan and camera as `samples/render.py --phantom ml --views 24 --detector 24 --mode iso`.
 
