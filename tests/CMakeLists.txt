@@ -97,4 +97,12 @@ foreach(series 4.5 5.0)
             --zip ${D2VR_ADDON_ZIP} --build ${PROJECT_BINARY_DIR} --timeout 600)
   set_tests_properties(blender${tag}_addon PROPERTIES LABELS blender${tag} FIXTURES_REQUIRED "d2vr_zip;bpy${tag}"
                        TIMEOUT 660)
+  # The preview-vs-CPU tests on bpy's background GPU (headless EGL, Mesa llvmpipe), started by a
+  # tiny Workbench render (run_bpy.init_gpu); the Mesa shader cache is kept in the build folder.
+  add_test(NAME blender${tag}_gpu_preview
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --bpy ${series} --gpu
+            --zip ${D2VR_ADDON_ZIP} --build ${PROJECT_BINARY_DIR} --cache ${PROJECT_BINARY_DIR}/mesa_shader_cache_bpy${tag}
+            --timeout 600)
+  set_tests_properties(blender${tag}_gpu_preview PROPERTIES LABELS "blender${tag};gpu"
+                       FIXTURES_REQUIRED "d2vr_zip;bpy${tag}" TIMEOUT 660)
 endforeach()

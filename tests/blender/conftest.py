@@ -22,6 +22,7 @@ collect_ignore = ["test_vdb_import.py"]
 def pytest_configure(config):
     config.addinivalue_line("markers", "gpu: needs a GPU context (run under xvfb-run, not -b)")
     config.addinivalue_line("markers", "blender_binary: starts a Blender executable (not in Blender as a module)")
+    config.addinivalue_line("markers", "window: needs a Blender window (GUI mode under xvfb-run)")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -29,6 +30,11 @@ def pytest_collection_modifyitems(config, items):
         skip = pytest.mark.skip(reason="Blender as a Python module has no Blender executable")
         for item in items:
             if "blender_binary" in item.keywords:
+                item.add_marker(skip)
+    if bpy.app.background:  # bpy lists a window there too, but nothing can draw it (redraw_timer's poll fails)
+        skip = pytest.mark.skip(reason="no Blender window to draw in background mode")
+        for item in items:
+            if "window" in item.keywords:
                 item.add_marker(skip)
 
 

@@ -67,7 +67,8 @@ def run_bpy(a, tmp: str) -> int:
         env.pop(k, None)
     env["D2VR_BUILD_DIR"] = os.path.abspath(a.build)
     env["PYTHONNOUSERSITE"] = "1"
-    cmd = [python, os.path.join(HERE, "run_bpy.py"), "--zip", zip_path, "--", *a.pytest_args]
+    cmd = [python, os.path.join(HERE, "run_bpy.py"), "--zip", zip_path, *(["--gpu"] if a.gpu else []),
+           "--", *a.pytest_args]
     t1 = time.perf_counter()
     try:
         rc = subprocess.run(cmd, env=env, timeout=a.timeout).returncode

@@ -12,7 +12,9 @@ add-on installed from its zip as an extension (started by launch.py --bpy).
 3. lists the shared libraries the add-on brought into the process (with
    D2VR_REQUIRE_SELF_CONTAINED=1 any outside the extension and the manylinux policy fails);
 4. runs the same pytest suite as Blender 3.4 (`d2vr_blender` imports alias the extension's
-   modules; tests marked gpu are skipped: no GPU drawing in background mode);
+   modules). Without --gpu the tests marked gpu are skipped; with --gpu only they run, after
+   init_gpu() (bpy refuses GPU drawing in background mode until a render has started the GPU:
+   then Mesa's EGL llvmpipe context serves GPUOffScreen; tests marked window still skip);
 5. disables the extension (nothing of it left registered) and uninstalls it (its folder gone).
 Exit code: pytest's, or 1 if a step around it failed.
 """
@@ -129,6 +131,28 @@ def check_libraries(new: set[str], ext_dir: str) -> int:
     return 0
 
 
+def init_gpu() -> str:
+    """Starts Blender's GPU in background mode, which bpy otherwise refuses ("GPU functions for
+    drawing are not available in background mode"): a 4 x 4 px Workbench render creates the GPU
+    context (headless EGL; Mesa llvmpipe here). Returns the renderer's name."""
+    import bpy
+    import gpu
+
+    t0 = time.perf_counter()
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.camera = bpy.data.objects.new("gpu_init_camera", bpy.data.cameras.new("gpu_init_camera"))
+    scene.collection.objects.link(scene.camera)
+    r = scene.render
+    r.engine, r.resolution_x, r.resolution_y, r.resolution_percentage = "BLENDER_WORKBENCH", 4, 4, 100
+    bpy.ops.render.render()
+    off = gpu.types.GPUOffScreen(4, 4)  # raises SystemError if the GPU is still not there
+    off.free()
+    name = f"{gpu.platform.backend_type_get()} {gpu.platform.renderer_get()} {gpu.platform.version_get()}"
+    print(f"run_bpy: GPU started in background mode in {time.perf_counter() - t0:.2f} s: {name}", flush=True)
+    return name
+
+
 def remove(module: str, pkg_id: str, ext_dir: str) -> None:
     import addon_utils
     import bpy
@@ -150,6 +174,7 @@ def main() -> int:
     pytest_args = argv[argv.index("--") + 1:] if "--" in argv else []
     ap = argparse.ArgumentParser()
     ap.add_argument("--zip", default=os.environ.get("D2VR_ADDON_ZIP", ""))
+    ap.add_argument("--gpu", action="store_true", help="run only the tests marked gpu, on a background GPU context")
     a = ap.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
     check(bool(a.zip) and os.path.isfile(a.zip), f"add-on zip {a.zip!r} not found; run `make addon` "
                                                  "or pass --zip / D2VR_ADDON_ZIP")
@@ -174,8 +199,13 @@ def main() -> int:
     addon_module.install_alias(module)
     import pytest
 
+    if a.gpu:
+        init_gpu()
     rc = int(pytest.main([HERE, "-q", "-p", "no:cacheprovider", "-W", "ignore::DeprecationWarning",
-                          "-m", "not gpu", *pytest_args]))
+                          "-m", "gpu" if a.gpu else "not gpu", *pytest_args]))
+    from conftest import free_gpu  # GPU objects must go before the module unloads
+
+    free_gpu()
     remove(module, manifest_id(zip_path), ext_dir)
     return rc or (1 if bad else 0)
 

@@ -220,6 +220,7 @@ def test_unaligned_mip_within_l_times_step(phantom, d2vr, kind):
     assert err.mean() < 0.25 * tol
 
 
+@pytest.mark.window
 def test_viewport_handler_draws_and_follows_properties(d2vr):
     """The real SpaceView3D draw handler: an imported phantom is drawn, and a property change
     makes the next redraw render again (a new image signature)."""
