@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 PY := /usr/bin/python3
 export PYTHONPATH := $(CURDIR)/$(BUILD)/python
 
-.PHONY: all deps configure build test bench demo report sanitize fuzz addon clean
+.PHONY: all deps configure build test bench demo report sanitize fuzz addon clean bpy-env test-bpy
 
 all: build
 
@@ -52,3 +52,13 @@ clean:
 # The Blender add-on as an installable zip (Edit > Preferences > Add-ons > Install...).
 addon: build
 	cmake --build $(BUILD) --target d2vr_addon_zip
+
+# Blender 4.5 and 5.0 as Python modules (pins in scripts/bpy_env.py): the venvs build/bpy/venv-4.5
+# and venv-5.0 from wheels cached in build/bpy/wheels, then the add-on suite in each (the zip
+# installed as an extension; `make test` runs the same through ctest labels blender45, blender50).
+bpy-env: configure
+	$(PY) scripts/bpy_env.py ensure 4.5 --build $(BUILD)
+	$(PY) scripts/bpy_env.py ensure 5.0 --build $(BUILD)
+
+test-bpy: addon bpy-env
+	cd $(BUILD) && ctest --output-on-failure -L 'blender45|blender50' -j $(JOBS)

@@ -84,6 +84,14 @@ set_tests_properties(sample_blender_demo PROPERTIES LABELS "samples;blender" SKI
 # wheels cached in build/bpy/wheels, venvs build/bpy/venv-<series>, made once), with the add-on zip
 # installed as an extension (labels blender45, blender50). The zip is packed first (fixture
 # d2vr_zip); set D2VR_ADDON_ZIP in the environment to test another zip.
+# With D2VR_REQUIRE_SELF_CONTAINED=ON the bpy suites fail when enabling the add-on loads a shared
+# library that is neither inside the extension nor in the manylinux policy (run_bpy.check_libraries).
+option(D2VR_REQUIRE_SELF_CONTAINED "Blender 4.5/5.0 tests: the installed add-on loads only bundled and policy libraries" OFF)
+if(D2VR_REQUIRE_SELF_CONTAINED)
+  set(D2VR_BPY_TEST_ENV "D2VR_REQUIRE_SELF_CONTAINED=1")
+else()
+  set(D2VR_BPY_TEST_ENV "D2VR_REQUIRE_SELF_CONTAINED=0")
+endif()
 add_test(NAME blender_addon_zip COMMAND ${CMAKE_COMMAND} --build ${PROJECT_BINARY_DIR} --target d2vr_addon_zip)
 set_tests_properties(blender_addon_zip PROPERTIES LABELS "blender45;blender50" FIXTURES_SETUP d2vr_zip TIMEOUT 300)
 foreach(series 4.5 5.0)
@@ -96,7 +104,7 @@ foreach(series 4.5 5.0)
     COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --bpy ${series}
             --zip ${D2VR_ADDON_ZIP} --build ${PROJECT_BINARY_DIR} --timeout 600)
   set_tests_properties(blender${tag}_addon PROPERTIES LABELS blender${tag} FIXTURES_REQUIRED "d2vr_zip;bpy${tag}"
-                       TIMEOUT 660)
+                       TIMEOUT 660 ENVIRONMENT "${D2VR_BPY_TEST_ENV}")
   # The preview-vs-CPU tests on bpy's background GPU (headless EGL, Mesa llvmpipe), started by a
   # tiny Workbench render (run_bpy.init_gpu); the Mesa shader cache is kept in the build folder.
   add_test(NAME blender${tag}_gpu_preview

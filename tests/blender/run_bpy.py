@@ -114,19 +114,26 @@ def check_libraries(new: set[str], ext_dir: str) -> int:
     import bpy
 
     repo_dir = os.path.realpath(repo().directory)
+    venv = os.path.realpath(sys.prefix)  # bpy and its own requirements (zstandard, numpy, ...)
     build = os.environ.get("D2VR_BUILD_DIR", "")
-    outside = []
+    bundled, blender, policy, outside = [], [], [], []
     for lib in sorted(new):
-        bundled = lib.startswith(repo_dir + os.sep)
-        if build and lib.startswith(os.path.realpath(build) + os.sep):
+        if build and lib.startswith(os.path.realpath(build) + os.sep) and not lib.startswith(venv + os.sep):
             raise SystemExit(f"run_bpy: {lib} was loaded from the build tree; only the extension may provide it")
-        if not bundled and os.path.basename(lib) not in MANYLINUX_POLICY:
+        if lib.startswith(repo_dir + os.sep):
+            bundled.append(lib)
+        elif lib.startswith(venv + os.sep):
+            blender.append(lib)
+        elif os.path.basename(lib) in MANYLINUX_POLICY:
+            policy.append(lib)
+        else:
             outside.append(lib)
-    print(f"run_bpy: the add-on loaded {len(new)} shared libraries, {len(new) - len(outside)} bundled or in the "
-          f"manylinux policy, {len(outside)} from the system", flush=True)
+    print(f"run_bpy: installing and enabling the add-on loaded {len(new)} shared libraries: {len(bundled)} from "
+          f"the extension, {len(blender)} of bpy's venv, {len(policy)} in the manylinux policy, {len(outside)} "
+          f"other system libraries", flush=True)
     if outside and os.environ.get("D2VR_REQUIRE_SELF_CONTAINED") == "1":
         for lib in outside:
-            print(f"run_bpy:   not bundled: {lib}")
+            print(f"run_bpy:   neither bundled nor in the manylinux policy: {lib}")
         return len(outside)
     return 0
 
