@@ -71,6 +71,14 @@ def repo():
     return found[0]
 
 
+def extension_roots(ext_dir: str) -> list[str]:
+    """Where the extension's files may live: its folder, and the site-packages Blender installs
+    the manifest's wheels/ into (<extensions>/.local, shared by all extensions)."""
+    import bpy
+
+    return [os.path.realpath(ext_dir), os.path.realpath(bpy.utils.user_resource("EXTENSIONS", path=".local"))]
+
+
 def check(ok: bool, msg: str) -> None:
     if not ok:
         raise SystemExit(f"run_bpy: {msg}")
@@ -95,15 +103,11 @@ def install(zip_path: str) -> tuple[str, str]:
 
 
 def check_d2vr_source(ext_dir: str) -> None:
-    """d2vr is the extension's: bundled in its folder or installed from its wheels/ (which Blender
-    puts in the repo's .local site-packages)."""
-    import bpy
-
+    """d2vr is the extension's: bundled in its folder or installed from its wheels/."""
     d2vr = sys.modules.get("d2vr")
     check(d2vr is not None and hasattr(d2vr, "ProjectionSet"), "the add-on enabled but d2vr was not imported")
     where = os.path.realpath(d2vr.__file__)
-    repo_dir = os.path.realpath(repo().directory)
-    allowed = [os.path.realpath(ext_dir), os.path.join(repo_dir, ".local")]
+    allowed = extension_roots(ext_dir)
     check(any(where.startswith(a + os.sep) for a in allowed),
           f"d2vr was imported from {where}; expected inside the extension ({' or '.join(allowed)})")
     print(f"run_bpy: d2vr {getattr(d2vr, '__version__', '?')} from {os.path.dirname(where)}", flush=True)
@@ -111,16 +115,14 @@ def check_d2vr_source(ext_dir: str) -> None:
 
 def check_libraries(new: set[str], ext_dir: str) -> int:
     """Prints the libraries the add-on loaded; counts those neither bundled nor in the policy."""
-    import bpy
-
-    repo_dir = os.path.realpath(repo().directory)
+    roots = extension_roots(ext_dir)
     venv = os.path.realpath(sys.prefix)  # bpy and its own requirements (zstandard, numpy, ...)
     build = os.environ.get("D2VR_BUILD_DIR", "")
     bundled, blender, policy, outside = [], [], [], []
     for lib in sorted(new):
         if build and lib.startswith(os.path.realpath(build) + os.sep) and not lib.startswith(venv + os.sep):
             raise SystemExit(f"run_bpy: {lib} was loaded from the build tree; only the extension may provide it")
-        if lib.startswith(repo_dir + os.sep):
+        if any(lib.startswith(r + os.sep) for r in roots):
             bundled.append(lib)
         elif lib.startswith(venv + os.sep):
             blender.append(lib)
@@ -161,6 +163,8 @@ def init_gpu() -> str:
 
 
 def remove(module: str, pkg_id: str, ext_dir: str) -> None:
+    """Disables the extension (nothing left registered), uninstalls it (its folder, its wheels and
+    its preferences entry gone)."""
     import addon_utils
     import bpy
 
@@ -172,6 +176,9 @@ def remove(module: str, pkg_id: str, ext_dir: str) -> None:
     r = bpy.ops.extensions.package_uninstall(repo_index=repos.index(repo()), pkg_id=pkg_id)
     check(r == {"FINISHED"}, f"package_uninstall({pkg_id}) returned {r}")
     check(not os.path.exists(ext_dir), f"{ext_dir} is still there after package_uninstall")
+    wheels_site = extension_roots(ext_dir)[1]
+    left = [os.path.join(dp, d) for dp, ds, _ in os.walk(wheels_site) for d in ds if d == "d2vr"]
+    check(not left, f"the d2vr wheel is still installed after package_uninstall: {left}")
     check(module not in bpy.context.preferences.addons, f"{module} is still in the preferences' add-ons")
     print(f"run_bpy: disabled and removed {module}", flush=True)
 
