@@ -207,9 +207,8 @@ def main() -> int:
     os.environ["D2VR_TEST_ADDON_MODULE"] = module
     os.environ["D2VR_TEST_BPY"] = "1"
     os.environ["D2VR_TEST_ADDON"] = ext_dir
-    import addon_module
+    import addon_module  # reads D2VR_TEST_ADDON_MODULE
 
-    addon_module.ADDON = module
     addon_module.install_alias(module)
     import pytest
 
