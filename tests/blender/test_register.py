@@ -12,7 +12,7 @@ import addon_utils
 import bpy
 import pytest
 
-from addon_module import ADDON
+from addon_module import ADDON, is_bpy_module
 
 
 def footprint() -> dict:
@@ -68,6 +68,50 @@ def test_without_native_module_only_preferences_register(tmp_path):
     env.pop("PYTHONPATH", None)
     out = subprocess.run([blender, "-b", "--factory-startup", "-noaudio", "--python-exit-code", "1", "--python",
                           str(probe)], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT")]
+    assert line, out.stdout + out.stderr
+    assert line[0].startswith("RESULT True D2VR_AP_preferences False False"), line[0]
+    assert "d2vr" in line[0]
+
+
+def test_extension_without_native_module_only_preferences_register(tmp_path):
+    """Blender as a module: the installed extension re-zipped without d2vr (no d2vr/ folder, no
+    wheels/ and no `wheels` in its manifest), installed as an extension in a fresh bpy process:
+    it enables, registers only its preferences and says why."""
+    import re
+    import zipfile
+
+    if not is_bpy_module():
+        pytest.skip("the extension install of Blender 4.2+ as a Python module (3.4: the test above)")
+    ext = os.environ["D2VR_TEST_ADDON"]
+    pkg_id = os.path.basename(ext)
+    stripped = tmp_path / f"{pkg_id}.zip"
+    with zipfile.ZipFile(stripped, "w") as z:
+        for dirpath, dirs, files in os.walk(ext):
+            dirs[:] = [d for d in dirs if d not in ("d2vr", "wheels", "__pycache__")]
+            for f in files:
+                full = os.path.join(dirpath, f)
+                rel = os.path.relpath(full, ext)
+                text = open(full, "rb").read()
+                if rel == "blender_manifest.toml":
+                    text = re.sub(rb"(?ms)^wheels\s*=\s*\[.*?\]\s*$", b"", text)
+                z.writestr(rel, text)
+    module = f"bl_ext.user_default.{pkg_id}"
+    probe = tmp_path / "probe.py"
+    probe.write_text(
+        "import bpy\nimport addon_utils, sys\n"  # bpy first: it puts Blender's modules on sys.path
+        f"r = bpy.ops.extensions.package_install_files(filepath={str(stripped)!r}, repo='user_default', "
+        "enable_on_install=True)\n"
+        f"ok = r == {{'FINISHED'}} and addon_utils.check({module!r}) == (True, True)\n"
+        f"prefs = bpy.context.preferences.addons[{module!r}].preferences\n"
+        f"mod = sys.modules[{module + '.native'!r}]\n"
+        "print('RESULT', ok, type(prefs).__name__, hasattr(bpy.types, 'D2VR_OT_import_projections'),\n"
+        "      hasattr(bpy.types.Object, 'd2vr'), repr(mod.error()[:60]))\n")
+    home = tmp_path / "home"
+    env = dict(os.environ, HOME=str(home), BLENDER_USER_RESOURCES=str(home / "blender"),
+               BLENDER_USER_CONFIG=str(home / "config"), BLENDER_USER_SCRIPTS=str(home / "scripts"))
+    out = subprocess.run([sys.executable, str(probe)], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
     line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT")]
     assert line, out.stdout + out.stderr
