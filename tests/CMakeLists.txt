@@ -65,14 +65,14 @@ add_test(NAME wheel_self_contained
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/wheel/run_wheel_tests.py
           --wheel-dir ${PROJECT_BINARY_DIR}/wheel/dist --venv ${PROJECT_BINARY_DIR}/wheel/test-venv
           --source ${PROJECT_SOURCE_DIR} --oiio-wheel ${PROJECT_BINARY_DIR}/wheel/downloads)
-set_tests_properties(wheel_self_contained PROPERTIES LABELS wheel TIMEOUT 900)
+set_tests_properties(wheel_self_contained PROPERTIES LABELS wheel TIMEOUT 900 FIXTURES_REQUIRED d2vr_zip)
 
 # The release zip (`make addon`) in Blender 3.4 as a user installs it: a legacy add-on in an empty
 # user folder, no build tree on any path; the add-on unpacks its wheel and renders.
 add_test(NAME blender34_release_zip
   COMMAND blender -b --factory-startup --python ${CMAKE_CURRENT_SOURCE_DIR}/blender/release_zip_legacy.py
           -- ${PROJECT_BINARY_DIR}/d2vr_blender-${PROJECT_VERSION}.zip ${PROJECT_BINARY_DIR})
-set_tests_properties(blender34_release_zip PROPERTIES LABELS "blender;wheel" TIMEOUT 300
+set_tests_properties(blender34_release_zip PROPERTIES LABELS "blender;wheel" TIMEOUT 300 FIXTURES_REQUIRED d2vr_zip
   ENVIRONMENT "BLENDER_USER_SCRIPTS=${PROJECT_BINARY_DIR}/blender34-user/scripts;BLENDER_USER_CONFIG=${PROJECT_BINARY_DIR}/blender34-user/config"
   ENVIRONMENT_MODIFICATION "PYTHONPATH=unset:")
 
@@ -103,14 +103,15 @@ set_tests_properties(sample_blender_demo PROPERTIES LABELS "samples;blender" SKI
 # d2vr_zip); set D2VR_ADDON_ZIP in the environment to test another zip.
 # With D2VR_REQUIRE_SELF_CONTAINED=ON the bpy suites fail when enabling the add-on loads a shared
 # library that is neither inside the extension nor in the manylinux policy (run_bpy.check_libraries).
-option(D2VR_REQUIRE_SELF_CONTAINED "Blender 4.5/5.0 tests: the installed add-on loads only bundled and policy libraries" OFF)
+option(D2VR_REQUIRE_SELF_CONTAINED "Blender 4.5/5.0 tests: the installed add-on loads only bundled and policy libraries" ON)
 if(D2VR_REQUIRE_SELF_CONTAINED)
   set(D2VR_BPY_TEST_ENV "D2VR_REQUIRE_SELF_CONTAINED=1")
 else()
   set(D2VR_BPY_TEST_ENV "D2VR_REQUIRE_SELF_CONTAINED=0")
 endif()
 add_test(NAME blender_addon_zip COMMAND ${CMAKE_COMMAND} --build ${PROJECT_BINARY_DIR} --target d2vr_addon_zip)
-set_tests_properties(blender_addon_zip PROPERTIES LABELS "blender45;blender50" FIXTURES_SETUP d2vr_zip TIMEOUT 300)
+# A cold build of the wheel (scripts/build_wheel.py) compiles the core a second time.
+set_tests_properties(blender_addon_zip PROPERTIES LABELS "blender45;blender50;wheel" FIXTURES_SETUP d2vr_zip TIMEOUT 1500)
 foreach(series 4.5 5.0)
   string(REPLACE "." "" tag ${series})
   add_test(NAME bpy_env_${tag}

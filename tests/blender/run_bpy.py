@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 import zipfile
@@ -113,9 +114,34 @@ def check_d2vr_source(ext_dir: str) -> None:
     print(f"run_bpy: d2vr {getattr(d2vr, '__version__', '?')} from {os.path.dirname(where)}", flush=True)
 
 
+def _needed(path: str) -> list[str]:
+    out = subprocess.run(["readelf", "-dW", path], capture_output=True, text=True).stdout
+    return [line.split("[", 1)[1].rstrip("]") for line in out.splitlines() if "(NEEDED)" in line]
+
+
+def python_own(libs: set[str]) -> set[str]:
+    """The CPython standard library's extension modules among libs, and the libraries they need
+    (``_ssl`` -> libssl): Blender's Python brings these (official Blender bundles them), not d2vr."""
+    import sysconfig
+
+    dirs = tuple(os.path.realpath(sysconfig.get_paths()[k]) + os.sep for k in ("stdlib", "platstdlib"))
+    own = {lib for lib in libs if lib.startswith(dirs)}
+    todo = list(own)
+    by_name = {os.path.basename(lib): lib for lib in libs}
+    while todo:
+        for name in _needed(todo.pop()):
+            for candidate, path in by_name.items():
+                if (candidate == name or candidate.startswith(name + ".")) and path not in own:
+                    own.add(path)
+                    todo.append(path)
+    return own
+
+
 def check_libraries(new: set[str], ext_dir: str) -> int:
-    """Prints the libraries the add-on loaded; counts those neither bundled nor in the policy."""
+    """Prints the libraries the add-on loaded; counts those neither bundled nor in the policy
+    (nor the standard library's modules and what they need)."""
     roots = extension_roots(ext_dir)
+    stdlib = python_own(new)
     venv = os.path.realpath(sys.prefix)  # bpy and its own requirements (zstandard, numpy, ...)
     build = os.environ.get("D2VR_BUILD_DIR", "")
     bundled, blender, policy, outside = [], [], [], []
@@ -128,11 +154,13 @@ def check_libraries(new: set[str], ext_dir: str) -> int:
             blender.append(lib)
         elif os.path.basename(lib) in MANYLINUX_POLICY:
             policy.append(lib)
+        elif lib in stdlib:
+            blender.append(lib)
         else:
             outside.append(lib)
     print(f"run_bpy: installing and enabling the add-on loaded {len(new)} shared libraries: {len(bundled)} from "
-          f"the extension, {len(blender)} of bpy's venv, {len(policy)} in the manylinux policy, {len(outside)} "
-          f"other system libraries", flush=True)
+          f"the extension, {len(blender)} of bpy's venv or Python's standard library, {len(policy)} in the "
+          f"manylinux policy, {len(outside)} other system libraries", flush=True)
     if outside and os.environ.get("D2VR_REQUIRE_SELF_CONTAINED") == "1":
         for lib in outside:
             print(f"run_bpy:   neither bundled nor in the manylinux policy: {lib}")

@@ -144,8 +144,10 @@ INTERRUPT_SCRIPT = textwrap.dedent("""
 ])
 def test_ctrl_c_interrupts_long_native_calls(mode, call):
     # The calls take tens of seconds uninterrupted; SIGINT 0.5 s after the start must end the
-    # process with KeyboardInterrupt within ~1 s (the check runs every 0.1 s, the renderer stops
-    # at the next tile, reconstruct at the next of its 32 slabs).
+    # process with KeyboardInterrupt within ~1 s on a quiet machine (the check runs every 0.1 s,
+    # the renderer stops at the next tile, reconstruct at the next of its 32 slabs). The bound is
+    # 5 s: far below the uninterrupted time, and above the 1.7 s measured at load 8 on 2 cores
+    # (interpreter exit freeing the field included).
     p = subprocess.Popen([sys.executable, "-c", INTERRUPT_SCRIPT.format(mode=mode, call=call)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -159,7 +161,7 @@ def test_ctrl_c_interrupts_long_native_calls(mode, call):
         p.kill()
     assert "interrupted" in out, (out, err)
     assert p.returncode == 3
-    assert waited < 1.5, f"{waited:.2f} s from SIGINT to exit"
+    assert waited < 5.0, f"{waited:.2f} s from SIGINT to exit"
 
 
 def test_interrupt_check_keeps_results_and_errors():
