@@ -59,6 +59,23 @@ if(D2VR_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 
+# The self-contained wheel (`make addon` builds it): nothing outside it and the manylinux policy is
+# needed or loaded, and the Python suite passes against it in a clean venv (NumPy 2).
+add_test(NAME wheel_self_contained
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/wheel/run_wheel_tests.py
+          --wheel-dir ${PROJECT_BINARY_DIR}/wheel/dist --venv ${PROJECT_BINARY_DIR}/wheel/test-venv
+          --source ${PROJECT_SOURCE_DIR} --oiio-wheel ${PROJECT_BINARY_DIR}/wheel/downloads)
+set_tests_properties(wheel_self_contained PROPERTIES LABELS wheel TIMEOUT 900 FIXTURES_REQUIRED d2vr_zip)
+
+# The release zip (`make addon`) in Blender 3.4 as a user installs it: a legacy add-on in an empty
+# user folder, no build tree on any path; the add-on unpacks its wheel and renders.
+add_test(NAME blender34_release_zip
+  COMMAND blender -b --factory-startup --python ${CMAKE_CURRENT_SOURCE_DIR}/blender/release_zip_legacy.py
+          -- ${PROJECT_BINARY_DIR}/d2vr_blender-${PROJECT_VERSION}.zip ${PROJECT_BINARY_DIR})
+set_tests_properties(blender34_release_zip PROPERTIES LABELS "blender;wheel" TIMEOUT 300 FIXTURES_REQUIRED d2vr_zip
+  ENVIRONMENT "BLENDER_USER_SCRIPTS=${PROJECT_BINARY_DIR}/blender34-user/scripts;BLENDER_USER_CONFIG=${PROJECT_BINARY_DIR}/blender34-user/config"
+  ENVIRONMENT_MODIFICATION "PYTHONPATH=unset:")
+
 # The Blender add-on (staged into build/addon/d2vr_blender) and its tests: pytest inside
 # `blender -b --factory-startup` (label blender) and the GPU preview under xvfb-run (label gpu).
 add_subdirectory(${PROJECT_SOURCE_DIR}/addon ${PROJECT_BINARY_DIR}/addon)
@@ -79,3 +96,39 @@ add_test(NAME sample_blender_demo
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
           --script ${PROJECT_SOURCE_DIR}/samples/blender_demo.py -- --quick --out ${PROJECT_BINARY_DIR}/blender_demo_quick)
 set_tests_properties(sample_blender_demo PROPERTIES LABELS "samples;blender" SKIP_RETURN_CODE 77 TIMEOUT 300)
+
+# The same suite in Blender 4.5 and 5.0 as Python modules (pip's bpy, pinned in scripts/bpy_env.py;
+# wheels cached in build/bpy/wheels, venvs build/bpy/venv-<series>, made once), with the add-on zip
+# installed as an extension (labels blender45, blender50). The zip is packed first (fixture
+# d2vr_zip); set D2VR_ADDON_ZIP in the environment to test another zip.
+# With D2VR_REQUIRE_SELF_CONTAINED=ON the bpy suites fail when enabling the add-on loads a shared
+# library that is neither inside the extension nor in the manylinux policy (run_bpy.check_libraries).
+option(D2VR_REQUIRE_SELF_CONTAINED "Blender 4.5/5.0 tests: the installed add-on loads only bundled and policy libraries" ON)
+if(D2VR_REQUIRE_SELF_CONTAINED)
+  set(D2VR_BPY_TEST_ENV "D2VR_REQUIRE_SELF_CONTAINED=1")
+else()
+  set(D2VR_BPY_TEST_ENV "D2VR_REQUIRE_SELF_CONTAINED=0")
+endif()
+add_test(NAME blender_addon_zip COMMAND ${CMAKE_COMMAND} --build ${PROJECT_BINARY_DIR} --target d2vr_addon_zip)
+# A cold build of the wheel (scripts/build_wheel.py) compiles the core a second time.
+set_tests_properties(blender_addon_zip PROPERTIES LABELS "blender45;blender50;wheel" FIXTURES_SETUP d2vr_zip TIMEOUT 1500)
+foreach(series 4.5 5.0)
+  string(REPLACE "." "" tag ${series})
+  add_test(NAME bpy_env_${tag}
+    COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/bpy_env.py ensure ${series} --build ${PROJECT_BINARY_DIR})
+  # The first run downloads ~370 MB and installs ~1 GB; later runs only compare the pins.
+  set_tests_properties(bpy_env_${tag} PROPERTIES LABELS blender${tag} FIXTURES_SETUP bpy${tag} TIMEOUT 1800)
+  add_test(NAME blender${tag}_addon
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --bpy ${series}
+            --zip ${D2VR_ADDON_ZIP} --build ${PROJECT_BINARY_DIR} --timeout 600)
+  set_tests_properties(blender${tag}_addon PROPERTIES LABELS blender${tag} FIXTURES_REQUIRED "d2vr_zip;bpy${tag}"
+                       TIMEOUT 660 ENVIRONMENT "${D2VR_BPY_TEST_ENV}")
+  # The preview-vs-CPU tests on bpy's background GPU (headless EGL, Mesa llvmpipe), started by a
+  # tiny Workbench render (run_bpy.init_gpu); the Mesa shader cache is kept in the build folder.
+  add_test(NAME blender${tag}_gpu_preview
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --bpy ${series} --gpu
+            --zip ${D2VR_ADDON_ZIP} --build ${PROJECT_BINARY_DIR} --cache ${PROJECT_BINARY_DIR}/mesa_shader_cache_bpy${tag}
+            --timeout 600)
+  set_tests_properties(blender${tag}_gpu_preview PROPERTIES LABELS "blender${tag};gpu"
+                       FIXTURES_REQUIRED "d2vr_zip;bpy${tag}" TIMEOUT 660)
+endforeach()
