@@ -87,6 +87,11 @@ def _set_key(obj) -> tuple:
     return ("file", source_path(obj)) + load_options_key(p)
 
 
+def set_key(obj) -> tuple:
+    """What obj's projection set depends on (its source and pre-processing)."""
+    return _set_key(obj)
+
+
 def load_options(p) -> dict:
     """Keyword arguments of d2vr.load_projection_set from the pre-processing properties."""
     kw: dict = {}
@@ -110,12 +115,15 @@ def load_options_key(p) -> tuple:
     return tuple(sorted((k, repr(v)) for k, v in load_options(p).items()))
 
 
-def _load(obj, progress: Callable[[float], Any] | None):
+def loader(obj) -> Callable:
+    """A function load(progress=None) -> (ProjectionSet, report dict) for obj's source. Everything that
+    reads bpy (properties, the path check: SourceMissing is raised here) happens now, on the calling
+    thread; the returned function only calls the d2vr package, so a worker thread may run it."""
     d2vr = native.module()
     p = obj.d2vr
     if p.source_kind == "PHANTOM":
-        return make_phantom(p.phantom, p.phantom_views, p.phantom_size, p.phantom_radius_mm, p.phantom_noise,
-                            p.phantom_margin, progress=progress)
+        args = (p.phantom, p.phantom_views, p.phantom_size, p.phantom_radius_mm, p.phantom_noise, p.phantom_margin)
+        return lambda progress=None: make_phantom(*args, progress=progress)
     path = source_path(obj)
     if not path or not os.path.exists(path):
         from .panels import source_location  # (panels imports this module)
@@ -126,9 +134,17 @@ def _load(obj, progress: Callable[[float], Any] | None):
         raise SourceMissing(
             f"D2VR: the source of '{obj.name}' is not found at '{path}' (moved or deleted?); "
             f"set it to where it is now {where}")
-    # The loader recognises folders without manifest.json (Savu's layout) itself; `path` is absolute.
-    s, report = d2vr.load_projection_set(path, **load_options(p))
-    return s, dict(report)
+    kw = load_options(p)
+
+    def load(progress=None):
+        # The loader recognises folders without manifest.json (Savu's layout) itself; `path` is absolute.
+        s, report = d2vr.load_projection_set(path, **kw)
+        return s, dict(report)
+    return load
+
+
+def _load(obj, progress: Callable[[float], Any] | None):
+    return loader(obj)(progress)
 
 
 def make_phantom(kind: str, views: int, size: int, radius_mm: float, noise: float = 0.0, margin: float = 1.1,
@@ -183,6 +199,73 @@ def field(obj, progress=None):
         e.octrees.clear()
         e.generation += 1
     return e.field
+
+
+@dataclass
+class FieldRequest:
+    """What making obj's field needs, read on the main thread (field_request); run() makes it
+    without touching bpy (a job's worker may call it); install() stores it in the cache."""
+
+    set_key: tuple
+    field_key: tuple
+    options: dict
+    load: Callable | None      # None: the cached set is current
+    set: Any = None
+    report: dict | None = None
+    field: Any = None          # the cached field if it is current
+
+    def run(self, progress=None, stage=None):
+        """(set, report, field); progress(fraction) for the load, stage(name) between steps."""
+        d2vr = native.module()
+        s, report = self.set, self.report
+        if self.load is not None:
+            if stage:
+                stage("loading")
+            s, report = self.load(progress)
+        fld = self.field
+        if fld is None or self.load is not None:
+            if stage:
+                stage("filtering")
+            fld = d2vr.ProjectionField(s, **self.options)
+        return s, report, fld
+
+
+def field_request(obj) -> FieldRequest:
+    e = entry(obj)
+    key = _set_key(obj)
+    opts = field_options(obj.d2vr)
+    fkey = (key,) + tuple(sorted(opts.items()))
+    current = e.set is not None and e.set_key == key
+    return FieldRequest(set_key=key, field_key=fkey, options=opts, load=None if current else loader(obj),
+                        set=e.set if current else None, report=e.report if current else None,
+                        field=e.field if current and e.field_key == fkey else None)
+
+
+def install(obj, req: FieldRequest, result) -> None:
+    """Stores what req.run() made as obj's set and field (main thread)."""
+    s, report, fld = result
+    e = entry(obj)
+    if e.set is not s:
+        e.set, e.report, e.set_key = s, report, req.set_key
+        e.octrees.clear()
+        e.grids.clear()
+    if e.field is not fld:
+        e.field, e.field_key = fld, req.field_key
+        e.grids.clear()
+        e.octrees.clear()
+        e.generation += 1
+
+
+def loaded(obj) -> bool:
+    """Whether obj's field is in memory and current (no load or filtering needed)."""
+    e = peek(obj)
+    if e is None or e.field is None:
+        return False
+    try:
+        key = _set_key(obj)
+    except Exception:  # noqa: BLE001 - only a question
+        return False
+    return e.set_key == key and e.field_key == (key,) + tuple(sorted(field_options(obj.d2vr).items()))
 
 
 def grid(obj, size: int, interpolation: str = "linear", progress=None):

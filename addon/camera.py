@@ -72,12 +72,20 @@ def from_blender(cam_obj, scene, obj=None, resolution: tuple[int, int] | None = 
     return c
 
 
-def frame_object(scene, obj, cam_obj=None, azimuth_deg: float = 35.0, elevation_deg: float = 25.0,
-                 ortho: bool = False, lens_mm: float = 50.0, margin: float = 1.1):
-    """Points a camera (made if None) at obj's box so it fills the frame; returns the camera object."""
+def frame_object(scene, obj, cam_obj=None, azimuth_deg: float | None = None, elevation_deg: float | None = None,
+                 ortho: bool = False, lens_mm: float | None = None, margin: float | None = None):
+    """Points a camera (made if None) at obj's box so it fills the frame; returns the camera object.
+    The view defaults to the first picture's (d2vr.auto_transfer.FRAME_*), which the first transfer
+    function's opacity is chosen for."""
     import bpy
 
     d2vr = native.module()
+    from d2vr import auto_transfer as at
+
+    azimuth_deg = at.FRAME_AZIMUTH_DEG if azimuth_deg is None else azimuth_deg
+    elevation_deg = at.FRAME_ELEVATION_DEG if elevation_deg is None else elevation_deg
+    lens_mm = at.FRAME_LENS_MM if lens_mm is None else lens_mm
+    margin = at.FRAME_MARGIN if margin is None else margin
     from . import cache
 
     b = cache.bounds(obj)
@@ -114,3 +122,49 @@ def frame_object(scene, obj, cam_obj=None, azimuth_deg: float = 35.0, elevation_
     cam_obj.matrix_world = mathutils.Matrix(mw.tolist())
     scene.camera = cam_obj
     return cam_obj
+
+
+#: A camera "sees" an object when the box's centre is in its frame and the box spans at least this
+#: fraction of the frame's smaller side (a 15 cm box 10 m away is a dot, not a picture of it).
+MIN_FRAME_FRACTION = 0.1
+
+
+def sees(scene, cam_obj, obj) -> bool:
+    """Whether cam_obj shows obj's box: the camera is outside the box, the box centre is in front of
+    it and inside the frame, and the box spans at least MIN_FRAME_FRACTION of the frame."""
+    from . import cache
+
+    if cam_obj is None or cam_obj.type != "CAMERA":
+        return False
+    b = cache.bounds(obj)
+    if b is None:
+        return False
+    lo, hi = np.array(b[0], dtype=np.float64), np.array(b[1], dtype=np.float64)
+    try:
+        cam = from_blender(cam_obj, scene, obj, (160, 120))
+    except CameraError:
+        return False
+    eye = np.array(cam.location, dtype=np.float64)
+    pad = 0.01 * (hi - lo)
+    if np.all(eye >= lo - pad) and np.all(eye <= hi + pad):
+        return False
+    x, y, _, front = cam.project(list(0.5 * (lo + hi)))
+    if not front or not (0 <= x <= 160 and 0 <= y <= 120):
+        return False
+    pts = [cam.project([cx, cy, cz]) for cx in (lo[0], hi[0]) for cy in (lo[1], hi[1]) for cz in (lo[2], hi[2])]
+    pts = [p for p in pts if p[3]]
+    if len(pts) < 8:
+        return True  # a corner behind the camera: the box fills the view
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    return max(max(xs) - min(xs), max(ys) - min(ys)) >= MIN_FRAME_FRACTION * 120
+
+
+def preview_resolution(scene) -> tuple[int, int]:
+    """The scene's resolution times its percentage, scaled down so the longer side is at most
+    Scene.d2vr.render_max_px (0: no cap) - what Render image and Compare render at."""
+    rx, ry = render_resolution(scene)
+    cap = int(getattr(getattr(scene, "d2vr", None), "render_max_px", 0) or 0)
+    if cap > 0 and max(rx, ry) > cap:
+        f = cap / max(rx, ry)
+        rx, ry = max(1, int(round(rx * f))), max(1, int(round(ry * f)))
+    return rx, ry

@@ -32,9 +32,7 @@ def from_image(img) -> np.ndarray:
     return np.flipud(a.reshape(h, w, 4)).copy()
 
 
-def show(context, img) -> bool:
-    """Shows an image in an open Image Editor (the first found); False if none is open."""
-    wm = context.window_manager
+def _show_in_open_editor(wm, img) -> bool:
     for window in getattr(wm, "windows", ()):
         for area in window.screen.areas:
             if area.type == "IMAGE_EDITOR":
@@ -42,3 +40,22 @@ def show(context, img) -> bool:
                 area.tag_redraw()
                 return True
     return False
+
+
+def show(context, img, open_window: bool = False) -> bool:
+    """Shows an image in an open Image Editor (the first found). With open_window and none open,
+    opens one the way F12 does (render.view_show: a new window, or the area the preferences say)
+    and shows the image there. False if it is not shown (background mode, no window)."""
+    wm = context.window_manager
+    if _show_in_open_editor(wm, img):
+        return True
+    if not open_window or bpy.app.background:
+        return False
+    window = getattr(context, "window", None) or next(iter(getattr(wm, "windows", ())), None)
+    if window is None:
+        return False
+    area = next((a for a in window.screen.areas if a.type == "VIEW_3D"), window.screen.areas[0])
+    region = next((r for r in area.regions if r.type == "WINDOW"), None)
+    with context.temp_override(window=window, area=area, region=region):
+        bpy.ops.render.view_show("INVOKE_DEFAULT")
+    return _show_in_open_editor(wm, img)

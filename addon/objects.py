@@ -72,83 +72,71 @@ def remove_object(obj) -> None:
         bpy.data.textures.remove(tex)
 
 
+def _auto():
+    import importlib
+
+    native.module()
+    return importlib.import_module("d2vr.auto_transfer")
+
+
 def _field_samples(obj, samples: int = 20000):
-    """The field's finite values at random points inside its covered domain."""
-    d2vr = native.module()
-    f = cache.field(obj)
+    """The field's finite values at seeded random points inside its covered domain."""
     s, _ = cache.projection_set(obj)
-    r = float(s.covered_radius_mm)
-    z0, z1 = s.covered_z_mm
-    pts = d2vr.random_points("cylinder", 0.98 * r, z0 + 0.01 * (z1 - z0), z1 - 0.01 * (z1 - z0), samples, 1)
-    v = f.values(pts)
-    return v[np.isfinite(v)]
-
-
-def _ordered(lo: float, hi: float) -> tuple[float, float]:
-    return (float(lo), float(hi)) if hi > lo else (float(lo), float(lo) + 1.0)
+    return _auto().field_samples(cache.field(obj), s, samples)
 
 
 def auto_window(obj, samples: int = 20000) -> tuple[float, float]:
-    """A value window (field units) from the field's values inside its domain (1st..99th percentile: a
-    small, very dense part, like the bright inclusion of the Savu sample, saturates instead of washing
-    out the rest). The transfer function's From..To and the iso value start from it."""
-    v = _field_samples(obj, samples)
-    if v.size == 0:
-        return 0.0, 1.0
-    return _ordered(*np.percentile(v, [1.0, 99.0]))
-
-
-# The margin above the largest sampled value of the MIP window: a ray's maximum over thousands of
-# samples exceeds the maximum of the random samples the window is taken from.
-MIP_HEADROOM = 0.05
+    """The DVR ramp's From..To (field units) from the field's values (d2vr.auto_transfer.ramp_window)."""
+    return _auto().ramp_window(_field_samples(obj, samples))
 
 
 def mip_window(obj, samples: int = 20000) -> tuple[float, float]:
-    """The MIP window (field units): 1st percentile of the field's values to their largest value (plus
-    MIP_HEADROOM of the range): a MIP shows each ray's largest value, the top of the field's range."""
-    v = _field_samples(obj, samples)
-    if v.size == 0:
-        return 0.0, 1.0
-    lo, top = float(np.percentile(v, 1.0)), float(v.max())
-    return _ordered(lo, top + MIP_HEADROOM * (top - lo))
+    """The MIP window (field units; d2vr.auto_transfer.mip_window)."""
+    return _auto().mip_window(_field_samples(obj, samples))
 
 
-DRR_PERCENTILE = 99.5
-
-
-def drr_window(obj, max_values: int = 1 << 20) -> tuple[float, float]:
-    """The DRR window (mm x field unit, the units of a line integral): 0 to the DRR_PERCENTILE-th
-    percentile of the projection set's values, which are the line integrals through the sample."""
+def drr_window(obj) -> tuple[float, float]:
+    """The DRR window (mm x field unit, a line integral's units; d2vr.auto_transfer.drr_window)."""
     s, _ = cache.projection_set(obj)
-    d = np.asarray(s.data).ravel()
-    d = d[:: max(1, d.size // max_values)]
-    d = d[np.isfinite(d)]
-    if d.size == 0:
-        return 0.0, 1.0
-    return _ordered(0.0, np.percentile(d, DRR_PERCENTILE))
+    return _auto().drr_window(s)
+
+
+def first_picture(fld, pset):
+    """d2vr.auto_transfer.first_picture of a field and its set (no bpy: a job's worker may call it)."""
+    return _auto().first_picture(fld, pset)
+
+
+def apply_first_picture(obj, fp) -> None:
+    """Sets the ramp (points, From..To, reference slab), the iso value and the MIP and DRR windows
+    of obj from a FirstPicture (each in its mode's units)."""
+    p = obj.d2vr
+    p.tf_vmin, p.tf_vmax = fp.ramp_window
+    p.tf_reference_mm = fp.reference_step_mm
+    p.iso_value = fp.iso_value
+    p.window = fp.mip_window
+    p.drr_window = fp.drr_window
+    transfer.apply_points(transfer.ensure_texture(obj), fp.ramp_points)
 
 
 def set_default_windows(obj) -> tuple[float, float]:
-    """Sets the transfer function's From..To, the iso value and the MIP and DRR windows from the data
-    (each in its mode's units); returns the field window (From, To)."""
-    p = obj.d2vr
-    lo, hi = auto_window(obj)
-    p.tf_vmin, p.tf_vmax = lo, hi
-    p.iso_value = lo + 0.5 * (hi - lo)
-    p.window = mip_window(obj)
-    p.drr_window = drr_window(obj)
-    return lo, hi
+    """Sets the first picture's windows and transfer function from the data; returns From..To."""
+    s, _ = cache.projection_set(obj)
+    apply_first_picture(obj, first_picture(cache.field(obj), s))
+    return float(obj.d2vr.tf_vmin), float(obj.d2vr.tf_vmax)
 
 
-def finish_import(context, obj, mode: str | None = None, preset: str = "CT_WINDOW") -> None:
-    """After a successful load: box, scale, transfer function and value windows from the data."""
+def finish_import(context, obj, mode: str | None = None, fp=None) -> None:
+    """After a successful load: box, scale, and the first picture's transfer function and windows
+    (`fp`, a d2vr.auto_transfer.FirstPicture, computed now if not given)."""
     p = obj.d2vr
     sync_box(obj)
     s = mm_to_scene_units(context.scene)
     obj.scale = (s, s, s)
-    set_default_windows(obj)
-    tex = transfer.ensure_texture(obj)
-    transfer.apply_preset(tex, preset)
+    context.view_layer.update()  # matrix_world follows the scale only after an update (cameras use it)
+    if fp is None:
+        set_default_windows(obj)
+    else:
+        apply_first_picture(obj, fp)
     if mode:
         p.mode = mode
     from . import preferences

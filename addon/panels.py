@@ -2,14 +2,54 @@
 """The D2VR panel: View3D > Sidebar > D2VR, for the active D2VR object."""
 from __future__ import annotations
 
+import os
+
 import bpy
 
-from . import cache
+from . import cache, jobs, source_info
 from .operators.common import active_volume
+
+
+def split(layout):
+    """Blender's property-split layout: labels in a column on the left, no animation decorators."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
+
+
+def alert_lines(layout, text: str, icon: str = "ERROR", width: int = 40) -> None:
+    """A message as wrapped alert labels (layout.label cuts a long line off)."""
+    col = layout.column(align=True)
+    col.alert = True
+    for k, line in enumerate(source_info.wrap(text, width)):
+        col.label(text=line, icon=icon if k == 0 else "BLANK1")
+
+
+def source_problem(obj) -> str:
+    """Why obj's source cannot be loaded ('' if it can, or is a phantom)."""
+    p = obj.d2vr
+    if p.source_kind != "FILE":
+        return ""
+    path = cache.source_path(obj)
+    if not path:
+        return "No source: set the file or folder below"
+    if not os.path.exists(path):
+        return f"Source not found at {path} (moved or deleted?): set where it is now below"
+    return ""
+
+
+def job_line(layout, obj) -> None:
+    """The object's running jobs, one line each."""
+    key = obj.d2vr.uid
+    for kind in ("load", "render", "export", "compare"):
+        job = jobs.running(kind, key) if key else None
+        if job is not None:
+            layout.label(text=f"{job.stage} {100 * job.progress:.0f} % ({job.seconds():.0f} s)", icon="SORTTIME")
 
 
 def draw_preprocessing(layout, owner) -> None:
     """The pre-processing settings of the import operator or of an object (props.PREPROCESSING)."""
+    split(layout)
     layout.prop(owner, "center_mode")
     if owner.center_mode == "MANUAL":
         layout.prop(owner, "center_px")
@@ -50,16 +90,20 @@ class D2VR_PT_main(bpy.types.Panel):
             layout.label(text="Select a D2VR object (or import one).")
             return
         p = obj.d2vr
+        problem = source_problem(obj)
+        if problem:
+            alert_lines(layout, problem + " (Source, below)")
+        job_line(layout, obj)
         layout.prop(p, "mode", expand=True)
+        col = split(layout.column())
         if p.mode == "ISO":
-            layout.prop(p, "iso_value")
-            row = layout.row()
-            row.prop(p, "shade")
-            row.prop(p, "surface_color", text="")
+            col.prop(p, "iso_value")
+            col.prop(p, "shade")
+            col.prop(p, "surface_color")
         elif p.mode == "MIP":
-            layout.prop(p, "window")
+            col.prop(p, "window")
         elif p.mode == "DRR":
-            layout.prop(p, "drr_window")
+            col.prop(p, "drr_window")
         row = layout.row(align=True)
         row.operator("d2vr.render_active", text="Render image", icon="RENDER_STILL")
         row.operator("d2vr.frame_camera", text="", icon="CAMERA_DATA")
@@ -80,10 +124,15 @@ class D2VR_PT_source(_D2VRPanel, bpy.types.Panel):
         p = obj.d2vr
         layout.prop(p, "source_kind", expand=True)
         if p.source_kind == "FILE":
+            problem = source_problem(obj)
+            if problem:
+                alert_lines(layout, problem)
             layout.prop(p, "source", text="")
+            for w in source_info.warnings(cache.source_path(obj), p.use_pixel_size):
+                alert_lines(layout, w, icon="INFO")
             draw_preprocessing(layout.column(), p)
         else:
-            col = layout.column()
+            col = split(layout.column())
             col.prop(p, "phantom")
             col.prop(p, "phantom_views")
             col.prop(p, "phantom_size")
@@ -104,17 +153,16 @@ class D2VR_PT_reconstruction(_D2VRPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         p = active_volume(context).d2vr
-        col = layout.column()
+        col = split(layout.column())
         col.prop(p, "filter")
         col.prop(p, "cutoff")
         col.prop(p, "interpolation")
         col.prop(p, "gradient")
         col.prop(p, "step_mm")
-        row = col.row()
-        row.prop(p, "use_culling")
-        sub = row.row()
+        col.prop(p, "use_culling")
+        sub = col.column()
         sub.active = p.use_culling
-        sub.prop(p, "octree_depth", text="Depth")
+        sub.prop(p, "octree_depth")
 
 
 class D2VR_PT_transfer(_D2VRPanel, bpy.types.Panel):
@@ -137,11 +185,11 @@ class D2VR_PT_transfer(_D2VRPanel, bpy.types.Panel):
             layout.template_color_ramp(p.transfer, "color_ramp", expand=True)
         else:
             layout.label(text="No ramp yet: pick a preset.")
-        row = layout.row(align=True)
-        row.prop(p, "tf_vmin")
-        row.prop(p, "tf_vmax")
-        row.operator("d2vr.auto_window", text="", icon="AUTO")
-        layout.prop(p, "tf_reference_mm")
+        col = split(layout.column())
+        col.prop(p, "tf_vmin")
+        col.prop(p, "tf_vmax")
+        col.prop(p, "tf_reference_mm")
+        col.operator("d2vr.auto_window", icon="AUTO")
 
 
 class D2VR_PT_preview(_D2VRPanel, bpy.types.Panel):
@@ -156,6 +204,7 @@ class D2VR_PT_preview(_D2VRPanel, bpy.types.Panel):
         p = active_volume(context).d2vr
         layout.active = p.show_preview
         layout.prop(p, "preview_source", expand=True)
+        split(layout)
         layout.prop(p, "preview_quality")
         col = layout.column()
         col.active = p.preview_quality == "CUSTOM"
@@ -179,9 +228,11 @@ class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         p = active_volume(context).d2vr
+        split(layout)
         layout.prop(p, "vdb_resolution")
         layout.operator("d2vr.export_vdb", icon="EXPORT")
         layout.prop(context.scene.d2vr, "compare_samples")
+        layout.prop(context.scene.d2vr, "render_max_px")
         layout.operator("d2vr.compare", icon="IMAGE_REFERENCE")
         if context.scene.d2vr.last_compare:
             box = layout.box()
@@ -189,13 +240,46 @@ class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):
                 box.label(text=part)
 
 
-classes = (D2VR_PT_main, D2VR_PT_source, D2VR_PT_reconstruction, D2VR_PT_transfer, D2VR_PT_preview, D2VR_PT_grid)
+class RENDER_PT_d2vr(bpy.types.Panel):
+    """Render Properties of the D2VR engine (as other engines add theirs): the sampling of the
+    active D2VR object and the image size cap of Render image."""
+
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_label = "D2VR"
+    COMPAT_ENGINES = {"D2VR"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        layout = split(self.layout)
+        layout.prop(context.scene.d2vr, "render_max_px")
+        obj = active_volume(context)
+        if obj is None:
+            layout.label(text="Select a D2VR object for its sampling settings")
+            return
+        p = obj.d2vr
+        col = layout.column(heading=obj.name)
+        col.prop(p, "step_mm")
+        col.prop(p, "preview_quality")
+        col.prop(p, "use_culling")
+        sub = col.column()
+        sub.active = p.use_culling
+        sub.prop(p, "octree_depth")
+        layout.label(text="Threads: all cores (the native renderer's thread pool)", icon="INFO")
+
+
+classes = (D2VR_PT_main, D2VR_PT_source, D2VR_PT_reconstruction, D2VR_PT_transfer, D2VR_PT_preview, D2VR_PT_grid,
+           RENDER_PT_d2vr)
 
 
 # Where the panels are, for messages that send the user there: built from the registered
 # bl_category and bl_labels (one place: a renamed panel renames the messages).
 SIDEBAR = "3D Viewport > Sidebar (N)"
-_BY_ID = {c.__name__: c for c in classes}
+_BY_ID = {c.__name__: c for c in classes if c.bl_space_type == "VIEW_3D"}
 
 
 def ui_path(cls) -> str:

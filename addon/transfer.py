@@ -45,7 +45,11 @@ def ensure_texture(obj):
 
 def apply_preset(tex, preset: str) -> None:
     """Replaces the ramp's elements by a preset's control points."""
-    points = PRESETS[preset]
+    apply_points(tex, PRESETS[preset])
+
+
+def apply_points(tex, points) -> None:
+    """Replaces the ramp's elements by control points (position in [0, 1], r, g, b, alpha)."""
     ramp = tex.color_ramp
     ramp.interpolation = "LINEAR"
     ramp.color_mode = "RGB"

@@ -8,8 +8,39 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty, IntVectorProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from .. import cache, objects, props
+from .. import cache, jobs, objects, props, source_info
 from .common import OnActiveVolume, active_volume, reports_user_errors
+
+
+def load_work(req: cache.FieldRequest):
+    """The job of loading, filtering and choosing the first picture (no bpy: runs on a worker)."""
+    def work(job: jobs.Job):
+        job.report_progress(0.0, "loading")
+        s, report, fld = req.run(progress=job.sub_progress(0.0, 0.6),
+                                 stage=lambda name: job.report_progress(0.6 if name == "filtering" else 0.0, name))
+        job.check()
+        job.report_progress(0.9, "choosing the first picture")
+        fp = objects.first_picture(fld, s)
+        job.report_progress(1.0)
+        return s, report, fld, fp
+    return work
+
+
+def frame_views(context, obj) -> int:
+    """Frames obj in every 3D Viewport of the window (View Selected); the number framed."""
+    n = 0
+    wm = context.window_manager
+    for window in getattr(wm, "windows", ()):
+        for area in window.screen.areas:
+            if area.type != "VIEW_3D":
+                continue
+            region = next((r for r in area.regions if r.type == "WINDOW"), None)
+            if region is None:
+                continue
+            with context.temp_override(window=window, area=area, region=region):
+                bpy.ops.view3d.view_selected(use_all_regions=False)
+            n += 1
+    return n
 
 
 class _VolumeOptions:
@@ -23,8 +54,18 @@ class _VolumeOptions:
                                   description="Change the scene's units so that one scene unit is one millimetre "
                                               "(lengths shown in mm). Off: the scene's units are left as they are "
                                               "and the object is scaled to its true size in them")
-    frame_camera: BoolProperty(name="Frame with camera", default=False,
-                               description="Add (or move) the scene camera to frame the box")
+    frame_camera: BoolProperty(name="Frame camera", default=True,
+                               description="Make a scene camera that frames the object if the scene has none (an "
+                                           "existing scene camera is left where it is unless Move camera is on)")
+    move_camera: BoolProperty(name="Move camera", default=False,
+                              description="Also aim an existing scene camera at the object (off: a camera you "
+                                          "placed is never moved without asking)")
+    frame_view: BoolProperty(name="Frame view", default=True,
+                             description="Frame the object in the 3D Viewports (View Selected)")
+    use_job: BoolProperty(default=False, options={"HIDDEN", "SKIP_SAVE"},
+                          description="Load in the background (set when started from the UI)")
+
+    job_kind = "load"
 
     def cleanup(self, context):
         """After an error (reports_user_errors): remove the half-made object (self._obj)."""
@@ -37,19 +78,44 @@ class _VolumeOptions:
         p = obj.d2vr
         p.filter, p.cutoff, p.interpolation = self.filter, self.cutoff, self.interpolation
 
-    def finish(self, context, obj) -> None:
-        objects.finish_import(context, obj, self.mode)
+    def start_load(self, context, obj):
+        req = cache.field_request(obj)
+        self._req, self._obj_name = req, obj.name
+        return self.run_job(context, cache.uid(obj), f"loading {obj.name}", load_work(req), obj.name,
+                            use_job=self.use_job)
+
+    def finish(self, context, job):
+        """After the load job: store the data, set the first picture, select and frame the object."""
+        obj = bpy.data.objects.get(self._obj_name)
+        s, report, fld, fp = job.outcome()
+        cache.install(obj, self._req, (s, report, fld))
+        objects.finish_import(context, obj, self.mode, fp)
         layer = context.view_layer
         for o in layer.objects:  # (context.selected_objects is missing in timer contexts)
             o.select_set(False)
         obj.select_set(True)
         layer.objects.active = obj
-        if self.frame_camera:
-            from .. import camera
-            camera.frame_object(context.scene, obj, context.scene.camera)
+        self._obj = None
+        from .. import camera
+
+        scene = context.scene
+        note = ""
+        if self.frame_camera and (scene.camera is None or self.move_camera):
+            camera.frame_object(scene, obj, scene.camera)
+        elif self.frame_camera and not camera.sees(scene, scene.camera, obj):
+            note = (f"; the scene camera '{scene.camera.name}' does not see it: press the camera button "
+                    f"(Frame with camera) to aim it, or Render image uses a framing camera")
+        if self.frame_view:
+            frame_views(context, obj)
+        for w in source_info.warnings(obj.d2vr.source if obj.d2vr.source_kind == "FILE" else "",
+                                      obj.d2vr.use_pixel_size):
+            self.report({"WARNING"}, f"D2VR: {w}")
+        summary = str(report.get("summary", "")).splitlines()[0] if report.get("summary") else ""
+        self.report({"INFO"}, f"D2VR: imported {obj.name}: {summary}{note} ({job.seconds():.1f} s)")
+        return {"FINISHED"}
 
 
-class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOptions):
+class D2VR_OT_import_projections(jobs.JobOperator, bpy.types.Operator, ImportHelper, _VolumeOptions):
     """Import a CT projection set (manifest, folder with manifest.json or Savu's layout, or HDF5 Data Exchange file)"""
 
     bl_idname = "d2vr.import_projections"
@@ -71,8 +137,20 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
     relative_path: BoolProperty(name="Relative path", default=False,
                                 description="Store the source relative to the .blend file")
 
+    def invoke(self, context, event):
+        self.use_job = True
+        return ImportHelper.invoke(self, context, event)
+
     def draw(self, context):
         layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        path = os.path.abspath(bpy.path.abspath(self.filepath)) if self.filepath else ""
+        for w in source_info.warnings(path, self.use_pixel_size):
+            col = layout.column()
+            col.alert = True
+            for k, line in enumerate(source_info.wrap(w, 38)):
+                col.label(text=line, icon="ERROR" if k == 0 else "BLANK1")
         box = layout.box()
         box.label(text="Pre-processing")
         from ..panels import draw_preprocessing  # panels imports the operators' package
@@ -86,6 +164,8 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         box.prop(self, "mode")
         layout.prop(self, "set_scene_units")
         layout.prop(self, "frame_camera")
+        layout.prop(self, "move_camera")
+        layout.prop(self, "frame_view")
         layout.prop(self, "relative_path")
 
     @reports_user_errors
@@ -112,15 +192,10 @@ class D2VR_OT_import_projections(bpy.types.Operator, ImportHelper, _VolumeOption
         for name in props.PREPROCESSING:
             setattr(p, name, getattr(self, name))
         self.copy_volume_options(obj)
-        cache.field(obj)  # load + filter now, so errors are reported here
-        self.finish(context, obj)
-        self._obj = None
-        report = cache.entry(obj).report or {}
-        self.report({"INFO"}, f"D2VR: imported {obj.name}: {report.get('summary', '')}".strip())
-        return {"FINISHED"}
+        return self.start_load(context, obj)  # load + filter (a job in the UI); errors reported by it
 
 
-class D2VR_OT_add_phantom(bpy.types.Operator, _VolumeOptions):
+class D2VR_OT_add_phantom(jobs.JobOperator, bpy.types.Operator, _VolumeOptions):
     """Add a D2VR object from a virtual scan of an analytic phantom"""
 
     bl_idname = "d2vr.add_phantom"
@@ -146,26 +221,41 @@ class D2VR_OT_add_phantom(bpy.types.Operator, _VolumeOptions):
         p.phantom, p.phantom_views, p.phantom_size = self.phantom, self.views, self.size
         p.phantom_radius_mm, p.phantom_noise, p.phantom_margin = self.radius_mm, self.noise, self.margin
         self.copy_volume_options(obj)
-        cache.field(obj)
-        self.finish(context, obj)
-        self._obj = None
-        return {"FINISHED"}
+        return self.start_load(context, obj)
+
+    def invoke(self, context, event):
+        self.use_job = True
+        return self.execute(context)
 
 
-class D2VR_OT_reload(OnActiveVolume, bpy.types.Operator):
+class D2VR_OT_reload(jobs.JobOperator, OnActiveVolume, bpy.types.Operator):
     """Forget the cached projections of the active D2VR object and load them again from its source"""
 
     bl_idname = "d2vr.reload"
     bl_label = "Reload projections"
     bl_options = {"REGISTER"}
 
+    use_job: BoolProperty(default=False, options={"HIDDEN", "SKIP_SAVE"})
+    job_kind = "load"
+
+    def invoke(self, context, event):
+        self.use_job = True
+        return self.execute(context)
+
     @reports_user_errors
     def execute(self, context):
         obj = active_volume(context)
         cache.clear(obj)
-        cache.field(obj)
+        self._req, self._obj_name = cache.field_request(obj), obj.name
+        return self.run_job(context, cache.uid(obj), f"reloading {obj.name}", load_work(self._req), obj.name,
+                            use_job=self.use_job)
+
+    def finish(self, context, job):
+        obj = bpy.data.objects.get(self._obj_name)
+        s, report, fld, _ = job.outcome()
+        cache.install(obj, self._req, (s, report, fld))
         objects.sync_box(obj)
-        obj.d2vr.info = str((cache.entry(obj).report or {}).get("summary", ""))[:1000]
+        obj.d2vr.info = str((report or {}).get("summary", ""))[:1000]
         return {"FINISHED"}
 
 

@@ -1,149 +1,110 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Render the active D2VR object into an image (Image Editor), with progress and Esc to cancel.
+"""Render the active D2VR object into an image shown in an Image Editor, as a background job
+(jobs.JobOperator: progress, status line, Esc cancels, one render per object at a time).
 
-In the UI the native render runs on a worker thread (it releases the GIL) while a modal timer
-moves the progress bar; everything that touches bpy stays on the main thread. In background
-mode (and from scripts calling execute) it renders synchronously.
+Resolution: the scene's resolution times its percentage, capped by Scene.d2vr.render_max_px.
+Camera: the scene camera if it sees the object (camera.sees), else a camera framing the box
+(the first picture's view). Everything that reads bpy (camera, settings, field) happens before
+the job starts; the worker builds the octree if needed and calls d2vr.render (GIL released).
 """
 from __future__ import annotations
 
-import math
-import threading
-
 import bpy
-from bpy.props import EnumProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, StringProperty
 
-from .. import cache, camera, images, native, props, rendering
+from .. import cache, camera, images, jobs, native, props, rendering
 from .common import OnActiveVolume, active_volume, reports_user_errors
 
 
-def data_camera(context, obj):
-    """The scene camera in obj's data space, or (no scene camera) a default framing of its box."""
+def data_camera(context, obj, resolution=None):
+    """(d2vr.Camera in obj's data space, which): the scene camera if it sees obj, else a framing of its box."""
     scene = context.scene
-    if scene.camera is not None:
-        return camera.from_blender(scene.camera, scene, obj)
+    rx, ry = resolution or camera.preview_resolution(scene)
+    if scene.camera is not None and camera.sees(scene, scene.camera, obj):
+        return camera.from_blender(scene.camera, scene, obj, (rx, ry)), scene.camera.name
+    from d2vr import auto_transfer
+
+    cam = auto_transfer.first_camera(cache.field(obj), (rx, ry))
+    return cam, "a framing camera (the scene camera does not see the object)" if scene.camera else \
+        "a framing camera (the scene has none)"
+
+
+def render_work(fld, cam, settings, octree_key, octree, depth: int | None):
+    """The job: build the octree if it is missing (depth given), then render (no bpy)."""
     d2vr = native.module()
-    lo, hi = cache.bounds(obj) or (None, None)
-    if lo is None:
-        cache.field(obj)
-        lo, hi = cache.bounds(obj)
-    rx, ry = camera.render_resolution(scene)
-    return d2vr.Camera.frame_box(list(lo), list(hi), math.radians(35), math.radians(25), rx, ry)
+
+    def work(job: jobs.Job):
+        tree = octree
+        if tree is None and depth is not None:
+            job.stage = "empty-space octree"
+            tree = d2vr.MinMaxOctree.build(fld, depth, progress=job.sub_progress(0.0, 0.1))
+            job.check()
+        job.stage = "rendering"
+        rgba, stats = d2vr.render(fld, cam, settings, progress=job.sub_progress(0.1 if depth is not None else 0.0, 1.0),
+                                  cancel=job.flag, octree=tree)
+        return rgba, stats, octree_key, tree
+    return work
 
 
-class BackgroundRender:
-    """One native render on a worker thread. Everything that reads bpy (field, settings, octree)
-    happens in the constructor, on the calling (main) thread; the worker only runs d2vr.render,
-    which releases the GIL. progress is the fraction done; cancel() stops it at the next tile."""
-
-    def __init__(self, obj, cam, source: str = "D2VR") -> None:
-        d2vr = native.module()
-        self._d2vr = d2vr
-        self.field = rendering.field_for(obj, source)
-        self.settings = rendering.settings(obj, self.field)
-        self.octree = None
-        if obj.d2vr.use_culling and self.settings.mode in ("iso", "dvr", "mip"):
-            depth = int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(self.field)
-            self.octree = cache.octree(obj, self.field, depth)
-        self.camera = cam
-        self.progress = 0.0
-        self._flag = d2vr.CancelFlag()
-        self._out = None
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._work, name="d2vr-render", daemon=True)
-
-    def _work(self) -> None:
-        def progress(f):
-            self.progress = float(f)
-            return True
-
-        try:
-            self._out = self._d2vr.render(self.field, self.camera, self.settings, progress=progress,
-                                          cancel=self._flag, octree=self.octree)
-        except BaseException as e:  # handed to the main thread by result()
-            self._error = e
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def running(self) -> bool:
-        return self._thread.is_alive()
-
-    def cancel(self) -> None:
-        self._flag.set()
-
-    def result(self, timeout: float | None = None):
-        """(rgba, stats) once done (waits up to timeout); re-raises the worker's exception."""
-        self._thread.join(timeout)
-        if self._thread.is_alive():
-            raise TimeoutError("D2VR render still running")
-        if self._error is not None:
-            raise self._error
-        return self._out
+def prepare_render(obj, cam, source: str = "D2VR"):
+    """(work, field) of a render of obj through cam: what the job needs, read on the main thread."""
+    d2vr = native.module()
+    fld = rendering.field_for(obj, source)
+    st = rendering.settings(obj, fld)
+    tree, depth, key = None, None, None
+    if obj.d2vr.use_culling and st.mode in ("iso", "dvr", "mip") and d2vr.MinMaxOctree.supports(fld):
+        d = int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(fld)
+        key = (id(fld), int(d))
+        tree = cache.entry(obj).octrees.get(key)
+        depth = None if tree is not None else int(d)
+    return render_work(fld, cam, st, key, tree, depth), fld
 
 
-class D2VR_OT_render_active(OnActiveVolume, bpy.types.Operator):
-    """Render the active D2VR object with the native renderer into an image"""
+class D2VR_OT_render_active(jobs.JobOperator, OnActiveVolume, bpy.types.Operator):
+    """Render the active D2VR object with the native renderer into an image (shown in an Image Editor)"""
 
     bl_idname = "d2vr.render_active"
     bl_label = "Render D2VR image"
     bl_options = {"REGISTER"}
 
-    source: EnumProperty(name="Field", items=props.PREVIEW_SOURCES, default="D2VR")
-    image_name: StringProperty(name="Image", default="D2VR Render")
+    source: EnumProperty(name="Field", items=props.PREVIEW_SOURCES, default="D2VR",
+                         description="Render the D2VR field itself or the FBP grid of it")
+    image_name: StringProperty(name="Image", default="D2VR Render", description="Image the result is written into")
+    show_image: BoolProperty(name="Show", default=True,
+                             description="Show the result in an Image Editor (a new window if none is open)")
+    use_job: BoolProperty(default=False, options={"HIDDEN", "SKIP_SAVE"})
+    job_kind = "render"
 
-    def _prepare(self, context):
-        obj = active_volume(context)
-        cam = data_camera(context, obj)
-        fld = rendering.field_for(obj, self.source)
-        return obj, cam, fld
-
-    def _finish(self, context, obj, rgba, stats):
-        img = images.to_image(self.image_name, rgba)
-        images.show(context, img)
-        cache.entry(obj).stats["render"] = stats
-        self.report({"INFO"}, f"D2VR: rendered {img.size[0]}x{img.size[1]} in {stats['total_seconds']:.2f} s "
-                              f"({stats['samples']} samples) into image '{img.name}'")
+    def invoke(self, context, event):
+        self.use_job = True
+        return self.execute(context)
 
     @reports_user_errors
     def execute(self, context):
-        obj, cam, _ = self._prepare(context)
-        rgba, stats = rendering.render_object(obj, cam, source=self.source)
-        self._finish(context, obj, rgba, stats)
-        return {"FINISHED"}
-
-    @reports_user_errors
-    def invoke(self, context, event):
-        if bpy.app.background:
-            return self.execute(context)
-        obj, cam, _ = self._prepare(context)
+        obj = active_volume(context)
+        loading = jobs.running("load", cache.uid(obj))
+        if loading is not None:
+            raise jobs.JobBusy(f"D2VR: '{obj.name}' is still {loading.label.split(' ')[0]} "
+                               f"({100 * loading.progress:.0f} %); render when it is done")
+        jobs.refuse_if_busy(self.job_kind, cache.uid(obj), obj.name)
+        cam, self._camera_used = data_camera(context, obj)
+        work, _ = prepare_render(obj, cam, self.source)
         self._obj_name = obj.name
-        self._job = BackgroundRender(obj, cam, self.source)
-        self._job.start()
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        return self.run_job(context, cache.uid(obj), f"render of {obj.name}", work, obj.name, use_job=self.use_job)
 
-    def _stop(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-
-    @reports_user_errors
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC":
-            job.cancel()
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        context.window_manager.progress_update(int(100 * job.progress))
-        if job.running():
-            return {"RUNNING_MODAL"}
-        self._stop(context)
-        rgba, stats = job.result()  # raises what the worker raised (Cancelled: reported)
-        self._finish(context, bpy.data.objects.get(self._obj_name), rgba, stats)
+    def finish(self, context, job):
+        rgba, stats, key, tree = job.outcome()
+        obj = bpy.data.objects.get(self._obj_name)
+        e = cache.entry(obj)
+        if key is not None and tree is not None:
+            e.octrees.setdefault(key, tree)
+        stats["wall_seconds"] = job.seconds()
+        e.stats["render"] = stats
+        img = images.to_image(self.image_name, rgba)
+        shown = images.show(context, img, open_window=self.show_image and self.use_job)
+        where = "" if shown else " (open an Image Editor to see it)"
+        self.report({"INFO"}, f"D2VR: rendered {img.size[0]}x{img.size[1]} from {self._camera_used} in "
+                              f"{stats['total_seconds']:.2f} s into image '{img.name}'{where}")
         return {"FINISHED"}
 
 

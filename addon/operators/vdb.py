@@ -13,13 +13,36 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-from .. import cache, camera, images, native, props, rendering, volume_material
+from .. import cache, camera, images, jobs, native, props, rendering, volume_material
 from .common import OnActiveVolume, active_volume, reports_user_errors
 
 FILTER_ITEMS = [("OBJECT", "As object", "The object's own filter")] + props.FILTERS
 
 #: Numbers of the last comparison (also written into Scene.d2vr.last_compare), for scripts.
 last_comparison: dict = {}
+
+
+def grid_work(obj, resolution: int, filter_name: str = "OBJECT"):
+    """(work(job, lo, hi) -> GridField, cache key or None): the FBP grid reconstruction of obj as a
+    job step (no bpy inside); the cached grid is returned at once if there is one."""
+    d2vr = native.module()
+    fld = cache.field(obj)
+    own = filter_name in ("OBJECT", obj.d2vr.filter)
+    key = (int(resolution), "linear")
+    cached = cache.entry(obj).grids.get(key) if own else None
+    s, _ = cache.projection_set(obj)
+    opts = cache.field_options(obj.d2vr)
+    opts["filter"] = filter_name.lower().replace("_", "-") if not own else opts["filter"]
+
+    def work(job: jobs.Job, lo: float = 0.0, hi: float = 1.0):
+        if cached is not None:
+            return cached
+        f = fld if own else d2vr.ProjectionField(s, **opts)
+        b0, b1 = f.bounds
+        job.stage = f"FBP grid {resolution}^3"
+        return d2vr.GridField.reconstruct(f, int(resolution), lo=list(b0), hi=list(b1), interpolation="linear",
+                                          progress=job.sub_progress(lo, hi))
+    return work, key if own else None
 
 
 def grid_field(obj, resolution: int, filter_name: str = "OBJECT"):
@@ -73,7 +96,7 @@ def default_vdb_path(obj) -> str:
     return os.path.join(base, f"{bpy.path.clean_name(obj.name)}.vdb")
 
 
-class D2VR_OT_export_vdb(OnActiveVolume, bpy.types.Operator, ExportHelper):
+class D2VR_OT_export_vdb(jobs.JobOperator, OnActiveVolume, bpy.types.Operator, ExportHelper):
     """Reconstruct the FBP grid of the active D2VR object, write it as OpenVDB and show it as a Volume"""
 
     bl_idname = "d2vr.export_vdb"
@@ -86,9 +109,13 @@ class D2VR_OT_export_vdb(OnActiveVolume, bpy.types.Operator, ExportHelper):
     filter: EnumProperty(name="Filter", items=FILTER_ITEMS, default="OBJECT")
     import_volume: BoolProperty(name="Import as Volume", default=True)
 
+    use_job: BoolProperty(default=False, options={"HIDDEN", "SKIP_SAVE"})
+    job_kind = "export"
+
     def invoke(self, context, event):
         obj = active_volume(context)
         self.resolution = obj.d2vr.vdb_resolution
+        self.use_job = True
         if not self.filepath:
             self.filepath = default_vdb_path(obj)
         return ExportHelper.invoke(self, context, event)
@@ -98,19 +125,34 @@ class D2VR_OT_export_vdb(OnActiveVolume, bpy.types.Operator, ExportHelper):
         d2vr = native.module()
         obj = active_volume(context)
         path = bpy.path.abspath(self.filepath or default_vdb_path(obj))
-        t0 = time.perf_counter()
-        grid = grid_field(obj, self.resolution, self.filter)
-        t_grid = time.perf_counter() - t0
-        # export_vdb raises (an IoError, reported by reports_user_errors) on any failed write, and
-        # then nothing was replaced: only a file that was written and read back whole is imported.
-        rep = d2vr.export_vdb(grid, path, metadata={"d2vr_source": obj.d2vr.source or obj.d2vr.phantom,
-                                                     "d2vr_filter": self.filter})
+        gwork, self._grid_key = grid_work(obj, self.resolution, self.filter)
+        metadata = {"d2vr_source": obj.d2vr.source or obj.d2vr.phantom, "d2vr_filter": self.filter}
+        self._obj_name, self._path = obj.name, path
+
+        def work(job: jobs.Job):
+            t0 = time.perf_counter()
+            grid = gwork(job, 0.0, 0.8)
+            t_grid = time.perf_counter() - t0
+            job.check()
+            job.stage = "writing the .vdb"
+            # export_vdb raises (an IoError, reported) on any failed write, and then nothing was
+            # replaced: only a file that was written and read back whole is imported.
+            rep = d2vr.export_vdb(grid, path, metadata=metadata, progress=job.sub_progress(0.8, 1.0))
+            return grid, dict(rep), t_grid
+        return self.run_job(context, cache.uid(obj), f"grid export of {obj.name}", work, obj.name,
+                            use_job=self.use_job)
+
+    def finish(self, context, job):
+        grid, rep, t_grid = job.outcome()
+        obj = bpy.data.objects.get(self._obj_name)
+        if self._grid_key is not None:
+            cache.entry(obj).grids.setdefault(self._grid_key, grid)
         p = obj.d2vr
-        p.vdb_resolution, p.vdb_path = self.resolution, path
+        p.vdb_resolution, p.vdb_path = self.resolution, self._path
         if self.import_volume:
-            import_volume(context, obj, path)
+            import_volume(context, obj, self._path)
         cache.entry(obj).stats["vdb"] = dict(rep, grid_seconds=t_grid)
-        self.report({"INFO"}, f"D2VR: wrote {path} ({self.resolution}^3, {rep['file_bytes'] / 1e6:.1f} MB) in "
+        self.report({"INFO"}, f"D2VR: wrote {self._path} ({self.resolution}^3, {rep['file_bytes'] / 1e6:.1f} MB) in "
                               f"{t_grid + rep['seconds']:.2f} s")
         return {"FINISHED"}
 
@@ -181,33 +223,69 @@ def render_cycles(context, vol_obj, samples: int, resolution) -> tuple[np.ndarra
     return img[..., :4], seconds
 
 
-def compare(context, obj, resolution: int, use_cycles: bool = True, samples: int = 16) -> dict:
-    """D2VR vs grid DVR for the scene camera: images in bpy.data.images and a dict of numbers."""
+def compare_prepare(context, obj, resolution: int, use_cycles: bool = True):
+    """What a comparison needs, read on the main thread: (work(job) -> dict of native results,
+    state for compare_finish). The scene camera is made (framing the box) if there is none."""
+    d2vr = native.module()
     scene = context.scene
     if scene.camera is None:
         camera.frame_object(scene, obj)
-    cam = camera.from_blender(scene.camera, scene, obj)
-    res = (cam.resolution_x, cam.resolution_y)
-    rgba_d, st_d = rendering.render_object(obj, cam)
-    g = cache.grid(obj, resolution)
+    res = camera.preview_resolution(scene)
+    cam = camera.from_blender(scene.camera, scene, obj, res)
+    fld = rendering.field_for(obj)
+    st_d = rendering.settings(obj, fld)
+    gwork, gkey = grid_work(obj, resolution)
+    need_vdb = bool(use_cycles and obj.d2vr.mode == "DVR" and (obj.d2vr.vdb_object is None or
+                                                               obj.d2vr.vdb_object.name not in scene.objects))
+    path = default_vdb_path(obj) if need_vdb else ""
+    pixel = rendering.pixel_mm(obj)
+
+    def work(job: jobs.Job):
+        out = {}
+        job.stage = "D2VR render"
+        out["d2vr"] = d2vr.render(fld, cam, st_d, progress=job.sub_progress(0.0, 0.3), cancel=job.flag)
+        job.check()
+        g = gwork(job, 0.3, 0.6)
+        out["grid"] = g
+        job.check()
+        job.stage = "grid render"  # (the same settings: they come from the object, not the field)
+        out["grid_render"] = d2vr.render(g, cam, st_d, progress=job.sub_progress(0.6, 0.9), cancel=job.flag)
+        if path:
+            job.check()
+            job.stage = "writing the .vdb"
+            t1 = time.perf_counter()
+            d2vr.export_vdb(g, path)
+            out["vdb_export_seconds"] = time.perf_counter() - t1
+        return out
+    state = {"obj": obj.name, "resolution": int(resolution), "use_cycles": use_cycles, "res": res, "path": path,
+             "grid_key": gkey, "pixel_mm": pixel}
+    return work, state
+
+
+def compare_finish(context, state: dict, out: dict, samples: int = 16) -> dict:
+    """The main-thread end of a comparison: the Cycles render (it runs Blender's renderer, so it
+    stays on this thread, at the capped preview resolution), images and numbers."""
+    scene = context.scene
+    obj = bpy.data.objects[state["obj"]]
+    resolution, res = state["resolution"], state["res"]
+    rgba_d, st_d = out["d2vr"]
+    g = out["grid"]
+    if state["grid_key"] is not None:
+        cache.entry(obj).grids.setdefault(state["grid_key"], g)
     t_grid = float(g.reconstruction_seconds)
-    rgba_g, st_g = rendering.render_object(obj, cam, source="GRID", grid_size=resolution)
+    rgba_g, st_g = out["grid_render"]
     result = {"object": obj.name, "mode": obj.d2vr.mode, "resolution": res, "grid": resolution,
               "d2vr_seconds": st_d["total_seconds"], "grid_native_seconds": st_g["total_seconds"],
               "grid_reconstruct_seconds": t_grid, "rms_grid_native": _rms(rgba_d, rgba_g)}
     images.to_image("D2VR compare: D2VR", rgba_d)
     images.to_image("D2VR compare: grid (native)", rgba_g)
     diff = np.abs(rgba_d - rgba_g)
-    if use_cycles and obj.d2vr.mode == "DVR":
+    if state["use_cycles"] and obj.d2vr.mode == "DVR":
         vol_obj = obj.d2vr.vdb_object
-        if vol_obj is None or vol_obj.name not in scene.objects:
-            d2vr = native.module()
-            path = default_vdb_path(obj)
-            t1 = time.perf_counter()
-            d2vr.export_vdb(g, path)
-            result["vdb_export_seconds"] = time.perf_counter() - t1
-            obj.d2vr.vdb_path = path
-            vol_obj = import_volume(context, obj, path)
+        if state["path"]:
+            result["vdb_export_seconds"] = out["vdb_export_seconds"]
+            obj.d2vr.vdb_path = state["path"]
+            vol_obj = import_volume(context, obj, state["path"])
         rgba_c, t_c = render_cycles(context, vol_obj, samples, res)
         result.update(cycles_seconds=t_c, cycles_samples=int(samples), rms_cycles=_rms(rgba_d, rgba_c),
                       rms_cycles_vs_native_grid=_rms(rgba_g, rgba_c))
@@ -228,7 +306,15 @@ def compare(context, obj, resolution: int, use_cycles: bool = True, samples: int
     return result
 
 
-class D2VR_OT_compare(OnActiveVolume, bpy.types.Operator):
+def compare(context, obj, resolution: int, use_cycles: bool = True, samples: int = 16) -> dict:
+    """D2VR vs grid DVR for the scene camera, at once: images in bpy.data.images and a dict of numbers."""
+    work, state = compare_prepare(context, obj, resolution, use_cycles)
+    job = jobs.Job("compare", cache.uid(obj), "comparison", work)
+    job._run()
+    return compare_finish(context, state, job.outcome(), samples)
+
+
+class D2VR_OT_compare(jobs.JobOperator, OnActiveVolume, bpy.types.Operator):
     """Render D2VR and grid DVR (Cycles, and the native renderer on the grid) for the scene camera;
     show the difference image and the RMS and time of each"""
 
@@ -236,21 +322,31 @@ class D2VR_OT_compare(OnActiveVolume, bpy.types.Operator):
     bl_label = "Compare with grid DVR"
     bl_options = {"REGISTER"}
 
-    resolution: IntProperty(name="Grid resolution", default=128, min=8, max=1024)
+    resolution: IntProperty(name="Grid resolution", default=128, min=8, max=1024,
+                            description="Voxels per axis of the FBP grid compared with")
     use_cycles: BoolProperty(name="Cycles", default=True, description="Also render the grid with Cycles (DVR mode)")
-    samples: IntProperty(name="Cycles samples", default=16, min=1)
+    samples: IntProperty(name="Cycles samples", default=16, min=1, description="Cycles samples per pixel")
+    use_job: BoolProperty(default=False, options={"HIDDEN", "SKIP_SAVE"})
+    job_kind = "compare"
 
     def invoke(self, context, event):
         obj = active_volume(context)
         self.resolution = obj.d2vr.vdb_resolution
         self.samples = context.scene.d2vr.compare_samples
+        self.use_job = True
         return self.execute(context)
 
     @reports_user_errors
     def execute(self, context):
         obj = active_volume(context)
-        compare(context, obj, self.resolution, self.use_cycles, self.samples)
-        images.show(context, bpy.data.images["D2VR compare: difference"])
+        jobs.refuse_if_busy(self.job_kind, cache.uid(obj), obj.name)
+        work, self._state = compare_prepare(context, obj, self.resolution, self.use_cycles)
+        return self.run_job(context, cache.uid(obj), f"comparison of {obj.name}", work, obj.name,
+                            use_job=self.use_job)
+
+    def finish(self, context, job):
+        compare_finish(context, self._state, job.outcome(), self.samples)
+        images.show(context, bpy.data.images["D2VR compare: difference"], open_window=self.use_job)
         self.report({"INFO"}, context.scene.d2vr.last_compare)
         return {"FINISHED"}
 

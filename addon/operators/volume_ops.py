@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from .. import camera, objects, props, transfer
 from .common import OnActiveVolume, active_volume, reports_user_errors
@@ -69,4 +69,20 @@ class D2VR_OT_frame_camera(OnActiveVolume, bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (D2VR_OT_transfer_preset, D2VR_OT_auto_window, D2VR_OT_frame_camera)
+class D2VR_OT_report(bpy.types.Operator):
+    """Show a D2VR message in the status bar and the Info log (used after loading a file)"""
+
+    bl_idname = "d2vr.report"
+    bl_label = "D2VR message"
+    bl_options = {"INTERNAL"}
+
+    message: StringProperty(name="Message", default="")
+    level: EnumProperty(name="Level", items=[("WARNING", "Warning", ""), ("INFO", "Info", ""), ("ERROR", "Error", "")],
+                        default="WARNING")
+
+    def execute(self, context):
+        self.report({self.level}, self.message)
+        return {"FINISHED"}
+
+
+classes = (D2VR_OT_transfer_preset, D2VR_OT_auto_window, D2VR_OT_frame_camera, D2VR_OT_report)

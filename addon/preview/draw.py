@@ -21,7 +21,7 @@ import numpy as np
 import bpy
 import gpu
 
-from .. import cache, native, props, rendering, transfer
+from .. import cache, jobs, native, objects, props, rendering, transfer
 from . import renderer
 from .resources import Resources
 
@@ -122,6 +122,50 @@ def slice_settings(obj, fld, moving: bool) -> tuple[renderer.SliceSettings, floa
     return s, res
 
 
+_load_failed: dict[str, tuple] = {}  # uid -> (source key, message) of a failed background load
+
+
+def ensure_loaded(obj) -> bool:
+    """Whether obj's field is in memory; if not, starts loading it as a background job (the draw
+    shows "Loading" and the job redraws the views when done). A failed load is not retried for the
+    same source and settings: its message is shown instead."""
+    if cache.loaded(obj):
+        return True
+    uid = cache.uid(obj)
+    key = cache.set_key(obj)
+    failed = _load_failed.get(uid)
+    if failed is not None and failed[0] == key:
+        raise native.InvalidInput(failed[1])
+    job = jobs.running("load", uid)
+    if job is None:
+        req = cache.field_request(obj)  # SourceMissing: shown as the status
+        name = obj.name
+
+        def work(job):
+            return req.run(progress=job.sub_progress(0.0, 0.6),
+                           stage=lambda n: job.report_progress(0.6 if n == "filtering" else 0.0, n))
+
+        def done(job):
+            o = bpy.data.objects.get(name)
+            try:
+                result = job.outcome()
+            except Exception as e:  # noqa: BLE001 - user errors shown in the panel; bugs re-raised
+                if not (native.is_user_error(e) or jobs.is_cancel(e)):
+                    raise
+                _load_failed[uid] = (key, str(e))
+                _status[uid] = f"Preview unavailable: {e}"[:300]
+                jobs.tag_redraw()
+                return
+            if o is not None and cache.uid(o) == uid:
+                cache.install(o, req, result)
+                objects.sync_box(o)
+            jobs.tag_redraw()
+        job = jobs.begin("load", uid, f"loading {name}", work, name)
+        jobs.watch(job, done)
+    _status[uid] = f"Preview: {job.stage} {obj.name} ({100 * job.progress:.0f} %)"
+    return False
+
+
 def prepare(obj, s: renderer.SliceSettings):
     """Uploads what the preview of obj needs; returns (resources, box lo, box hi)."""
     fld = cache.field(obj)
@@ -163,6 +207,8 @@ def _matrix_key(m) -> tuple:
 def draw_object(obj, region, rv3d, moving: bool) -> None:
     global frames_drawn
     uid = cache.uid(obj)
+    if not ensure_loaded(obj):
+        return
     fld = cache.field(obj)
     s, res_factor = slice_settings(obj, fld, moving)
     ow = max(1, int(round(region.width * res_factor)))

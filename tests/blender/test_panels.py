@@ -18,6 +18,11 @@ class Recorder:
         self.alert = False
         self.enabled = True
 
+    def __setattr__(self, name, value):
+        if name in ("use_property_split", "use_property_decorate"):
+            self._log.append((name, value))
+        object.__setattr__(self, name, value)
+
     def prop(self, data, name, **kw):
         assert hasattr(data, name) or name in data.bl_rna.properties, f"{type(data).__name__} has no {name}"
         self._log.append(("prop", name))
@@ -130,7 +135,7 @@ def test_import_dialog_draws_the_same_preprocessing_as_the_panel(scene):
     assert set(props.PREPROCESSING) <= set(drawn), set(props.PREPROCESSING) - set(drawn)
     log.clear()
     panels.draw_preprocessing(Recorder(log), obj.d2vr)  # defaults: no centre column, no crop fields
-    assert [n for _, n in log] == ["center_mode", "rotation", "use_crop", "bin", "use_pixel_size"]
+    assert [n for k, n in log if k == "prop"] == ["center_mode", "rotation", "use_crop", "bin", "use_pixel_size"]
 
 
 def test_volume_operators_need_an_active_volume(scene):
@@ -140,3 +145,53 @@ def test_volume_operators_need_an_active_volume(scene):
     assert not any(op.poll() for op in ops)
     add_phantom(views=8, size=8)
     assert all(op.poll() for op in ops)
+
+
+def test_every_panel_uses_property_split_without_decorators(scene):
+    """Blender's layout for settings: labels in their own column (not cut off at the default sidebar
+    width) and no animation dots, in every D2VR panel that draws properties."""
+    from d2vr_blender import panels
+
+    add_phantom(views=8, size=8, mode="DVR")
+    ctx = bpy.context
+    for cls in panels.classes:
+        if cls is panels.RENDER_PT_d2vr:
+            continue  # (its poll asks for the D2VR engine; drawn below)
+        if hasattr(cls, "poll") and not cls.poll(ctx):
+            continue
+        log = []
+        draw(cls, ctx, log)
+        if any(k == "prop" for k, _ in log):
+            assert ("use_property_split", True) in log, cls.__name__
+            assert ("use_property_decorate", False) in log, cls.__name__
+    log = []
+    draw(panels.RENDER_PT_d2vr, ctx, log)
+    assert ("use_property_split", True) in log
+    assert {"step_mm", "preview_quality", "use_culling", "octree_depth", "render_max_px"} <= {n for k, n in log if k == "prop"}
+
+
+def test_render_properties_has_the_engines_panel(scene):
+    from d2vr_blender import panels
+
+    cls = panels.RENDER_PT_d2vr
+    assert cls.bl_space_type == "PROPERTIES" and cls.bl_context == "render" and cls.COMPAT_ENGINES == {"D2VR"}
+    assert hasattr(bpy.types, "RENDER_PT_d2vr")
+    scene.render.engine = "BLENDER_EEVEE"
+    assert not cls.poll(bpy.context)
+    scene.render.engine = "D2VR"
+    assert cls.poll(bpy.context)
+
+
+def test_every_setting_has_a_tooltip_and_attenuations_show_enough_digits(scene):
+    from d2vr_blender import props
+
+    for cls in (props.D2VR_PG_object, props.D2VR_PG_scene):
+        for prop in cls.bl_rna.properties:
+            if prop.identifier in ("rna_type", "name") or prop.is_hidden:
+                continue
+            assert prop.description.strip(), f"{cls.__name__}.{prop.identifier} has no tooltip"
+    rna = props.D2VR_PG_object.bl_rna.properties
+    # Attenuations are ~1e-3 per mm on real scans (tooth.h5: threshold 0.0033): 6 decimals show 4
+    # significant digits of them; the label says the unit.
+    for name in ("tf_vmin", "tf_vmax", "iso_value", "window"):
+        assert rna[name].precision >= 6 and "1/mm" in rna[name].name, name

@@ -158,22 +158,3 @@ def test_command_line_frame_and_animation(scene, tmp_path):
     imgs = [d2vr.read_image(str(tmp_path / f)) for f in frames]
     np.testing.assert_array_equal(imgs[0], first)
     assert np.abs(imgs[0] - imgs[2]).max() > 1e-3  # the camera turned
-
-
-def test_background_render_worker_thread(scene, d2vr):
-    """The worker of Render image (UI): a thread renders while Python keeps running; same pixels."""
-    obj = framed_scene(scene, "DVR")
-    from d2vr_blender import camera
-    from d2vr_blender.operators.render_image import BackgroundRender
-
-    cam = camera.from_blender(scene.camera, scene, obj)
-    job = BackgroundRender(obj, cam)
-    job.start()
-    rgba, stats = job.result(timeout=60)
-    assert job.progress == pytest.approx(1.0)
-    np.testing.assert_array_equal(rgba, native_image(scene, obj))
-    job = BackgroundRender(obj, cam)
-    job.cancel()
-    job.start()
-    with pytest.raises(d2vr.Cancelled):
-        job.result(timeout=60)
