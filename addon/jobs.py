@@ -29,6 +29,9 @@ from . import native
 
 #: Seconds between two polls of a running job (progress, status line, completion).
 POLL_S = 0.05
+#: Seconds between two changes of the status-bar line: each change redraws the window, which costs
+#: seconds on a software OpenGL (Mesa llvmpipe) under load.
+STATUS_S = 1.0
 
 
 class JobBusy(native.UserError, RuntimeError):
@@ -134,7 +137,7 @@ def refuse_if_busy(kind: str, key: str, name: str = "") -> None:
     """JobBusy if a job of that kind runs for that object key."""
     other = _running.get((kind, key))
     if other is not None:
-        raise JobBusy(f"D2VR: {other.label} of '{name or key}' is still running ({100 * other.progress:.0f} %); "
+        raise JobBusy(f"D2VR: the {other.label} is still running ({100 * other.progress:.0f} %); "
                       f"wait for it, or press Esc over its window to cancel it, before starting another")
 
 
@@ -214,6 +217,7 @@ class JobOperator:
         wm.progress_begin(0.0, 1.0)
         self._timer = wm.event_timer_add(POLL_S * 2, window=context.window)
         wm.modal_handler_add(self)
+        self._status_at = time.perf_counter()
         self._status(context, self._job.status())
         return {"RUNNING_MODAL"}
 
@@ -238,7 +242,10 @@ class JobOperator:
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         context.window_manager.progress_update(job.progress)
-        self._status(context, job.status())
+        now = time.perf_counter()
+        if now - getattr(self, "_status_at", 0.0) >= STATUS_S:
+            self._status_at = now
+            self._status(context, job.status())
         if job.running():
             return {"RUNNING_MODAL"}
         self._stop(context)

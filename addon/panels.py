@@ -159,10 +159,10 @@ class D2VR_PT_reconstruction(_D2VRPanel, bpy.types.Panel):
         col.prop(p, "interpolation")
         col.prop(p, "gradient")
         col.prop(p, "step_mm")
-        col.prop(p, "use_culling")
+        col.column(heading="Empty space").prop(p, "use_culling", text="Skip")
         sub = col.column()
         sub.active = p.use_culling
-        sub.prop(p, "octree_depth")
+        sub.prop(p, "octree_depth", text="Octree")
 
 
 class D2VR_PT_transfer(_D2VRPanel, bpy.types.Panel):
@@ -188,7 +188,7 @@ class D2VR_PT_transfer(_D2VRPanel, bpy.types.Panel):
         col = split(layout.column())
         col.prop(p, "tf_vmin")
         col.prop(p, "tf_vmax")
-        col.prop(p, "tf_reference_mm")
+        col.prop(p, "tf_reference_mm", text="Slab (mm)")
         col.operator("d2vr.auto_window", icon="AUTO")
 
 
@@ -205,12 +205,12 @@ class D2VR_PT_preview(_D2VRPanel, bpy.types.Panel):
         layout.active = p.show_preview
         layout.prop(p, "preview_source", expand=True)
         split(layout)
-        layout.prop(p, "preview_quality")
+        layout.prop(p, "preview_quality", text="Quality")
         col = layout.column()
         col.active = p.preview_quality == "CUSTOM"
         col.prop(p, "preview_slices")
         col.prop(p, "preview_resolution")
-        layout.prop(p, "preview_orbit_views")
+        layout.prop(p, "preview_orbit_views", text="Orbit views")
         if p.preview_source == "GRID":
             layout.prop(p, "preview_grid_size")
         from . import preview

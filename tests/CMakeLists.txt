@@ -69,6 +69,13 @@ add_test(NAME blender_gpu_preview
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --gpu --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
           --cache ${PROJECT_BINARY_DIR}/mesa_shader_cache)
 set_tests_properties(blender_gpu_preview PROPERTIES LABELS "blender;gpu" SKIP_RETURN_CODE 77 TIMEOUT 300 RUN_SERIAL ON)
+# The add-on's first minutes in a window (Xvfb): import, modes, jobs, responsiveness, screenshots
+# into out/screenshots/ (the README's). Under label gpu only: it takes minutes on software OpenGL.
+add_test(NAME blender_gui_first_minutes
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --gpu --blender-arg=--enable-event-simulate
+          --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender --cache ${PROJECT_BINARY_DIR}/mesa_shader_cache
+          --script ${CMAKE_CURRENT_SOURCE_DIR}/blender/gui_first_minutes.py -- --out ${PROJECT_SOURCE_DIR}/out/screenshots)
+set_tests_properties(blender_gui_first_minutes PROPERTIES LABELS gpu SKIP_RETURN_CODE 77 TIMEOUT 600 RUN_SERIAL ON)
 add_test(NAME sample_blender_render
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/blender/launch.py --addon ${PROJECT_BINARY_DIR}/addon/d2vr_blender
           --script ${PROJECT_SOURCE_DIR}/samples/blender_render.py --

@@ -36,6 +36,9 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
     ap.add_argument("--script", default="", help="run this Blender Python script (with the arguments after --) "
                                                   "instead of the tests, e.g. samples/blender_render.py")
+    ap.add_argument("--blender-arg", action="append", default=[],
+                    help="an extra Blender argument (repeatable), e.g. --enable-event-simulate")
+    ap.add_argument("--screen", default="1280x1024x24", help="Xvfb screen (with --gpu)")
     ap.add_argument("pytest_args", nargs="*")
     a = ap.parse_args(argv)
     if not a.blender or not os.path.exists(a.blender):
@@ -67,9 +70,10 @@ def main(argv=None) -> int:
         env["D2VR_TEST_GPU"] = "1" if a.gpu else "0"
         env.pop("PYTHONPATH", None)  # the add-on must find its own bundled d2vr
         run_py = os.path.abspath(a.script) if a.script else os.path.join(HERE, "run.py")
-        cmd = [a.blender, "--factory-startup", "-noaudio", "--python-exit-code", "1", "--python", run_py, "--"]
+        cmd = [a.blender, "--factory-startup", "-noaudio", *a.blender_arg, "--python-exit-code", "1",
+               "--python", run_py, "--"]
         if a.gpu:
-            cmd = [xvfb, "-a", "-s", "-screen 0 1280x1024x24"] + cmd
+            cmd = [xvfb, "-a", "-s", f"-screen 0 {a.screen}"] + cmd
         else:
             cmd.insert(1, "-b")
         cmd += a.pytest_args
