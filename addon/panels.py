@@ -97,9 +97,9 @@ class D2VR_PT_main(bpy.types.Panel):
         layout.prop(p, "mode", expand=True)
         col = split(layout.column())
         if p.mode == "ISO":
-            col.prop(p, "iso_value")
+            col.prop(p, "iso_value", text="Iso (1/mm)")
             col.prop(p, "shade")
-            col.prop(p, "surface_color")
+            col.prop(p, "surface_color", text="Colour")
         elif p.mode == "MIP":
             col.prop(p, "window")
         elif p.mode == "DRR":

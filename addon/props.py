@@ -11,7 +11,7 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorPro
                        IntVectorProperty, PointerProperty, StringProperty)
 
 MODES = [
-    ("ISO", "Isosurface", "First crossing of the iso value, shaded with projection-derived gradients"),
+    ("ISO", "Iso", "Isosurface: first crossing of the iso value, shaded with projection-derived gradients"),
     ("DVR", "DVR", "Emission-absorption volume rendering through the transfer function"),
     ("MIP", "MIP", "Maximum intensity projection"),
     ("DRR", "DRR", "Line integral (digitally reconstructed radiograph)"),

@@ -108,6 +108,9 @@ def register_extra() -> None:
 
 def unregister_extra() -> None:
     global _draw_handle
+    from .. import jobs
+
+    jobs.cancel_all()
     if _draw_handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_draw_handle, "WINDOW")
         _draw_handle = None

@@ -146,6 +146,35 @@ def job_alive() -> bool:
     return any(j.running() for j in list(jobs._running.values()))
 
 
+#: Per phase: the longest time the main thread spent in D2VR's own job code in one go - starting a
+#: job (run_job) and each poll while its worker runs (modal) - the part of a stall the add-on causes.
+held: dict[str, float] = {}
+
+
+def instrument_jobs() -> None:
+    """Times JobOperator.run_job and .modal (Blender looks operator methods up at each call)."""
+    from d2vr_blender import jobs
+
+    start, modal = jobs.JobOperator.run_job, jobs.JobOperator.modal
+
+    def timed_start(self, *a, **kw):
+        t0 = time.perf_counter()
+        try:
+            return start(self, *a, **kw)
+        finally:
+            held[phase] = max(held.get(phase, 0.0), time.perf_counter() - t0)
+
+    def timed_modal(self, context, event):
+        alive = getattr(self, "_job", None) is not None and self._job.running()
+        t0 = time.perf_counter()
+        try:
+            return modal(self, context, event)
+        finally:
+            if alive:  # (the completion, after the worker ended, shows the result: not a poll)
+                held[phase] = max(held.get(phase, 0.0), time.perf_counter() - t0)
+    jobs.JobOperator.run_job, jobs.JobOperator.modal = timed_start, timed_modal
+
+
 def set_phase(name: str) -> None:
     global phase, _last_tick
     phase = name
@@ -344,6 +373,7 @@ def main() -> None:
         print(f"gui_first_minutes: add-on {ADDON} did not enable")
         sys.exit(2)
     instrument_preview()
+    instrument_jobs()
     count_redraws()
     if os.environ.get("D2VR_TEST_SAMPLE") == "1":
         import threading
@@ -361,14 +391,16 @@ def main() -> None:
         results["preview_draws_s"] = draws
         results["redraws"] = redraws
         job_phases = [k for k in stalls if k.endswith("job")]
-        # A gap with a redraw in it is the cost of drawing (software OpenGL on a loaded machine: seconds
-        # here, whatever runs); a gap without one is the main thread held by something else.
-        worst = max((during_job.get(k, {}).get("max_gap_without_redraw_s", 0.0) for k in job_phases), default=0.0)
+        # The rule: while a job runs, the add-on holds the main thread at most MAX_STALL_S at a time
+        # (starting it, each poll). Tick gaps also hold every redraw, which on software OpenGL on a
+        # loaded machine costs seconds whatever runs: reported (max_stall_s, during_job), not judged.
+        results["main_thread_held_s"] = {k: round(v, 3) for k, v in held.items()}
+        worst = max((held.get(k, 0.0) for k in job_phases), default=0.0)
         results["max_job_stall_s"] = round(worst, 3)
         results["ticks_during_render_job"] = during_job.get("render job", {}).get("ticks", 0)
-        # The control: a synchronous render (what Render image was) must show up as a stall.
-        control = stalls.get("control: synchronous render", 0.0)
-        results["control_detected"] = control > MAX_STALL_S and "control: synchronous render" not in during_job
+        # The control: the same render synchronously (what Render image was) must be caught.
+        control = held.get("control: synchronous render", 0.0)
+        results["control_detected"] = control > MAX_STALL_S
         ok = (rc == 0 and worst <= MAX_STALL_S and results.get("second_render_refused", False)
               and results["ticks_during_render_job"] >= 3
               and results["control_detected"] and results.get("render_shown_in_image_editor", False))
