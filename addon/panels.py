@@ -217,7 +217,10 @@ class D2VR_PT_preview(_D2VRPanel, bpy.types.Panel):
 
         note = preview.status_text(active_volume(context))
         if note:
-            layout.label(text=note)
+            col = layout.column(align=True)
+            col.alert = note.startswith("Preview unavailable")
+            for line in source_info.wrap(note, 40):
+                col.label(text=line)
 
 
 class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):

@@ -278,15 +278,28 @@ def steps():
     set_phase("import job")
     with override():
         if os.path.isdir(savu):
-            r = bpy.ops.d2vr.import_projections("EXEC_DEFAULT", filepath=savu, use_job=True)
+            # As a user does: File > Import opens the file browser (invoke), Accept runs execute.
+            r = bpy.ops.d2vr.import_projections("INVOKE_DEFAULT", filepath=savu + os.sep)
             results["data"] = "savu_image_test"
         else:
             r = bpy.ops.d2vr.add_phantom("INVOKE_DEFAULT", views=96, size=128, radius_mm=10.0)
             results["data"] = "phantom (shared data absent)"
     assert "RUNNING_MODAL" in r or "FINISHED" in r, r
+    if results["data"] == "savu_image_test":
+        yield 1.0
+        fwin, farea, fregion = window_area("FILE_BROWSER")
+        assert farea is not None, "the import did not open a file browser"
+        # Accept (Return over the browser; file.execute from a script crashes 3.4 when it closes
+        # the browser's window under a context override).
+        x, y = fregion.x + fregion.width // 2, fregion.y + fregion.height // 2
+        fwin.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+        fwin.event_simulate(type="RET", value="PRESS", x=x, y=y)
+        fwin.event_simulate(type="RET", value="RELEASE", x=x, y=y)
+        yield 0.5
     t0 = time.perf_counter()
     yield lambda: not jobs_running() and active() is not None and cache.loaded(active())
     results["phases"]["import job"] = {"seconds": round(time.perf_counter() - t0, 2)}
+    results["file_browser_closed"] = window_area("FILE_BROWSER")[1] is None
     obj = active()
     set_phase("first draw")
     yield from click_d2vr_tab(win, area)
@@ -402,6 +415,7 @@ def main() -> None:
         control = held.get("control: synchronous render", 0.0)
         results["control_detected"] = control > MAX_STALL_S
         ok = (rc == 0 and worst <= MAX_STALL_S and results.get("second_render_refused", False)
+              and results.get("file_browser_closed", True)
               and results["ticks_during_render_job"] >= 3
               and results["control_detected"] and results.get("render_shown_in_image_editor", False))
         os.makedirs(ARGS.out, exist_ok=True)
