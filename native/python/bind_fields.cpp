@@ -86,7 +86,7 @@ void bind_fields(py::module_& m) {
 
     py::class_<ProjectionField, Field, std::shared_ptr<ProjectionField>>(
         m, "ProjectionField", "D2VR: f(x) = sum_i w_i Q_i(M_i x) straight from the filtered projections.")
-        .def(py::init([](const ProjectionSet& set, const std::string& interpolation, const std::string& filter,
+        .def(py::init([](std::shared_ptr<ProjectionSet> set, const std::string& interpolation, const std::string& filter,
                          double cutoff, const std::string& gradient, bool with_gradients) {
                  ProjectionFieldOptions o;
                  o.interpolation = parse_interpolation(interpolation);
@@ -95,7 +95,8 @@ void bind_fields(py::module_& m) {
                  o.gradient = parse_gradient_method(gradient);
                  o.with_gradients = with_gradients;
                  py::gil_scoped_release nogil;
-                 return std::make_shared<ProjectionField>(set, o);
+                 // Shares the set (kept only for spectral gradients made on demand), never copies it.
+                 return std::make_shared<ProjectionField>(std::shared_ptr<const ProjectionSet>(std::move(set)), o);
              }),
              py::arg("set"), py::arg("interpolation") = "linear", py::arg("filter") = "ram-lak", py::arg("cutoff") = 1.0,
              py::arg("gradient") = "finite-difference", py::arg("with_gradients") = false)

@@ -65,7 +65,7 @@ void bind_geometry(py::module_& m) {
         },
         py::arg("angles_rad"), py::arg("weighting") = "auto", "FBP weights w_i (rad) for a list of angles.");
 
-    py::class_<ProjectionSet>(m, "ProjectionSet",
+    py::class_<ProjectionSet, std::shared_ptr<ProjectionSet>>(m, "ProjectionSet",
                               "K views x V rows x U columns of line integrals (float32, [view][row][column]) with geometry.")
         .def(py::init([](const py::object& data_obj, ParallelGeometry geometry) {
                  const FloatArray data = real_floats("ProjectionSet", "data", data_obj);

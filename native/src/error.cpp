@@ -219,7 +219,8 @@ void check_allocation(const char* where, std::initializer_list<MemoryPart> parts
     std::string items;
     for (const MemoryPart& p : parts) {
         total += p.bytes;
-        if (*p.what) items += (items.empty() ? "" : ", ") + std::string(p.what) + " " + size_text(p.bytes);
+        // Parts not held this time (0 bytes) are not listed.
+        if (*p.what && p.bytes != 0.0) items += (items.empty() ? "" : ", ") + std::string(p.what) + " " + size_text(p.bytes);
     }
     const MemoryBudget b = memory_budget(limit_bytes);
     if (!(total >= 0.0) || total > b.bytes)

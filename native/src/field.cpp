@@ -1,11 +1,71 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
+#include <d2vr/error.hpp>
 #include <d2vr/field.hpp>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <cmath>
 #include <vector>
 
 namespace d2vr {
+
+CellLattice CellLattice::over(const Aabb& box, std::size_t n) {
+    CellLattice c;
+    c.box = box;
+    c.n = n;
+    for (int a = 0; a < 3; ++a) {
+        c.h[a] = (box.hi[a] - box.lo[a]) / double(n);
+        c.widen[a] = 1e-5 * c.h[a] + 4.0 * std::numeric_limits<float>::epsilon() *
+                                         std::max(std::abs(box.lo[a]), std::abs(box.hi[a]));
+    }
+    return c;
+}
+
+Aabb CellLattice::cell(std::size_t ix, std::size_t iy, std::size_t iz) const {
+    const std::size_t idx[3] = {ix, iy, iz};
+    Aabb b;
+    for (int a = 0; a < 3; ++a) {
+        b.lo[a] = edge(a, idx[a]) - widen[a];
+        b.hi[a] = edge(a, idx[a] + 1) + widen[a];
+    }
+    return b;
+}
+
+std::array<float, 2> Field::range_over(const Aabb&) const {
+    throw_error<InvalidArgument>("Field.range_over: field '", name(),
+                                 "' has no min-max bounds; expected a field with has_range_bounds() (ProjectionField, "
+                                 "GridField, or one that overrides range_over)");
+}
+
+void Field::range_over_cells(const CellLattice& cells, float* lo, float* hi, const ProgressCallback& progress) const {
+    const std::size_t n = cells.n;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n * n), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t zy = r.begin(); zy < r.end(); ++zy) {
+            for (std::size_t ix = 0; ix < n; ++ix) {
+                const auto b = range_over(cells.cell(ix, zy % n, zy / n));
+                lo[zy * n + ix] = b[0];
+                hi[zy * n + ix] = b[1];
+            }
+        }
+    });
+    if (progress && !progress(0.95)) throw_error<Cancelled>("Field.range_over_cells: cancelled after the leaves");
+}
+
+void Field::values_on_slice(double z, std::size_t nx, std::size_t ny, double x0, double dx, double y0, double dy,
+                            float* out) const {
+    const std::size_t n = nx * ny;
+    std::vector<float> p(3 * n);
+    for (std::size_t j = 0; j < ny; ++j)
+        for (std::size_t i = 0; i < nx; ++i) {
+            float* q = &p[3 * (j * nx + i)];
+            q[0] = static_cast<float>(x0 + static_cast<double>(i) * dx);
+            q[1] = static_cast<float>(y0 + static_cast<double>(j) * dy);
+            q[2] = static_cast<float>(z);
+        }
+    values(p.data(), n, out);
+}
 
 void Field::values_along_ray(const std::array<float, 3>& o, const std::array<float, 3>& d, float t0, float dt,
                              std::size_t n, float* out) const {

@@ -1,7 +1,6 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #include <d2vr/error.hpp>
 #include <d2vr/grid_field.hpp>
-#include <d2vr/projection_field.hpp>
 
 #include <tbb/blocked_range2d.h>
 #include <tbb/parallel_for.h>
@@ -112,9 +111,9 @@ GridField GridField::reconstruct(const Field& field, std::array<std::size_t, 3> 
     double h[3];
     for (int a = 0; a < 3; ++a) h[a] = (box.hi[a] - box.lo[a]) / static_cast<double>(n[a]);
     // Slabs of z slices, parallel inside, progress and cancellation between slabs on this thread.
-    // A parallel-beam ProjectionField back-projects whole slices (one blended row per view).
-    const auto* pf = dynamic_cast<const ProjectionField*>(&field);
-    const bool by_slice = pf && pf->shares_rows();
+    // A field with fast slices (a parallel-beam ProjectionField: one blended row per view)
+    // back-projects whole slices.
+    const bool by_slice = field.has_fast_slices();
     // 32 slabs, or more where a slab would exceed ~2.5e8 look-ups (~0.2 s), so cancel (and
     // Ctrl-C in Python) answers promptly on large grids too.
     const double per_slice = static_cast<double>(n[0]) * static_cast<double>(n[1]) * std::max(1.0, field.lookups_per_value());
@@ -129,7 +128,7 @@ GridField GridField::reconstruct(const Field& field, std::array<std::size_t, 3> 
                               [&](const tbb::blocked_range2d<std::size_t>& r) {
                                   for (std::size_t z = r.rows().begin(); z < r.rows().end(); ++z) {
                                       const std::size_t y0 = r.cols().begin(), ny = r.cols().end() - y0;
-                                      pf->values_on_slice(box.lo[2] + (static_cast<double>(z) + 0.5) * h[2], n[0], ny,
+                                      field.values_on_slice(box.lo[2] + (static_cast<double>(z) + 0.5) * h[2], n[0], ny,
                                                           box.lo[0] + 0.5 * h[0], h[0],
                                                           box.lo[1] + (static_cast<double>(y0) + 0.5) * h[1], h[1],
                                                           data.data() + (z * n[1] + y0) * n[0]);

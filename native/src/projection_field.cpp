@@ -6,6 +6,7 @@
 // magnitudes, which matters at K in the thousands).
 #include <d2vr/error.hpp>
 #include <d2vr/projection_field.hpp>
+#include <d2vr/projection_model.hpp>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -99,9 +100,8 @@ void accumulate_chunk(const Geometry1& g, const std::vector<ViewMatrix>& mats, c
     }
     const std::size_t views = mats.size();
     for (std::size_t i = 0; i < views; ++i) {
-        // Hoisted into locals: the vectoriser will not gather through references into `mats`.
-        const float m0 = mats[i][0], m1 = mats[i][1], m2 = mats[i][2], m3 = mats[i][3];
-        const float m4 = mats[i][4], m5 = mats[i][5], m6 = mats[i][6], m7 = mats[i][7];
+        // Hoisted into a local: the vectoriser will not gather through references into `mats`.
+        const AffineView<float> view(mats[i]);
         const float w = weights[i];
         const float* __restrict q = g.q + i * g.view_stride;
         const float* __restrict dq = Mode == 1 && g.dq ? g.dq + i * g.view_stride : q;
@@ -110,8 +110,8 @@ void accumulate_chunk(const Geometry1& g, const std::vector<ViewMatrix>& mats, c
         const int max_bu = g.max_base_u, max_bv = g.max_base_v;
         // No `omp simd` here: GCC then privatises the tap-weight arrays to memory and gives up.
         for (std::size_t k = 0; k < n; ++k) {
-            const float u = m0 * px[k] + m1 * py[k] + m2 * pz[k] + m3;
-            const float v = m4 * px[k] + m5 * py[k] + m6 * pz[k] + m7;
+            const float u = view.u(px[k], py[k], pz[k]);
+            const float v = view.v(px[k], py[k], pz[k]);
             miss[k] += static_cast<int>(u < 0.0f) | static_cast<int>(u > cols) | static_cast<int>(v < 0.0f) |
                        static_cast<int>(v > rows);
             // Index space: stored sample j sits at s = j; a pixel centre u = c + 0.5 is s = c + apron.
@@ -145,9 +145,9 @@ void accumulate_chunk(const Geometry1& g, const std::vector<ViewMatrix>& mats, c
                     qu += wv[a] * dr;
                 }
                 // grad f += w (dQ/du grad u + dQ/dv grad v); grad u, grad v are the matrix rows.
-                acc[0][k] += w * (qu * m0 + qv * m4);
-                acc[1][k] += w * (qu * m1 + qv * m5);
-                acc[2][k] += w * (qu * m2 + qv * m6);
+                acc[0][k] += w * (qu * view.u_x + qv * view.v_x);
+                acc[1][k] += w * (qu * view.u_y + qv * view.v_y);
+                acc[2][k] += w * (qu * view.u_z + qv * view.v_z);
             }
         }
         if ((i + 1) % kViewBlock == 0 || i + 1 == views) {
@@ -170,12 +170,12 @@ void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatr
     alignas(64) float wv[T][kChunk];
     alignas(64) int row_base[kChunk], miss[kChunk];
     double total[kChunk];
-    const float m6 = mats[0][6], m7 = mats[0][7];
+    const AffineView<float> a0(mats[0]);
     const int pitch = static_cast<int>(g.pitch);
     for (std::size_t k = 0; k < n; ++k) {
         px[k] = p[3 * k];
         py[k] = p[3 * k + 1];
-        const float v = m6 * p[3 * k + 2] + m7;
+        const float v = a0.v_z_only(p[3 * k + 2]);
         miss[k] = static_cast<int>(v < 0.0f) | static_cast<int>(v > g.rows);
         float sv = v - 0.5f + g.apron_v;
         if constexpr (I == Interpolation::nearest) sv += 0.5f;
@@ -189,13 +189,13 @@ void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatr
     }
     const std::size_t views = mats.size();
     for (std::size_t i = 0; i < views; ++i) {
-        const float m0 = mats[i][0], m1 = mats[i][1], m3 = mats[i][3];
+        const AffineView<float> view(mats[i]);
         const float w = weights[i];
         const float* __restrict q = g.q + i * g.view_stride;
         const float cols = g.cols, au = g.apron_u;
         const int max_bu = g.max_base_u;
         for (std::size_t k = 0; k < n; ++k) {
-            const float u = m0 * px[k] + m1 * py[k] + m3;
+            const float u = view.u_xy(px[k], py[k]);
             miss[k] += static_cast<int>(u < 0.0f) | static_cast<int>(u > cols);
             float su = u - 0.5f + au;
             if constexpr (I == Interpolation::nearest) su += 0.5f;
@@ -277,7 +277,21 @@ void check_float_range(const FilteredProjections& fp, const std::vector<float>& 
 }
 }  // namespace
 
+namespace {
+const ProjectionSet& non_null(const std::shared_ptr<const ProjectionSet>& set) {
+    if (!set) throw_error<InvalidArgument>("ProjectionField: set is null; expected a ProjectionSet");
+    return *set;
+}
+}  // namespace
+
 ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOptions options)
+    : ProjectionField(set, nullptr, std::move(options)) {}
+
+ProjectionField::ProjectionField(std::shared_ptr<const ProjectionSet> set, ProjectionFieldOptions options)
+    : ProjectionField(non_null(set), set, std::move(options)) {}
+
+ProjectionField::ProjectionField(const ProjectionSet& set, std::shared_ptr<const ProjectionSet> shared,
+                                 ProjectionFieldOptions options)
     : m_views(set.views()),
       m_rows(set.rows()),
       m_cols(set.cols()),
@@ -286,33 +300,38 @@ ProjectionField::ProjectionField(const ProjectionSet& set, ProjectionFieldOption
       m_du_mm(set.geometry().du_mm),
       m_dv_mm(set.geometry().dv_mm),
       m_tables(std::make_shared<Tables>()) {
+    validate_affine(m_matrices, "ProjectionField");
     for (double w : set.weights()) m_weights.push_back(static_cast<float>(w));
     const bool need_du = options.with_gradients && options.gradient == GradientMethod::spectral;
+    // The set is read again only to make dQ/du on demand (spectral, not made now): keep it then,
+    // shared with the caller where it holds a shared_ptr, else as a private copy.
+    const bool keep_set = options.gradient == GradientMethod::spectral && !need_du;
+    const bool copy_set = keep_set && !shared;
     m_options.filter.derivative_u = need_du;
     if (m_options.filter.apron < 3)
         throw_error<InvalidArgument>("ProjectionField: filter.apron is ", m_options.filter.apron,
                                      "; expected >= 3 (the cubic kernels reach 2 columns beyond the detector)");
     {
         // Everything the build holds at its peak, checked once before any of it is allocated: the
-        // retained copy of the set, the filtered rows (and dQ/du) with their column aprons, and the
+        // retained copy of the set (if one is kept), the filtered rows (and dQ/du) with their column aprons, and the
         // sampling tables built from them with kApronV rows above and below (the filtered rows are
         // freed after the tables are laid out, but both live while it runs).
         const double views = double(m_views), rows = double(m_rows), pitch = double(m_cols + 2 * m_options.filter.apron);
         const double copies = need_du ? 2.0 : 1.0;
         check_allocation("ProjectionField",
-                         {{"retained set copy", views * rows * double(m_cols) * sizeof(float)},
+                         {{"retained set copy", copy_set ? views * rows * double(m_cols) * sizeof(float) : 0.0},
                           {"filtered projections", copies * views * rows * pitch * sizeof(float)},
                           {"sampling tables", copies * views * (rows + 2 * kApronV) * pitch * sizeof(float)}});
     }
-    m_set = std::make_shared<const ProjectionSet>(set);
+    if (keep_set) m_set = copy_set ? std::make_shared<const ProjectionSet>(set) : std::move(shared);
+    m_set_is_copy = copy_set;
     const FilteredProjections fp = filter_projections(set, m_options.filter);
     check_float_range(fp, m_weights);
     build_tables(*m_tables, fp);
     if (need_du) std::call_once(m_tables->gradient_once, [] {});
     m_shares_rows = std::all_of(m_matrices.begin(), m_matrices.end(), [&](const ViewMatrix& m) {
-        const ViewMatrix& m0 = m_matrices.front();
-        return m[4] == 0.0f && m[5] == 0.0f && m[6] == m0[6] && m[7] == m0[7] && m[8] == 0.0f && m[9] == 0.0f &&
-               m[10] == 0.0f && m[11] == 1.0f;
+        const AffineView<float> a(m), a0(m_matrices.front());
+        return a.v_x == 0.0f && a.v_y == 0.0f && a.v_z == a0.v_z && a.v_c == a0.v_c && is_affine(m);
     });
     const double r = set.covered_radius_mm();
     const auto z = set.covered_z_mm();
@@ -342,6 +361,19 @@ void ProjectionField::ensure_gradients() const {
         const FilteredProjections fp = filter_projections(*m_set, fo);
         layout_view_tables(fp.dq_du, m_views, m_rows, fp.pitch(), m_options.interpolation, m_tables->dq);
     });
+}
+
+GradientPreparation ProjectionField::prepare_gradients() const {
+    if (m_options.gradient != GradientMethod::spectral) return {true, "finite differences of f"};
+    const bool had = has_gradients();
+    ensure_gradients();
+    return {false, had ? "already present" : "made dQ/du"};
+}
+
+std::size_t ProjectionField::memory_bytes() const {
+    std::size_t bytes = sizeof(float) * (m_tables->q.size() + m_tables->dq.size());
+    if (m_set && m_set_is_copy) bytes += sizeof(float) * m_set->data().size();
+    return bytes;
 }
 
 ViewTable ProjectionField::view_table(std::size_t i) const {
@@ -469,25 +501,15 @@ void accumulate_slice_view(const float* __restrict row, int max_base, float apro
 void ProjectionField::values_on_slice(double z, std::size_t nx, std::size_t ny, double x0, double dx, double y0,
                                       double dy, float* out) const {
     const std::size_t n = nx * ny;
-    if (!m_shares_rows) {
-        // General geometry: the point sampler on the lattice.
-        std::vector<float> p(3 * n);
-        for (std::size_t j = 0; j < ny; ++j)
-            for (std::size_t i = 0; i < nx; ++i) {
-                float* q = &p[3 * (j * nx + i)];
-                q[0] = static_cast<float>(x0 + static_cast<double>(i) * dx);
-                q[1] = static_cast<float>(y0 + static_cast<double>(j) * dy);
-                q[2] = static_cast<float>(z);
-            }
-        values(p.data(), n, out);
+    if (!m_shares_rows) {  // general geometry: the point sampler on the lattice
+        Field::values_on_slice(z, nx, ny, x0, dx, y0, dy, out);
         return;
     }
     const Interpolation interp = m_options.interpolation;
     const ViewTable t0 = view_table(0);
     const int taps = kernel_taps(interp);
     // The slice's row weights, shared by every view (v depends on z only).
-    const ViewMatrix& m0 = m_matrices.front();
-    const float v = static_cast<float>(m0[6] * z + m0[7]);
+    const float v = static_cast<float>(AffineView<double>(m_matrices.front()).v_z_only(z));
     const bool v_inside = v >= 0.0f && v <= static_cast<float>(m_rows);
     float sv = v - 0.5f + static_cast<float>(t0.apron_v);
     if (interp == Interpolation::nearest) sv += 0.5f;
@@ -523,9 +545,9 @@ void ProjectionField::values_on_slice(double z, std::size_t nx, std::size_t ny, 
         double* tot = total.data() + j * nx;
         const double yj = y0 + static_cast<double>(j) * dy;
         for (std::size_t i = 0; i < m_views; ++i) {
-            const ViewMatrix& m = m_matrices[i];
-            const float u0 = static_cast<float>(m[0] * x0 + m[1] * yj + m[2] * z + m[3]);
-            const float du_di = static_cast<float>(m[0] * dx);
+            const AffineView<double> a(m_matrices[i]);
+            const float u0 = static_cast<float>(a.u(x0, yj, z));
+            const float du_di = static_cast<float>(a.u_x * dx);
             const float* row = rows.data() + i * t0.pitch;
             switch (interp) {
                 case Interpolation::nearest: accumulate_slice_view<Interpolation::nearest>(row, max_base, apron, cols, u0, du_di, 0.0f, nx, 1, m_weights[i], acc.data(), &lo[j], &hi[j]); break;
@@ -548,8 +570,9 @@ void ProjectionField::coverage(const float* p, std::size_t n, float* out) const 
     for (std::size_t k = 0; k < n; ++k) {
         std::size_t seen = 0;
         for (const ViewMatrix& m : m_matrices) {
-            const float u = m[0] * p[3 * k] + m[1] * p[3 * k + 1] + m[2] * p[3 * k + 2] + m[3];
-            const float v = m[4] * p[3 * k] + m[5] * p[3 * k + 1] + m[6] * p[3 * k + 2] + m[7];
+            const AffineView<float> a(m);
+            const float u = a.u(p[3 * k], p[3 * k + 1], p[3 * k + 2]);
+            const float v = a.v(p[3 * k], p[3 * k + 1], p[3 * k + 2]);
             seen += (u >= 0.0f && u <= static_cast<float>(m_cols) && v >= 0.0f && v <= static_cast<float>(m_rows));
         }
         out[k] = static_cast<float>(seen) / static_cast<float>(m_views);
@@ -559,7 +582,8 @@ void ProjectionField::coverage(const float* p, std::size_t n, float* out) const 
 bool ProjectionField::clip_ray(const std::array<double, 3>& o, const std::array<double, 3>& d, double& t0,
                                double& t1) const {
     if (!clip_ray_to_box(m_bounds, o, d, t0, t1)) return false;
-    // Each view sees a slab 0 <= u <= U, 0 <= v <= V; u and v are affine along the ray.
+    // Each view sees a slab 0 <= u <= U, 0 <= v <= V; u and v are affine along the ray (for a
+    // projective view the slab u0 + t du >= lo (w0 + t dw) would still be linear in t).
     auto slab = [&](double a0, double a1, double lo, double hi) {
         if (a1 == 0.0) return a0 >= lo && a0 <= hi;
         double ta = (lo - a0) / a1, tb = (hi - a0) / a1;
@@ -571,12 +595,9 @@ bool ProjectionField::clip_ray(const std::array<double, 3>& o, const std::array<
     // Shrink by a relative hair so float rounding at the very edge cannot flag a sample as missed.
     const double eps_u = 1e-4, eps_v = 1e-4;
     for (const ViewMatrix& m : m_matrices) {
-        const double u0 = m[0] * o[0] + m[1] * o[1] + m[2] * o[2] + m[3];
-        const double u1 = m[0] * d[0] + m[1] * d[1] + m[2] * d[2];
-        const double v0 = m[4] * o[0] + m[5] * o[1] + m[6] * o[2] + m[7];
-        const double v1 = m[4] * d[0] + m[5] * d[1] + m[6] * d[2];
-        if (!slab(u0, u1, eps_u * m_cols, m_cols * (1.0 - eps_u))) return false;
-        if (!slab(v0, v1, eps_v * m_rows, m_rows * (1.0 - eps_v))) return false;
+        const DetectorLine l = project_line(AffineView<double>(m), o, d);
+        if (!slab(l.u0, l.du, eps_u * m_cols, m_cols * (1.0 - eps_u))) return false;
+        if (!slab(l.v0, l.dv, eps_v * m_rows, m_rows * (1.0 - eps_v))) return false;
     }
     return true;
 }

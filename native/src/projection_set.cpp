@@ -1,5 +1,6 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #include <d2vr/error.hpp>
+#include <d2vr/projection_model.hpp>
 #include <d2vr/projection_set.hpp>
 
 #include <algorithm>
@@ -85,6 +86,7 @@ ProjectionSet::ProjectionSet(std::vector<float> data, std::size_t views, std::si
     if (std::isnan(m_geom.center_v_px)) m_geom.center_v_px = 0.5 * static_cast<double>(rows);
     validate(m_data, views, rows, cols, m_geom);
     m_matrices = parallel_view_matrices(m_geom);
+    validate_affine(m_matrices, "ProjectionSet");
     m_weights = angular_weights(m_geom.angles_rad, m_geom.weighting);
 }
 

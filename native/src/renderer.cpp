@@ -893,8 +893,8 @@ std::string culling_skip_reason(const Field& field, const RenderSettings& settin
     if (!have_octree && !MinMaxOctree::supports(field)) {
         if (settings.culling == CullingPolicy::on)
             throw_error<InvalidArgument>("render: culling is on but field '", field.name(),
-                                         "' has no min-max octree; expected a ProjectionField or GridField, "
-                                         "or culling = off/auto");
+                                         "' has no min-max octree; expected a field that bounds its range "
+                                         "(ProjectionField, GridField), or culling = off/auto");
         return "not available for " + field.name();
     }
     return {};
@@ -933,25 +933,15 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     }
     st.step_mm = dt;
     const RenderMode mode = settings.mode;
-    const auto* pfield = dynamic_cast<const ProjectionField*>(&field);
 
     // What this scene needs.
     const bool shade_iso = mode == RenderMode::isosurface && settings.shade;
     const bool shade_dvr = mode == RenderMode::dvr && settings.dvr_shade;
     const bool need_gradients = shade_iso || shade_dvr;
     if (need_gradients) {
-        StageStats sg{"derivative projections", 0.0, false, ""};
-        if (pfield && pfield->options().gradient == GradientMethod::spectral) {
-            const bool had = pfield->has_gradients();
-            const auto t = Clock::now();
-            pfield->ensure_gradients();
-            sg.seconds = seconds_since(t);
-            sg.note = had ? "already present" : "made dQ/du";
-        } else {
-            sg.skipped = true;
-            sg.note = pfield ? "finite differences of f" : "field gives gradients directly";
-        }
-        st.stages.push_back(sg);
+        const auto t = Clock::now();
+        const GradientPreparation prep = field.prepare_gradients();
+        st.stages.push_back({"derivative projections", prep.skipped ? 0.0 : seconds_since(t), prep.skipped, prep.note});
     } else {
         const std::string why = mode == RenderMode::isosurface ? "unshaded iso"
                                 : mode == RenderMode::dvr      ? "unshaded dvr"

@@ -8,7 +8,10 @@
 // geometry and then checked against the ProjectionSet's own float matrices, so the scanner and
 // every sampler agree on the convention (an InternalError says they do not).
 #include <d2vr/error.hpp>
+#include <d2vr/projection_model.hpp>
 #include <d2vr/scanner.hpp>
+
+#include <glm/vec3.hpp>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -94,11 +97,10 @@ void check_against_matrices(const ProjectionSet& set, const RayModel& model) {
                 Vec3 o, d;
                 model.ray(g.angles_rad[i], col, row, o, d);
                 for (double s : {0.0, 7.0 * std::max(g.du_mm, g.dv_mm)}) {
-                    const Vec3 p{o[0] + s * d[0], o[1] + s * d[1], o[2] + s * d[2]};
-                    const double w = m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11];
-                    const double u = (m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3]) / w;
-                    const double v = (m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7]) / w;
-                    const double mag = std::abs(p[0]) + std::abs(p[1]) + std::abs(p[2]);
+                    const glm::dvec3 p = glm::dvec3(o[0], o[1], o[2]) + s * glm::dvec3(d[0], d[1], d[2]);
+                    const DetectorPoint q = project(m, p);  // the general model: divides by w
+                    const double u = q.u, v = q.v;
+                    const double mag = std::abs(p.x) + std::abs(p.y) + std::abs(p.z);
                     // float entries carry 2^-24 relative error: |du| <~ 1e-6 (|p|/pitch + |c|).
                     const double tol = 1e-5 * (1.0 + mag / std::min(g.du_mm, g.dv_mm) +
                                                static_cast<double>(cols + rows) + std::abs(g.cor_offset_px));

@@ -15,6 +15,7 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <string>
 
 namespace {
@@ -134,23 +135,52 @@ TEST(MemoryBudget, UserLimitsAndTheirValidation) {
 
 TEST(MemoryBudget, ProjectionFieldChecksTheSumOfWhatItHoldsOnce) {
     LimitGuard guard;
-    // 32 views of 16 x 64: the set is 128 KiB; the field holds the set's copy (128 KiB), the
-    // filtered rows (16 x 72 per view: 144 KiB) and the tables ((16 + 6) x 72: 198 KiB), 470 KiB in
-    // all. Each part alone fits 300 KiB; only the sum is refused.
+    // 32 views of 16 x 64: the set is 128 KiB; the field holds the filtered rows (16 x 72 per view:
+    // 144 KiB) and the tables ((16 + 6) x 72: 198 KiB), 342 KiB in all, plus a copy of the set
+    // (128 KiB, 470 KiB in all) only where it keeps one: spectral gradients made on demand from a
+    // set it does not share. Each part alone fits 300 KiB; only the sum is refused.
     d2vr::ScanOptions o;
     o.rows = 16;
     o.cols = 64;
     d2vr::GaussianPhantom blob({{{0.0, 0.0, 0.0}, 0.3, 1.0}}, d2vr::Aabb{{-1, -1, -1}, {1, 1, 1}});
     const d2vr::ProjectionSet set = d2vr::scan(blob, d2vr::uniform_geometry(32, 16, 64, 1.0, -1.0, 1.0), o);
+    d2vr::ProjectionFieldOptions spectral;
+    spectral.gradient = d2vr::GradientMethod::spectral;
     d2vr::set_memory_limit(300.0 * 1024);
-    const std::string msg = message_of([&] { d2vr::ProjectionField f(set); });
-    EXPECT_NE(msg.find("ProjectionField: allocation of 0.459 MiB"), std::string::npos) << msg;
-    EXPECT_NE(msg.find("retained set copy 0.125 MiB"), std::string::npos) << msg;
-    EXPECT_NE(msg.find("filtered projections 0.141 MiB"), std::string::npos) << msg;
-    EXPECT_NE(msg.find("sampling tables 0.193 MiB"), std::string::npos) << msg;
+    std::string msg = message_of([&] { d2vr::ProjectionField f(set); });
+    EXPECT_NE(msg.find("ProjectionField: allocation of 0.334 MiB (filtered projections 0.141 MiB, sampling tables "
+                       "0.193 MiB)"),
+              std::string::npos)
+        << msg;
     EXPECT_NE(msg.find("expected at most 0.293 MiB"), std::string::npos) << msg;
     EXPECT_NE(msg.find("d2vr.set_memory_limit"), std::string::npos) << msg;
     EXPECT_THROW(d2vr::ProjectionField f(set), d2vr::ResourceError);
+
+    // 400 KiB: the finite-difference field fits (it keeps no copy), the spectral one copying the
+    // set does not, the spectral one sharing it does.
+    d2vr::set_memory_limit(400.0 * 1024);
+    msg = message_of([&] { d2vr::ProjectionField f(set, spectral); });
+    EXPECT_NE(msg.find("ProjectionField: allocation of 0.459 MiB (retained set copy 0.125 MiB, filtered "
+                       "projections 0.141 MiB, sampling tables 0.193 MiB)"),
+              std::string::npos)
+        << msg;
+    const d2vr::ProjectionField fd(set);
+    EXPECT_FALSE(fd.retains_set());
+    const std::size_t tables = 32 * (16 + 6) * 72 * sizeof(float);
+    EXPECT_EQ(fd.memory_bytes(), tables);
+    auto shared = std::make_shared<const d2vr::ProjectionSet>(set);
+    const d2vr::ProjectionField sp(shared, spectral);
+    EXPECT_TRUE(sp.retains_set());
+    EXPECT_EQ(shared.use_count(), 2);  // shared, not copied
+    EXPECT_EQ(sp.memory_bytes(), tables);
     d2vr::set_memory_limit(600.0 * 1024);
-    EXPECT_NO_THROW(d2vr::ProjectionField f(set));
+    const d2vr::ProjectionField copied(set, spectral);
+    EXPECT_TRUE(copied.retains_set());
+    EXPECT_EQ(copied.memory_bytes(), tables + set.data().size() * sizeof(float));
+    // Gradients made on demand from the shared set equal those from the copy.
+    const float p[6] = {0.1f, -0.2f, 0.3f, -0.25f, 0.05f, -0.4f};
+    float ga[6], gb[6];
+    sp.gradients(p, 2, ga);
+    copied.gradients(p, 2, gb);
+    for (int k = 0; k < 6; ++k) EXPECT_EQ(ga[k], gb[k]);
 }

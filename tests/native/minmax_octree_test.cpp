@@ -12,7 +12,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <random>
 
@@ -332,4 +335,118 @@ TEST(MinMaxOctree, CullingWithTightBoundsDoesNotChangeImages) {
         culled += b.cells_culled;
     }
     EXPECT_GT(culled, 1000u);
+}
+
+namespace {
+// f = |p - c|^2 on a box, NaN outside, with its exact range over any box (the nearest and the
+// farthest point of the box from c): a Field subclass the library has never seen, bounding itself
+// through the Field virtuals alone.
+class SquaredDistanceField final : public Field {
+public:
+    SquaredDistanceField(std::array<double, 3> c, Aabb box) : m_c(c), m_box(box) {}
+    void values(const float* p, std::size_t n, float* out) const override {
+        for (std::size_t k = 0; k < n; ++k) {
+            double s = 0.0;
+            for (int a = 0; a < 3; ++a) s += (double(p[3 * k + a]) - m_c[a]) * (double(p[3 * k + a]) - m_c[a]);
+            out[k] = m_box.contains(p[3 * k], p[3 * k + 1], p[3 * k + 2]) ? float(s) : kNaN;
+        }
+    }
+    void gradients(const float* p, std::size_t n, float* out) const override {
+        for (std::size_t k = 0; k < 3 * n; ++k) out[k] = float(2.0 * (double(p[k]) - m_c[k % 3]));
+    }
+    Aabb bounds() const override { return m_box; }
+    std::string name() const override { return "squared distance"; }
+    bool has_range_bounds() const override { return true; }
+    std::array<float, 2> range_over(const Aabb& b) const override {
+        ++calls;
+        double near = 0.0, far = 0.0;
+        for (int a = 0; a < 3; ++a) {
+            const double lo = std::max(b.lo[a], m_box.lo[a]), hi = std::min(b.hi[a], m_box.hi[a]);
+            if (lo > hi) return {std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity()};
+            const double dn = std::max({lo - m_c[a], 0.0, m_c[a] - hi});
+            const double df = std::max(std::abs(lo - m_c[a]), std::abs(hi - m_c[a]));
+            near += dn * dn;
+            far += df * df;
+        }
+        // Rounding to float is monotonic, so float(f) of a point in the box lies in
+        // [float(near), float(far)]; the relative 2e-7 (about one float ulp) is slack for that.
+        return {float(near * (1.0 - 2e-7)), float(far * (1.0 + 2e-7))};
+    }
+    mutable std::atomic<std::size_t> calls{0};
+
+private:
+    std::array<double, 3> m_c;
+    Aabb m_box;
+};
+}  // namespace
+
+TEST(MinMaxOctree, BuildsForAnyFieldThatBoundsItsRange) {
+    const SquaredDistanceField f({0.1, -0.2, 0.05}, Aabb{{-1, -1, -1}, {1, 1, 1}});
+    ASSERT_TRUE(MinMaxOctree::supports(f));
+    const MinMaxOctree tree = MinMaxOctree::build(f, 3);
+    EXPECT_EQ(f.calls.load(), 512u);  // the default range_over_cells: one call per leaf
+    EXPECT_EQ(tree.field_name(), "squared distance");
+    check_bounds(f, tree, 5, "squared distance");
+    // The root holds the whole range: 0 at c, the farthest corner (-1, 1, -1) at 1.1^2 + 1.2^2 + 1.05^2.
+    EXPECT_LE(tree.lo(0, 0, 0, 0), 0.0f);
+    EXPECT_NEAR(tree.hi(0, 0, 0, 0), 1.21 + 1.44 + 1.1025, 1e-5);
+
+    // Renders with culling (the renderer builds the octree itself through the same virtuals) and
+    // the image is that of the unculled render, bit for bit.
+    RenderSettings s;
+    s.mode = RenderMode::isosurface;
+    s.iso_value = 0.5f;
+    s.step_mm = 0.02;
+    const Camera cam = Camera::frame_box(f.bounds(), 0.7, 0.3, 24, 20, CameraType::perspective);
+    s.culling = CullingPolicy::off;
+    RenderStats plain_st, cull_st;
+    const RenderImage plain = render(f, cam, s, &plain_st);
+    s.culling = CullingPolicy::on;
+    const RenderImage culled = render(f, cam, s, &cull_st);
+    EXPECT_GT(cull_st.octree_depth, 0);
+    EXPECT_GT(cull_st.cells_culled, 0u);
+    EXPECT_LT(cull_st.samples, plain_st.samples);
+    ASSERT_EQ(plain.rgba, culled.rgba);
+}
+
+TEST(MinMaxOctree, FieldsWithoutBoundsSayWhich) {
+    try {
+        (void)MarschnerLobb().range_over(Aabb{{0, 0, 0}, {1, 1, 1}});
+        FAIL() << "range_over of an analytic field must throw";
+    } catch (const InvalidArgument& e) {
+        EXPECT_NE(std::string(e.what()).find("has no min-max bounds"), std::string::npos) << e.what();
+    }
+}
+
+TEST(MinMaxOctree, RangeOverOneBoxIsConservative) {
+    // ProjectionField and GridField answer range_over for an arbitrary box too (not only leaves).
+    const ProjectionField pf = d2vr_field(1, Interpolation::catmull_rom);
+    const GridField grid = GridField::reconstruct(pf, {12, 12, 12}, pf.bounds(), Interpolation::linear);
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> U(-0.7, 0.7);
+    for (const Field* f : {static_cast<const Field*>(&pf), static_cast<const Field*>(&grid)}) {
+        for (int trial = 0; trial < 20; ++trial) {
+            Aabb b;
+            for (int a = 0; a < 3; ++a) {
+                const double x = U(rng), y = U(rng);
+                b.lo[a] = std::min(x, y);
+                b.hi[a] = std::max(x, y) + 0.01;
+            }
+            const auto r = f->range_over(b);
+            std::vector<float> p;
+            for (int k = 0; k < 64; ++k)
+                for (int a = 0; a < 3; ++a)
+                    p.push_back(float(b.lo[a] + (0.5 + 0.5 * U(rng) / 0.7) * (b.hi[a] - b.lo[a])));
+            std::vector<float> v(64);
+            f->values(p.data(), 64, v.data());
+            for (float x : v)
+                if (!std::isnan(x)) {
+                    EXPECT_GE(x, r[0]) << f->name();
+                    EXPECT_LE(x, r[1]) << f->name();
+                }
+        }
+    }
+    // A box outside the grid is empty.
+    const auto e = grid.range_over(Aabb{{5, 5, 5}, {6, 6, 6}});
+    EXPECT_FALSE(e[0] <= e[1]);
 }

@@ -5,6 +5,10 @@
 // error report serve them all, so every comparison is apples to apples.
 // Points are world millimetres, packed xyz (N x 3 floats). Points outside the field's domain give
 // NaN (never silent garbage); `clip_ray` tells a renderer where the domain is along a ray.
+// A field that can bound its values over a box (`range_over`, `range_over_cells`) gets a min-max
+// octree and empty-space culling; the octree knows no field type (as pbrt-v4's majorant grid).
+#include <d2vr/progress.hpp>
+
 #include <array>
 #include <cstddef>
 #include <limits>
@@ -20,6 +24,28 @@ struct Aabb {
     bool contains(double x, double y, double z) const {
         return x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1] && z >= lo[2] && z <= hi[2];
     }
+};
+
+/// The n x n x n cells of a box, as the min-max octree's leaves: cell (ix, iy, iz) spans
+/// [edge(0, ix), edge(0, ix + 1)] x ... widened by `widen` on every side (a float sample point may
+/// sit a few ulps outside the cell it was assigned to).
+struct CellLattice {
+    Aabb box;
+    std::size_t n = 1;
+    std::array<double, 3> h{0, 0, 0};      ///< cell size per axis (mm)
+    std::array<double, 3> widen{0, 0, 0};  ///< rounding margin per axis (mm)
+    /// The lattice of n^3 cells over `box`, widened by 1e-5 of a cell plus 4 float ulps of the box.
+    static CellLattice over(const Aabb& box, std::size_t n);
+    /// Coordinate of cell edge e along axis a (edge 0 = box.lo[a]), unwidened.
+    double edge(int a, std::size_t e) const { return box.lo[a] + double(e) * h[a]; }
+    /// The widened box of cell (ix, iy, iz).
+    Aabb cell(std::size_t ix, std::size_t iy, std::size_t iz) const;
+};
+
+/// What Field::prepare_gradients did, for the render report's "derivative projections" stage.
+struct GradientPreparation {
+    bool skipped = true;                               ///< nothing to make (no time counted)
+    std::string note = "field gives gradients directly";  ///< e.g. "made dQ/du", "already present"
 };
 
 /// Scalar field f: R^3 -> R with gradient, sampled in batches.
@@ -48,6 +74,33 @@ public:
     virtual double sampling_pitch_mm() const { return 0.0; }
     /// Human-readable name for reports ("d2vr linear K=64", "grid 64^3 trilinear", ...).
     virtual std::string name() const = 0;
+
+    /// Whether the field bounds its values over boxes (range_over, range_over_cells): then it has
+    /// a min-max octree and renders with empty-space culling. Default false (analytic fields).
+    virtual bool has_range_bounds() const { return false; }
+    /// A conservative [lo, hi] of f over the closed box (mm): every value `values` returns for a
+    /// point of the box lies inside. Empty ([+inf, -inf]) when no point of the box is in the
+    /// domain. Only called where has_range_bounds(); the default throws InvalidArgument.
+    virtual std::array<float, 2> range_over(const Aabb& box) const;
+    /// range_over of every (widened) cell of the lattice, into lo[q], hi[q] with q = (iz n + iy) n + ix
+    /// (n^3 each): the octree's leaves. Fields override it with a bulk algorithm sharing work
+    /// between cells; the default calls range_over per cell on TBB. `progress` gets fractions up to
+    /// 0.95 and may cancel (Cancelled is thrown).
+    virtual void range_over_cells(const CellLattice& cells, float* lo, float* hi,
+                                  const ProgressCallback& progress = {}) const;
+    /// Leaf width, in texels of sampling_pitch_mm, the octree's automatic depth aims at (D2VR
+    /// bounds are sums over views and tighten only with small footprints: 1; grids: 4).
+    virtual double octree_leaf_texels() const { return 4.0; }
+    /// Makes what gradients() needs before a render times its samples (thread-safe,
+    /// idempotent); says what it did. Default: nothing to make.
+    virtual GradientPreparation prepare_gradients() const { return {}; }
+    /// Whether values_on_slice has a faster path than the point sampler (GridField::reconstruct
+    /// then splits work by slices).
+    virtual bool has_fast_slices() const { return false; }
+    /// f on the nx x ny lattice (x0 + i dx, y0 + j dy, z) of one z-slice, out[j * nx + i]; the
+    /// default builds the float points and calls `values`.
+    virtual void values_on_slice(double z, std::size_t nx, std::size_t ny, double x0, double dx, double y0,
+                                 double dy, float* out) const;
 };
 
 /// Clips the ray o + t d to the box; narrows [t0, t1]; false if it misses (slab method).

@@ -35,6 +35,12 @@ public:
     double lookups_per_value() const override;
     double sampling_pitch_mm() const override { return std::min({m_voxel[0], m_voxel[1], m_voxel[2]}); }
     std::string name() const override;
+    /// A grid bounds its range over boxes by the voxels its kernel's taps read
+    /// (grid_field_bounds.cpp; exact for trilinear).
+    bool has_range_bounds() const override { return true; }
+    std::array<float, 2> range_over(const Aabb& box) const override;
+    void range_over_cells(const CellLattice& cells, float* lo, float* hi,
+                          const ProgressCallback& progress = {}) const override;
 
     const std::vector<float>& data() const { return m_data; }
     /// What the interpolation kernel weights: the prefiltered coefficients for B-splines, else the

@@ -1,14 +1,11 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #pragma once
 // Min-max octree (the seed's §3.3): a complete octree over a field's bounding box whose every node
-// holds a conservative [lo, hi] of the field over the node's closed box. Leaves are computed from
-// the data, inner nodes by propagating the children's bounds upwards (tighter than recomputing).
-//  - ProjectionField (Eq. 4-5): for view i, project the leaf's 8 corners with M_i, widen the
-//    footprint by the interpolation kernel's support, and take min/max of the stored table over
-//    it (per-view 2-D range min/max: a row-reduced 1-D sparse table per z-slab when v depends on z
-//    only, as in parallel beam; a per-row sparse table otherwise). Bounds are sum_i w_i min_i and
-//    sum_i w_i max_i (w_i > 0), widened for kernels with negative lobes (see minmax_octree.cpp).
-//  - GridField: min/max over the voxels the interpolation touches for points in the leaf.
+// holds a conservative [lo, hi] of the field over the node's closed box. Leaves come from the field
+// itself (Field::range_over_cells: D2VR footprint sums over views, Eq. 4-5, in
+// projection_field_bounds.cpp; the grid's voxel hull in grid_field_bounds.cpp; any other field
+// that overrides range_over); inner nodes propagate the children's bounds upwards (tighter than
+// recomputing). The octree knows no field type.
 // Empty nodes (no point of the node inside the field's domain) have lo = +inf, hi = -inf.
 // Level 0 is the root; level `depth` holds (2^depth)^3 leaves. Nodes are stored per level in
 // Morton order with lo and hi side by side, so a node's 8 children are one 64-byte cache line
@@ -24,9 +21,6 @@
 
 namespace d2vr {
 
-class ProjectionField;
-class GridField;
-
 /// A conservative min-max octree over a field.
 class MinMaxOctree {
 public:
@@ -37,16 +31,14 @@ public:
     /// propagated. For tests and for fields this file does not know.
     MinMaxOctree(const Aabb& box, int depth, std::vector<float> leaf_lo, std::vector<float> leaf_hi);
 
-    /// Whether `build` knows how to bound this field (ProjectionField, GridField).
+    /// Whether `build` can bound this field: field.has_range_bounds().
     static bool supports(const Field& field);
-    /// Builds the octree of a supported field; depth 0 picks automatic_depth(field). Throws
-    /// InvalidArgument for other fields (e.g. analytic ones).
+    /// Builds the octree of a field that bounds its range; depth 0 picks automatic_depth(field).
+    /// Throws InvalidArgument for other fields (e.g. analytic ones).
     static MinMaxOctree build(const Field& field, int depth = 0, const ProgressCallback& progress = {});
-    static MinMaxOctree build(const ProjectionField& field, int depth = 0, const ProgressCallback& progress = {});
-    static MinMaxOctree build(const GridField& field, int depth = 0, const ProgressCallback& progress = {});
-    /// The depth `build` picks for a field: leaves about `leaf_texels` detector pixels (D2VR) or
-    /// voxels (grid) wide, between 1 and 7. D2VR bounds are sums over views and tighten only with
-    /// small footprints, so D2VR defaults to 1-pixel leaves; grids to 4-voxel leaves.
+    /// The depth `build` picks for a field: leaves about `leaf_texels` texels of
+    /// field.sampling_pitch_mm() wide (0: field.octree_leaf_texels(), 1 detector pixel for D2VR,
+    /// 4 voxels for grids), between 1 and 7; 5 for fields with no pitch.
     static int automatic_depth(const Field& field, double leaf_texels = 0.0);
 
     /// What identifies the field an octree bounds: its name, bounds and its values at 8 fixed
@@ -105,8 +97,6 @@ public:
 private:
     MinMaxOctree() = default;
     void propagate();
-    static void build_bilinear_parallel_beam(const ProjectionField& field, std::size_t n, const double* h,
-                                             const double* widen, std::vector<float>& lo, std::vector<float>& hi);
 
     Aabb m_box;
     int m_depth = 0;

@@ -50,7 +50,12 @@ struct ViewTable {
 /// The D2VR field of a projection set.
 class ProjectionField final : public Field {
 public:
+    /// Filters the set into sampling tables. The set itself is kept only where a later call needs
+    /// it (spectral gradients made on demand: a copy here, shared with the caller by the
+    /// shared_ptr form); finite-difference gradients never read it again.
     ProjectionField(const ProjectionSet& set, ProjectionFieldOptions options = {});
+    /// As above, sharing the caller's set instead of copying it where it is kept.
+    ProjectionField(std::shared_ptr<const ProjectionSet> set, ProjectionFieldOptions options = {});
 
     void values(const float* p_world, std::size_t n, float* out) const override;
     void gradients(const float* p_world, std::size_t n, float* out) const override;
@@ -64,14 +69,26 @@ public:
     std::array<double, 3> finite_difference_steps_mm() const { return {m_du_mm, m_du_mm, m_dv_mm}; }
     std::string name() const override;
 
+    /// D2VR bounds its range over boxes: sum_i w_i min/max of Q_i over the box's footprint
+    /// (projection_field_bounds.cpp).
+    bool has_range_bounds() const override { return true; }
+    std::array<float, 2> range_over(const Aabb& box) const override;
+    void range_over_cells(const CellLattice& cells, float* lo, float* hi,
+                          const ProgressCallback& progress = {}) const override;
+    /// 1 detector pixel: the bounds are sums over views and tighten only with small footprints.
+    double octree_leaf_texels() const override { return 1.0; }
+    /// Spectral: makes dQ/du (ensure_gradients); finite differences need nothing.
+    GradientPreparation prepare_gradients() const override;
+
     /// Whether every view maps z alone to the same detector row v (parallel beam about z): then
     /// a z-slice reads one blended row per view, the fast path of `values_on_slice`.
     bool shares_rows() const { return m_shares_rows; }
+    bool has_fast_slices() const override { return m_shares_rows; }
     /// f on the nx x ny lattice (x0 + i dx, y0 + j dy, z) of one z-slice, out[j * nx + i] (the
     /// classic FBP loop: per view, blend the rows at v(z) once, then 1-D interpolation along u,
     /// incremental across x). Same values as `values` (NaN outside coverage); for any geometry.
     void values_on_slice(double z, std::size_t nx, std::size_t ny, double x0, double dx, double y0, double dy,
-                         float* out) const;
+                         float* out) const override;
 
     /// Fraction of views whose detector sees each point (1 inside the domain).
     void coverage(const float* p_world, std::size_t n, float* out) const;
@@ -88,9 +105,14 @@ public:
     void ensure_gradients() const;
     /// Sampling table of view i (coefficients if B-spline: the prefiltered values).
     ViewTable view_table(std::size_t i) const;
+    /// Whether the field keeps its projection set (spectral gradients not made yet), and the bytes
+    /// it holds in all (tables, plus the set where it is a private copy).
+    bool retains_set() const { return m_set != nullptr; }
+    std::size_t memory_bytes() const;
 
 private:
     struct Tables;
+    ProjectionField(const ProjectionSet& set, std::shared_ptr<const ProjectionSet> shared, ProjectionFieldOptions options);
     void build_tables(Tables& t, const FilteredProjections& fp) const;
 
     std::size_t m_views, m_rows, m_cols;
@@ -100,7 +122,8 @@ private:
     Aabb m_bounds;
     double m_du_mm, m_dv_mm;
     bool m_shares_rows = false;
-    std::shared_ptr<const ProjectionSet> m_set;  // kept to make dQ/du on demand
+    std::shared_ptr<const ProjectionSet> m_set;  // kept only to make dQ/du on demand (else null)
+    bool m_set_is_copy = false;                  // m_set is ours alone (counted in memory_bytes)
     std::shared_ptr<Tables> m_tables;
 };
 

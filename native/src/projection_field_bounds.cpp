@@ -1,0 +1,496 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// The D2VR footprint bounds (the seed's Eq. 4-5): ProjectionField::range_over_cells, what its
+// min-max octree's leaves hold.
+//
+// Why the bounds are conservative. A D2VR value is f(x) = sum_i w_i q_i(x) with q_i(x) the
+// interpolated value of view i's table at (u_i(x), v_i(x)). For x in a cell C, (u_i, v_i) lies in
+// the projection of C, i.e. inside the rectangle spanned by the projected corners (u and v are
+// affine: project_range), and q_i reads only the table entries of the kernel taps of that
+// rectangle. Let m_i, M_i be the min and max of those entries. With tap weights a_j b_k (tensor
+// product, sum = 1):
+//   - nearest, linear, B-spline (coefficients): a_j b_k >= 0, so q_i in [m_i, M_i] (convex hull).
+//     For B-splines the table holds coefficients, not values; the hull of the coefficients still
+//     bounds the value since the weights are non-negative and sum to 1.
+//   - Catmull-Rom has negative lobes: per axis a_0 = -f(1-f)^2/2 <= 0, a_3 = -f^2(1-f)/2 <= 0,
+//     a_1, a_2 >= 0, and sum_j |a_j| = 1 + f(1-f) <= 5/4. In 2-D S = sum |a_j b_k| <= 25/16. Split
+//     the weights into positive part P and negative part N (P + N = 1, P - N = S): then
+//     q = sum a_j b_k Q_jk >= P m + N M = m - |N| (M - m) with |N| = (S - 1)/2 <= 9/32, and
+//     symmetrically q <= M + 9/32 (M - m).
+// Then f(C) is within [sum_i w_i lo_i, sum_i w_i hi_i] (w_i > 0). Points outside some view's
+// detector are outside the domain (NaN), so the rectangle is first clipped to the detector
+// [0, U] x [0, V]; a cell that some view cannot see at all is empty. Rounding: see field_bounds.hpp.
+//
+// Work layout. Parallel beam (v depends on z only, u on x and y only) goes through one slab
+// accumulator: a task per group of z-slabs runs over all views, so the slabs' accumulators stay in
+// cache; per view a slab has one row range, reduced column-wise into a 1-D sparse table, and each
+// (ix, iy) column one column range. The interpolation kernel only decides how rows reduce and how
+// a column reads the table (TapsHull for any kernel, BilinearEnvelope exact for bilinear). Other
+// affine views bound every cell on its own (per-row sparse tables, footprint rows looped).
+// Tried and dropped: tightening leaves with f sampled exactly on a sub-lattice plus a Lipschitz
+// bound L = sum_i w_i max|grad q_i|. L is a sum of absolute per-view slopes too, so on
+// Marschner-Lobb it was ~10x the true slope and narrowed the bounds by < 10% at 64 samples per leaf;
+// smaller leaves pay far better.
+#include "field_bounds.hpp"
+
+#include <d2vr/error.hpp>
+#include <d2vr/projection_field.hpp>
+#include <d2vr/projection_model.hpp>
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+namespace d2vr {
+
+namespace {
+
+using detail::kInf;
+using detail::kPixelWiden;
+using detail::kSumMargin;
+using detail::round_down;
+using detail::round_up;
+
+// Min and max over [a, b] of an array through a sparse table: t[l][i] = op over i .. i + 2^l - 1.
+struct SparseMinMax {
+    std::vector<std::vector<float>> mn, mx;
+    void build(const float* lo, const float* hi, std::size_t n) {
+        mn.assign(1, std::vector<float>(lo, lo + n));
+        mx.assign(1, std::vector<float>(hi, hi + n));
+        for (std::size_t span = 1; 2 * span <= n; span *= 2) {
+            const auto& pm = mn.back();
+            const auto& pM = mx.back();
+            std::vector<float> a(n - 2 * span + 1), b(n - 2 * span + 1);
+            for (std::size_t i = 0; i < a.size(); ++i) {
+                a[i] = std::min(pm[i], pm[i + span]);
+                b[i] = std::max(pM[i], pM[i + span]);
+            }
+            mn.push_back(std::move(a));
+            mx.push_back(std::move(b));
+        }
+    }
+    void query(std::size_t a, std::size_t b, float& lo, float& hi) const {
+        const std::size_t len = b - a + 1;
+        std::size_t l = 0;
+        while ((std::size_t(2) << l) <= len) ++l;
+        const std::size_t b2 = b + 1 - (std::size_t(1) << l);
+        lo = std::min(mn[l][a], mn[l][b2]);
+        hi = std::max(mx[l][a], mx[l][b2]);
+    }
+};
+
+// Index range [first, last] of the table entries the kernel reads for index-space positions in
+// [s_lo, s_hi] (s = u - 0.5 + apron), with the sampler's clamp of the base to [0, max_base].
+void tap_range(double s_lo, double s_hi, Interpolation interp, long max_base, long& first, long& last) {
+    const int taps = kernel_taps(interp), off = kernel_first_offset(interp);
+    if (interp == Interpolation::nearest) s_lo += 0.5, s_hi += 0.5;
+    const long b0 = std::clamp(long(std::floor(s_lo)) + off, 0L, max_base);
+    const long b1 = std::clamp(long(std::floor(s_hi)) + off, 0L, max_base);
+    first = b0;
+    last = b1 + taps - 1;
+}
+
+// What the bounds read of the field, flattened once.
+struct Footprints {
+    const ProjectionField& field;
+    const CellLattice& cells;
+    Interpolation interp;
+    std::size_t views, P, R;  // views, table pitch (columns), padded rows
+    long max_base_u, max_base_v;
+    double au, av, cols, rows;
+    std::size_t levels;  // sparse-table levels over P columns
+    explicit Footprints(const ProjectionField& f, const CellLattice& c)
+        : field(f), cells(c), interp(f.options().interpolation), views(f.views()) {
+        const ViewTable t0 = f.view_table(0);
+        const int taps = kernel_taps(interp);
+        P = t0.pitch;
+        R = t0.rows_padded;
+        max_base_u = long(P) - taps;
+        max_base_v = long(R) - taps;
+        au = double(t0.apron_u);
+        av = double(t0.apron_v);
+        cols = double(f.cols());
+        rows = double(f.rows());
+        levels = 1;
+        while ((std::size_t(2) << (levels - 1)) <= P) ++levels;
+    }
+    double edge(int a, std::size_t e) const { return cells.edge(a, e); }
+};
+
+// Detector rows [v_lo, v_hi] a parallel-beam view sees for the z-slab [z_lo, z_hi] (v depends on
+// z alone), widened against rounding and clipped to the detector; false if the slab misses it.
+bool slab_rows(const AffineView<double>& a, double z_lo, double z_hi, double rows, double& v_lo, double& v_hi) {
+    v_lo = a.v_z_only(z_lo);
+    v_hi = a.v_z_only(z_hi);
+    if (v_lo > v_hi) std::swap(v_lo, v_hi);
+    v_lo = std::max(v_lo - kPixelWiden, 0.0);
+    v_hi = std::min(v_hi + kPixelWiden, rows);
+    return v_lo <= v_hi;
+}
+
+// The slab accumulator's scratch for one group of G z-slabs: per-view sums [column][slab], the
+// sparse table [level][column][slab] plus a sentinel block (+inf for min, -inf for max), the
+// row envelope of one slab, and each slab's rounding margin (sum_i w_i max|Q_i| over its rows).
+template <std::size_t G>
+struct SlabGroup {
+    std::vector<double> acc_lo, acc_hi;
+    std::vector<unsigned char> empty;  // per (ix, iy) column: some view misses it
+    std::vector<float> tmin, tmax, emin, emax;
+    std::size_t sentinel;
+    double margin[G] = {};
+    bool slab_empty[G] = {};
+    SlabGroup(std::size_t nn, std::size_t levels, std::size_t P)
+        : acc_lo(G * nn, 0.0), acc_hi(G * nn, 0.0), empty(nn, 0), tmin(G * levels * P + G, 0.0f),
+          tmax(G * levels * P + G, 0.0f), emin(P), emax(P), sentinel(G * levels * P) {
+        std::fill(tmin.begin() + std::ptrdiff_t(sentinel), tmin.end(), kInf);
+        std::fill(tmax.begin() + std::ptrdiff_t(sentinel), tmax.end(), -kInf);
+    }
+};
+
+// Any kernel: the slab's envelope is the min/max over the rows its taps read, a column reads the
+// min/max over the columns its taps read (two sparse-table entries, precomputed per view and
+// column), widened by the kernel's negative lobes.
+struct TapsHull {
+    static constexpr std::size_t kSlabs = 8;
+    static constexpr std::uint32_t kNone = 0xffffffffu;
+    struct Query {
+        std::uint32_t a, b;  // sparse-table entries (level offset included); kNone: misses the detector
+    };
+    const Footprints& t;
+    double lobe;
+    double margin_factor;  // of max|Q|: the lobes widen by up to 2 |N| (M - m) <= 2 |N| 2 max|Q| / 2
+    std::vector<Query> queries;  // [view][iy][ix]
+
+    explicit TapsHull(const Footprints& tables)
+        : t(tables), lobe(detail::lobe_factor(tables.interp, 2)), margin_factor(1.0 + 2.0 * lobe) {
+        const std::size_t n = t.cells.n, P = t.P;
+        queries.resize(t.views * n * n);
+        tbb::parallel_for(std::size_t(0), t.views, [&](std::size_t i) {
+            const AffineView<double> a(t.field.matrices()[i]);
+            for (std::size_t iy = 0; iy < n; ++iy)
+                for (std::size_t ix = 0; ix < n; ++ix) {
+                    const auto& w = t.cells.widen;
+                    const double blo[3] = {t.edge(0, ix) - w[0], t.edge(1, iy) - w[1], 0.0};
+                    const double bhi[3] = {t.edge(0, ix + 1) + w[0], t.edge(1, iy + 1) + w[1], 0.0};
+                    const DetectorRect r = project_range(a, blo, bhi);
+                    const double ulo = std::max(r.u_lo - kPixelWiden, 0.0);
+                    const double uhi = std::min(r.u_hi + kPixelWiden, t.cols);
+                    Query& q = queries[(i * n + iy) * n + ix];
+                    if (ulo > uhi) {
+                        q = {kNone, kNone};
+                        continue;
+                    }
+                    long c0, c1;
+                    tap_range(ulo - 0.5 + t.au, uhi - 0.5 + t.au, t.interp, t.max_base_u, c0, c1);
+                    const std::size_t len = std::size_t(c1 - c0 + 1);
+                    std::size_t l = 0;
+                    while ((std::size_t(2) << l) <= len) ++l;
+                    q = {std::uint32_t(l * P + std::size_t(c0)),
+                         std::uint32_t(l * P + std::size_t(c1) + 1 - (std::size_t(1) << l))};
+                }
+        });
+    }
+
+    // Column-wise min/max over the slab's tap rows into emin, emax.
+    void reduce_rows(const ViewTable& tab, double vlo, double vhi, float* emin, float* emax) const {
+        long r0, r1;
+        tap_range(vlo - 0.5 + t.av, vhi - 0.5 + t.av, t.interp, t.max_base_v, r0, r1);
+        const std::size_t P = t.P;
+        std::copy_n(tab.q + std::size_t(r0) * P, P, emin);
+        std::copy_n(tab.q + std::size_t(r0) * P, P, emax);
+        for (long r = r0 + 1; r <= r1; ++r) {
+            const float* row = tab.q + std::size_t(r) * P;
+            for (std::size_t c = 0; c < P; ++c) {
+                emin[c] = std::min(emin[c], row[c]);
+                emax[c] = std::max(emax[c], row[c]);
+            }
+        }
+    }
+
+    template <std::size_t G>
+    void columns(std::size_t i, const AffineView<double>&, double w, SlabGroup<G>& s) const {
+        const std::size_t nn = t.cells.n * t.cells.n;
+        const Query* q = queries.data() + i * nn;
+        for (std::size_t k = 0; k < nn; ++k) {
+            if (q[k].a == kNone) {
+                s.empty[k] = 1;
+                continue;
+            }
+            const float* ma = s.tmin.data() + std::size_t(q[k].a) * G;
+            const float* mb = s.tmin.data() + std::size_t(q[k].b) * G;
+            const float* Ma = s.tmax.data() + std::size_t(q[k].a) * G;
+            const float* Mb = s.tmax.data() + std::size_t(q[k].b) * G;
+            double* al = s.acc_lo.data() + k * G;
+            double* ah = s.acc_hi.data() + k * G;
+            for (std::size_t g = 0; g < G; ++g) {
+                const double mn = std::min(ma[g], mb[g]);
+                const double mx = std::max(Ma[g], Mb[g]);
+                al[g] += w * (mn - lobe * (mx - mn));
+                ah[g] += w * (mx + lobe * (mx - mn));
+            }
+        }
+    }
+};
+
+// Exact per-view footprint ranges for bilinear interpolation. Over the footprint rectangle
+// [u_lo, u_hi] x [v_lo, v_hi] of a cell, q(u, v) is piecewise bilinear; for fixed u it is
+// piecewise linear in v, so its minimum over [v_lo, v_hi] is attained at v_lo, v_hi or a row centre
+// in between: q(u, v) >= min_j q(u, v_j) over those "virtual rows" v_j. Each q(., v_j) is the
+// u-interpolation of the row R_j (table rows interpolated in v at v_j), and
+//   min_j ((1 - f) R_j[k] + f R_j[k+1]) >= (1 - f) E[k] + f E[k+1],  E[c] = min_j R_j[c],
+// the linear interpolant L of the envelope E, whose minimum over [u_lo, u_hi] is attained at u_lo,
+// u_hi or a column in between. So min over the rectangle >= min(L(u_lo), L(u_hi), min E over the
+// columns strictly inside), symmetrically for the maximum: a bound that excludes the table entries
+// only the kernel's outer taps would add (the taps hull is ~1 pixel wider per axis, which for
+// 1-pixel leaves more than doubles the bound's width). The float lerps err by < 2 ulps of max|Q|:
+// within the relative margin.
+struct BilinearEnvelope {
+    static constexpr std::size_t kSlabs = 32;
+    static constexpr double margin_factor = 1.0;
+    const Footprints& t;
+
+    // The envelope of the virtual rows at v_lo, v_hi (interpolated) and the row centres between.
+    void reduce_rows(const ViewTable& tab, double vlo, double vhi, float* emin, float* emax) const {
+        const std::size_t P = t.P, R = t.R;
+        const double s_lo = std::clamp(vlo - 0.5 + t.av, 0.0, double(R - 1)),
+                     s_hi = std::clamp(vhi - 0.5 + t.av, 0.0, double(R - 1));
+        auto virtual_row = [&](double sv, bool first) {
+            const std::size_t r = std::min(std::size_t(std::floor(sv)), R - 2);
+            const float f = float(sv - double(r));
+            const float* a = tab.q + r * P;
+            const float* b = a + P;
+            for (std::size_t c = 0; c < P; ++c) {
+                const float x = a[c] + f * (b[c] - a[c]);
+                emin[c] = first ? x : std::min(emin[c], x);
+                emax[c] = first ? x : std::max(emax[c], x);
+            }
+        };
+        virtual_row(s_lo, true);
+        virtual_row(s_hi, false);
+        for (std::size_t r = std::size_t(std::floor(s_lo)) + 1; double(r) < s_hi; ++r) {
+            const float* a = tab.q + r * P;
+            for (std::size_t c = 0; c < P; ++c) {
+                emin[c] = std::min(emin[c], a[c]);
+                emax[c] = std::max(emax[c], a[c]);
+            }
+        }
+    }
+
+    // Columns: u over the cell's (widened) x-y rectangle (u does not depend on z).
+    template <std::size_t G>
+    void columns(std::size_t, const AffineView<double>& a, double w, SlabGroup<G>& s) const {
+        const std::size_t n = t.cells.n, P = t.P;
+        const auto& wd = t.cells.widen;
+        const double m0 = a.u_x, m1 = a.u_y, m3 = a.u_c;
+        for (std::size_t iy = 0; iy < n; ++iy) {
+            const double y0 = t.edge(1, iy) - wd[1], y1 = t.edge(1, iy + 1) + wd[1];
+            const double uy_lo = m3 + std::min(m1 * y0, m1 * y1), uy_hi = m3 + std::max(m1 * y0, m1 * y1);
+            for (std::size_t ix = 0; ix < n; ++ix) {
+                const std::size_t k = iy * n + ix;
+                const double x0 = t.edge(0, ix) - wd[0], x1 = t.edge(0, ix + 1) + wd[0];
+                const double ulo = std::max(uy_lo + std::min(m0 * x0, m0 * x1) - kPixelWiden, 0.0);
+                const double uhi = std::min(uy_hi + std::max(m0 * x0, m0 * x1) + kPixelWiden, t.cols);
+                if (ulo > uhi) {
+                    s.empty[k] = 1;
+                    continue;
+                }
+                const double su_lo = ulo - 0.5 + t.au, su_hi = uhi - 0.5 + t.au;
+                const std::size_t k_lo = std::min(std::size_t(std::floor(su_lo)), P - 2);
+                const std::size_t k_hi = std::min(std::size_t(std::floor(su_hi)), P - 2);
+                const float f_lo = float(su_lo - double(k_lo)), f_hi = float(su_hi - double(k_hi));
+                const bool inner = k_hi > k_lo;  // columns k_lo + 1 .. k_hi lie inside
+                std::size_t ia = 0, ib = 0;
+                if (inner) {
+                    const std::size_t len = k_hi - k_lo;
+                    const std::size_t l = std::size_t(std::bit_width(len)) - 1;
+                    ia = (l * P + k_lo + 1) * G;
+                    ib = (l * P + k_hi + 1 - (std::size_t(1) << l)) * G;
+                }
+                const float* a0 = s.tmin.data() + k_lo * G;
+                const float* b0 = s.tmin.data() + k_hi * G;
+                const float* A0 = s.tmax.data() + k_lo * G;
+                const float* B0 = s.tmax.data() + k_hi * G;
+                double* al = s.acc_lo.data() + k * G;
+                double* ah = s.acc_hi.data() + k * G;
+                // Without inner columns the interior reads hit the sentinel (+inf / -inf).
+                const float* ima = s.tmin.data() + (inner ? ia : s.sentinel);
+                const float* imb = s.tmin.data() + (inner ? ib : s.sentinel);
+                const float* iMa = s.tmax.data() + (inner ? ia : s.sentinel);
+                const float* iMb = s.tmax.data() + (inner ? ib : s.sentinel);
+                for (std::size_t g = 0; g < G; ++g) {
+                    float mn = std::min(a0[g] + f_lo * (a0[G + g] - a0[g]), b0[g] + f_hi * (b0[G + g] - b0[g]));
+                    float mx = std::max(A0[g] + f_lo * (A0[G + g] - A0[g]), B0[g] + f_hi * (B0[G + g] - B0[g]));
+                    mn = std::min(mn, std::min(ima[g], imb[g]));
+                    mx = std::max(mx, std::max(iMa[g], iMb[g]));
+                    al[g] += w * double(mn);
+                    ah[g] += w * double(mx);
+                }
+            }
+        }
+    }
+};
+
+// The slab accumulator (parallel beam): per group of G z-slabs, per view, (1) each slab's rows
+// reduced into its envelope, level 0 of the sparse table, (2) the sparse levels for all G slabs at
+// once (padding and empty slabs carry junk that no result reads), (3) every column's footprint
+// accumulated into the G slabs (one vector op); then the leaves, widened by the rounding margin
+// (kSumMargin of sum_i w_i max|Q_i| over the slab, an upper bound of the magnitude the sampler's
+// float sums err on); empty slabs or columns get the empty range [+inf, -inf].
+template <class Kernel>
+void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, float* hi) {
+    constexpr std::size_t G = Kernel::kSlabs;
+    const std::size_t n = t.cells.n, P = t.P, levels = t.levels;
+    const std::size_t groups = (n + G - 1) / G;
+    tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
+        const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
+        SlabGroup<G> s(nn, levels, P);
+        for (std::size_t g = g_count; g < G; ++g) s.slab_empty[g] = true;  // padding
+        for (std::size_t i = 0; i < t.views; ++i) {
+            const AffineView<double> a(t.field.matrices()[i]);
+            const double w = t.field.weights()[i];
+            const ViewTable tab = t.field.view_table(i);
+            for (std::size_t g = 0; g < g_count; ++g) {
+                if (s.slab_empty[g]) continue;
+                double vlo, vhi;
+                if (!slab_rows(a, t.edge(2, z0 + g) - t.cells.widen[2], t.edge(2, z0 + g + 1) + t.cells.widen[2],
+                               t.rows, vlo, vhi)) {
+                    s.slab_empty[g] = true;
+                    continue;
+                }
+                kernel.reduce_rows(tab, vlo, vhi, s.emin.data(), s.emax.data());
+                float big = 0.0f;
+                for (std::size_t c = 0; c < P; ++c) {
+                    big = std::max(big, std::max(std::abs(s.emin[c]), std::abs(s.emax[c])));
+                    s.tmin[c * G + g] = s.emin[c];
+                    s.tmax[c * G + g] = s.emax[c];
+                }
+                s.margin[g] += w * kernel.margin_factor * double(big);
+            }
+            for (std::size_t l = 1, span = 1; l < levels; ++l, span *= 2) {
+                const float* pm = s.tmin.data() + (l - 1) * P * G;
+                const float* pM = s.tmax.data() + (l - 1) * P * G;
+                float* qm = s.tmin.data() + l * P * G;
+                float* qM = s.tmax.data() + l * P * G;
+                const std::size_t count = (P + 1 - 2 * span) * G, shift = span * G;
+                for (std::size_t x = 0; x < count; ++x) {
+                    qm[x] = std::min(pm[x], pm[x + shift]);
+                    qM[x] = std::max(pM[x], pM[x + shift]);
+                }
+            }
+            kernel.columns(i, a, w, s);
+        }
+        for (std::size_t g = 0; g < g_count; ++g)
+            for (std::size_t k = 0; k < nn; ++k) {
+                const std::size_t leaf = (z0 + g) * nn + k;
+                if (s.slab_empty[g] || s.empty[k]) {
+                    lo[leaf] = kInf;
+                    hi[leaf] = -kInf;
+                    continue;
+                }
+                const double mg = kSumMargin * s.margin[g] + 1e-30;
+                lo[leaf] = round_down(s.acc_lo[k * G + g] - mg);
+                hi[leaf] = round_up(s.acc_hi[k * G + g] + mg);
+            }
+    });
+}
+
+// General affine views: per view, per-row sparse tables; every cell's footprint rows looped.
+void bound_cells_general(const Footprints& t, float* lo, float* hi, const ProgressCallback& progress) {
+    const std::size_t n = t.cells.n, cells = n * n * n, P = t.P;
+    const double lobe = detail::lobe_factor(t.interp, 2);
+    const auto& wd = t.cells.widen;
+    std::vector<double> acc_lo(cells, 0.0), acc_hi(cells, 0.0), acc_mag(cells, 0.0);
+    std::vector<unsigned char> empty(cells, 0);
+    for (std::size_t i = 0; i < t.views; ++i) {
+        const AffineView<double> a(t.field.matrices()[i]);
+        const double w = t.field.weights()[i];
+        const ViewTable tab = t.field.view_table(i);
+        std::vector<SparseMinMax> rowsp(tab.rows_padded);
+        tbb::parallel_for(std::size_t(0), tab.rows_padded, [&](std::size_t r) {
+            const float* row = tab.q + r * P;
+            rowsp[r].build(row, row, P);
+        });
+        tbb::parallel_for(std::size_t(0), n, [&](std::size_t iz) {
+            for (std::size_t iy = 0; iy < n; ++iy)
+                for (std::size_t ix = 0; ix < n; ++ix) {
+                    const std::size_t leaf = (iz * n + iy) * n + ix;
+                    if (empty[leaf]) continue;
+                    const double blo[3] = {t.edge(0, ix) - wd[0], t.edge(1, iy) - wd[1], t.edge(2, iz) - wd[2]};
+                    const double bhi[3] = {t.edge(0, ix + 1) + wd[0], t.edge(1, iy + 1) + wd[1],
+                                           t.edge(2, iz + 1) + wd[2]};
+                    const DetectorRect r = project_range(a, blo, bhi);
+                    const double ulo = std::max(r.u_lo - kPixelWiden, 0.0);
+                    const double uhi = std::min(r.u_hi + kPixelWiden, t.cols);
+                    const double vlo = std::max(r.v_lo - kPixelWiden, 0.0);
+                    const double vhi = std::min(r.v_hi + kPixelWiden, t.rows);
+                    if (ulo > uhi || vlo > vhi) {
+                        empty[leaf] = 1;
+                        continue;
+                    }
+                    long c0, c1, r0, r1;
+                    tap_range(ulo - 0.5 + t.au, uhi - 0.5 + t.au, t.interp, t.max_base_u, c0, c1);
+                    tap_range(vlo - 0.5 + t.av, vhi - 0.5 + t.av, t.interp, t.max_base_v, r0, r1);
+                    float mn = kInf, mx = -kInf;
+                    for (long row = r0; row <= r1; ++row) {
+                        float qa, qb;
+                        rowsp[std::size_t(row)].query(std::size_t(c0), std::size_t(c1), qa, qb);
+                        mn = std::min(mn, qa);
+                        mx = std::max(mx, qb);
+                    }
+                    const double l = double(mn) - lobe * (double(mx) - double(mn));
+                    const double u = double(mx) + lobe * (double(mx) - double(mn));
+                    acc_lo[leaf] += w * l;
+                    acc_hi[leaf] += w * u;
+                    acc_mag[leaf] += w * std::max(std::abs(l), std::abs(u));
+                }
+        });
+        if (progress && !progress(0.95 * double(i + 1) / double(t.views)))
+            throw_error<Cancelled>("MinMaxOctree.build: cancelled after view ", i + 1, " of ", t.views);
+    }
+    tbb::parallel_for(std::size_t(0), cells, [&](std::size_t q) {
+        if (empty[q]) {
+            lo[q] = kInf;
+            hi[q] = -kInf;
+            return;
+        }
+        const double margin = kSumMargin * acc_mag[q] + 1e-30;
+        lo[q] = round_down(acc_lo[q] - margin);
+        hi[q] = round_up(acc_hi[q] + margin);
+    });
+}
+
+}  // namespace
+
+void ProjectionField::range_over_cells(const CellLattice& cells, float* lo, float* hi,
+                                       const ProgressCallback& progress) const {
+    const Footprints t(*this, cells);
+    bool parallel_beam = true;
+    for (const ViewMatrix& mat : m_matrices) parallel_beam = parallel_beam && AffineView<double>(mat).separates_z();
+    if (!parallel_beam) {
+        bound_cells_general(t, lo, hi, progress);
+        return;
+    }
+    const std::size_t n = cells.n;
+    if (m_options.interpolation == Interpolation::linear) {
+        accumulate_slabs(t, BilinearEnvelope{t}, lo, hi);
+    } else {
+        check_allocation("MinMaxOctree.build", double(m_views) * double(n * n) * sizeof(TapsHull::Query));
+        accumulate_slabs(t, TapsHull(t), lo, hi);
+    }
+    if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
+}
+
+std::array<float, 2> ProjectionField::range_over(const Aabb& box) const {
+    CellLattice one;
+    one.box = box;
+    one.n = 1;
+    one.h = box.size();
+    float lo, hi;
+    range_over_cells(one, &lo, &hi);
+    return {lo, hi};
+}
+
+}  // namespace d2vr
