@@ -212,7 +212,10 @@ struct TapsHull {
 
     template <std::size_t G>
     void columns(std::size_t i, const AffineView<double>&, double w, SlabGroup<G>& s) const {
+        // Locals: the accumulators are doubles, so the compiler would reload any double member
+        // (lobe) after every store instead of keeping it in a register.
         const std::size_t nn = t.cells.n * t.cells.n;
+        const double lobe_k = lobe;
         const Query* q = queries.data() + i * nn;
         for (std::size_t k = 0; k < nn; ++k) {
             if (q[k].a == kNone) {
@@ -223,17 +226,36 @@ struct TapsHull {
             const float* mb = s.tmin.data() + std::size_t(q[k].b) * G;
             const float* Ma = s.tmax.data() + std::size_t(q[k].a) * G;
             const float* Mb = s.tmax.data() + std::size_t(q[k].b) * G;
-            double* al = s.acc_lo.data() + k * G;
-            double* ah = s.acc_hi.data() + k * G;
+            double* __restrict al = s.acc_lo.data() + k * G;
+            double* __restrict ah = s.acc_hi.data() + k * G;
             for (std::size_t g = 0; g < G; ++g) {
                 const double mn = std::min(ma[g], mb[g]);
                 const double mx = std::max(Ma[g], Mb[g]);
-                al[g] += w * (mn - lobe * (mx - mn));
-                ah[g] += w * (mx + lobe * (mx - mn));
+                al[g] += w * (mn - lobe_k * (mx - mn));
+                ah[g] += w * (mx + lobe_k * (mx - mn));
             }
         }
     }
 };
+
+// One column's bilinear bound for G slabs: the lerps at the footprint's ends and the inner
+// columns' sparse-table entries, accumulated with weight w. A function of its own so the two sums
+// are restrict: GCC then keeps them in one loop (as locals it could see were distinct allocations
+// they were; through the SlabGroup it split them into two, 50 % more instructions).
+template <std::size_t G>
+inline void add_bilinear_column(const float* __restrict a0, const float* __restrict b0, const float* __restrict A0,
+                                const float* __restrict B0, const float* __restrict ima, const float* __restrict imb,
+                                const float* __restrict iMa, const float* __restrict iMb, float f_lo, float f_hi,
+                                double w, double* __restrict al, double* __restrict ah) {
+    for (std::size_t g = 0; g < G; ++g) {
+        float mn = std::min(a0[g] + f_lo * (a0[G + g] - a0[g]), b0[g] + f_hi * (b0[G + g] - b0[g]));
+        float mx = std::max(A0[g] + f_lo * (A0[G + g] - A0[g]), B0[g] + f_hi * (B0[G + g] - B0[g]));
+        mn = std::min(mn, std::min(ima[g], imb[g]));
+        mx = std::max(mx, std::max(iMa[g], iMb[g]));
+        al[g] += w * double(mn);
+        ah[g] += w * double(mx);
+    }
+}
 
 // Exact per-view footprint ranges for bilinear interpolation. Over the footprint rectangle
 // [u_lo, u_hi] x [v_lo, v_hi] of a cell, q(u, v) is piecewise bilinear; for fixed u it is
@@ -279,25 +301,31 @@ struct BilinearEnvelope {
         }
     }
 
-    // Columns: u over the cell's (widened) x-y rectangle (u does not depend on z).
+    // Columns: u over the cell's (widened) x-y rectangle (u does not depend on z). Not distributed:
+    // GCC's loop distribution would split this loop into a lo and a hi loop, each recomputing the
+    // footprint (18 % more instructions in the whole octree build than one loop).
     template <std::size_t G>
-    void columns(std::size_t, const AffineView<double>& a, double w, SlabGroup<G>& s) const {
+    [[gnu::optimize("no-tree-loop-distribution")]] void columns(std::size_t, const AffineView<double>& a, double w, SlabGroup<G>& s) const {
+        // Locals (see TapsHull::columns): nothing double is read through a reference in the loops.
         const std::size_t n = t.cells.n, P = t.P;
-        const auto& wd = t.cells.widen;
+        const double wd0 = t.cells.widen[0], wd1 = t.cells.widen[1], au = t.au, cols = t.cols;
+        const double lo0 = t.cells.box.lo[0], lo1 = t.cells.box.lo[1], h0 = t.cells.h[0], h1 = t.cells.h[1];
+        auto edge0 = [&](std::size_t e) { return lo0 + double(e) * h0; };
+        auto edge1 = [&](std::size_t e) { return lo1 + double(e) * h1; };
         const double m0 = a.u_x, m1 = a.u_y, m3 = a.u_c;
         for (std::size_t iy = 0; iy < n; ++iy) {
-            const double y0 = t.edge(1, iy) - wd[1], y1 = t.edge(1, iy + 1) + wd[1];
+            const double y0 = edge1(iy) - wd1, y1 = edge1(iy + 1) + wd1;
             const double uy_lo = m3 + std::min(m1 * y0, m1 * y1), uy_hi = m3 + std::max(m1 * y0, m1 * y1);
             for (std::size_t ix = 0; ix < n; ++ix) {
                 const std::size_t k = iy * n + ix;
-                const double x0 = t.edge(0, ix) - wd[0], x1 = t.edge(0, ix + 1) + wd[0];
+                const double x0 = edge0(ix) - wd0, x1 = edge0(ix + 1) + wd0;
                 const double ulo = std::max(uy_lo + std::min(m0 * x0, m0 * x1) - kPixelWiden, 0.0);
-                const double uhi = std::min(uy_hi + std::max(m0 * x0, m0 * x1) + kPixelWiden, t.cols);
+                const double uhi = std::min(uy_hi + std::max(m0 * x0, m0 * x1) + kPixelWiden, cols);
                 if (ulo > uhi) {
                     s.empty[k] = 1;
                     continue;
                 }
-                const double su_lo = ulo - 0.5 + t.au, su_hi = uhi - 0.5 + t.au;
+                const double su_lo = ulo - 0.5 + au, su_hi = uhi - 0.5 + au;
                 const std::size_t k_lo = std::min(std::size_t(std::floor(su_lo)), P - 2);
                 const std::size_t k_hi = std::min(std::size_t(std::floor(su_hi)), P - 2);
                 const float f_lo = float(su_lo - double(k_lo)), f_hi = float(su_hi - double(k_hi));
@@ -309,25 +337,12 @@ struct BilinearEnvelope {
                     ia = (l * P + k_lo + 1) * G;
                     ib = (l * P + k_hi + 1 - (std::size_t(1) << l)) * G;
                 }
-                const float* a0 = s.tmin.data() + k_lo * G;
-                const float* b0 = s.tmin.data() + k_hi * G;
-                const float* A0 = s.tmax.data() + k_lo * G;
-                const float* B0 = s.tmax.data() + k_hi * G;
-                double* al = s.acc_lo.data() + k * G;
-                double* ah = s.acc_hi.data() + k * G;
                 // Without inner columns the interior reads hit the sentinel (+inf / -inf).
-                const float* ima = s.tmin.data() + (inner ? ia : s.sentinel);
-                const float* imb = s.tmin.data() + (inner ? ib : s.sentinel);
-                const float* iMa = s.tmax.data() + (inner ? ia : s.sentinel);
-                const float* iMb = s.tmax.data() + (inner ? ib : s.sentinel);
-                for (std::size_t g = 0; g < G; ++g) {
-                    float mn = std::min(a0[g] + f_lo * (a0[G + g] - a0[g]), b0[g] + f_hi * (b0[G + g] - b0[g]));
-                    float mx = std::max(A0[g] + f_lo * (A0[G + g] - A0[g]), B0[g] + f_hi * (B0[G + g] - B0[g]));
-                    mn = std::min(mn, std::min(ima[g], imb[g]));
-                    mx = std::max(mx, std::max(iMa[g], iMb[g]));
-                    al[g] += w * double(mn);
-                    ah[g] += w * double(mx);
-                }
+                add_bilinear_column<G>(s.tmin.data() + k_lo * G, s.tmin.data() + k_hi * G, s.tmax.data() + k_lo * G,
+                                       s.tmax.data() + k_hi * G, s.tmin.data() + (inner ? ia : s.sentinel),
+                                       s.tmin.data() + (inner ? ib : s.sentinel), s.tmax.data() + (inner ? ia : s.sentinel),
+                                       s.tmax.data() + (inner ? ib : s.sentinel), f_lo, f_hi, w,
+                                       s.acc_lo.data() + k * G, s.acc_hi.data() + k * G);
             }
         }
     }
