@@ -4,7 +4,8 @@
 // 3x4 world->detector matrix M_i mapping (x, y, z, 1) to (u*w, v*w, w) in detector pixel units,
 // with pixel centres at integer + 0.5 (column c covers u in [c, c+1)). Parallel beam is the
 // affine case w = 1:  u_i = (x cos(th_i) + y sin(th_i)) / du + c_u + cor,   v = z / dv + c_v.
-// One representation for every beam type, so the CPU sampler and the GLSL shader share it.
+// One representation for every beam type, so the CPU sampler and the GLSL shader share it; every
+// C++ consumer reads it through projection_model.hpp (project, AffineView, project_range).
 #include <array>
 #include <cstddef>
 #include <limits>
