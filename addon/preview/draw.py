@@ -6,6 +6,9 @@ composited over the viewport.
 Interaction: while the view moves (its matrices differ from the last draw) the preview sums a
 subset of the views (every n-th, weights rescaled; Object.d2vr.preview_orbit_views), and a timer
 asks for one more draw shortly after, which is at full quality since the view is then still.
+A still view is refined over several redraws: each draws the next slices (back to front) into
+the kept image, as many as fit in about REFINE_BUDGET_S, and asks for the next redraw, so a
+change of mode or setting never blocks Blender for the whole image (seconds on software GL).
 An unchanged view and unchanged settings reuse the last image (Blender redraws the viewport for
 many reasons). Data loads on first draw if needed (e.g. after reopening a file); a problem
 (moved source, a failing shader) is shown in the panel instead of a traceback on every redraw.
@@ -32,6 +35,8 @@ QUALITY = {  # slice spacing (x the render step, half a detector pixel), resolut
 }
 #: Seconds after the last view change at which the full-quality redraw happens.
 IDLE_S = 0.3
+#: GPU time one redraw of a still view may spend on slices (the rest wait for the next redraw).
+REFINE_BUDGET_S = 0.1
 
 _resources: dict[str, Resources] = {}
 _offscreens: dict[tuple, dict] = {}  # (region pointer, uid) -> {"off", "size", "signature"}
@@ -89,11 +94,21 @@ def _tag_redraw() -> None:
     return None
 
 
-def _schedule_idle_redraw() -> None:
+def _schedule_idle_redraw(delay: float = IDLE_S) -> None:
     global _timer_pending
     if not _timer_pending:
         _timer_pending = True
-        bpy.app.timers.register(_tag_redraw, first_interval=IDLE_S)
+        bpy.app.timers.register(_tag_redraw, first_interval=delay)
+
+
+def next_chunk(chunk: int, seconds: float, remaining: int) -> int:
+    """Slices for the next refinement step: the last step's rate scaled to REFINE_BUDGET_S, at
+    most doubling (a fast step may have been measured too short), at least one slice."""
+    if seconds > 0:
+        chunk = int(chunk * min(2.0, REFINE_BUDGET_S / seconds))
+    else:
+        chunk *= 2
+    return max(1, min(chunk, remaining))
 
 
 def slice_settings(obj, fld, moving: bool) -> tuple[renderer.SliceSettings, float]:
@@ -230,19 +245,40 @@ def draw_object(obj, region, rv3d, moving: bool) -> None:
                              view=np.array(rv3d.view_matrix, dtype=np.float64),
                              projection=np.array(rv3d.window_matrix, dtype=np.float64),
                              perspective=bool(rv3d.is_perspective))
+        geometry = renderer.slice_geometry(view, lo, hi, s.spacing_mm, s.origin_mm)
+        # A moving view draws its (subset) image whole: a partial one would show only far slices.
+        slot.update(signature=signature, settings=s, draw=(res, view, lo, hi), geometry=geometry, done=0,
+                    seconds=0.0, finished=False, whole=moving)
+        slot.setdefault("chunk", 8)  # slices per refinement step, adapted to REFINE_BUDGET_S
+    n = slot["geometry"][1]
+    if not slot["finished"]:
+        res, view, lo, hi = slot["draw"]
+        s = slot["settings"]
         t0 = time.perf_counter()
         with slot["off"].bind():
             fb = gpu.state.active_framebuffer_get()
-            fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            n = renderer.draw_slices(res, view, s, lo, hi)
-        slot["signature"] = signature
-        slot["settings"] = s
-        frames_drawn += 1
+            if slot["done"] == 0:
+                fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
+            count = n if slot["whole"] else slot["chunk"]
+            drawn = renderer.draw_slices(res, view, s, lo, hi, first=slot["done"], count=count,
+                                         geometry=slot["geometry"])
+            fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")  # waits for the GPU: the step's real time
         dt = time.perf_counter() - t0
+        slot["done"] += drawn
+        slot["seconds"] += dt
+        slot["finished"] = slot["done"] >= n
+        if not slot["finished"]:
+            slot["chunk"] = next_chunk(drawn, dt, n - slot["done"])
+            _schedule_idle_redraw(0.0)
+        frames_drawn += 1
         views = len(range(0, res.meta.get("views", 0), s.view_stride)) if s.source == "PROJ" else 0
         what = f"{views} views" if s.source == "PROJ" else f"grid {obj.d2vr.preview_grid_size}^3"
         soft = " (software GL: Normal drawn as Draft)" if software_gl() and obj.d2vr.preview_quality == "NORMAL" else ""
-        _status[uid] = f"Preview: {n} slices, {what}, {ow}x{oh} px, {dt * 1000:.0f} ms CPU side{soft}"
+        if slot["done"] < n:
+            _status[uid] = f"Preview: refining, {slot['done']} of {n} slices, {what}, {ow}x{oh} px{soft}"
+        else:
+            _status[uid] = (f"Preview: {n} slices, {what}, {ow}x{oh} px, {slot['seconds'] * 1000:.0f} ms"
+                            f"{soft}")
     renderer.composite(slot["off"].texture_color, slot["settings"], exact=(ow, oh) == (region.width, region.height))
 
 

@@ -188,13 +188,24 @@ def params_block(view: View, res, s: SliceSettings, box_lo, box_hi, spacing: flo
     return out.ravel()
 
 
-def draw_slices(res, view: View, s: SliceSettings, box_lo, box_hi) -> int:
-    """Draws the slices into the bound framebuffer (cleared by the caller to 0, depth 1).
-    Returns the number of slices drawn."""
-    verts, n, spacing = slice_geometry(view, box_lo, box_hi, s.spacing_mm, s.origin_mm)
+def draw_slices(res, view: View, s: SliceSettings, box_lo, box_hi, first: int = 0, count: int | None = None,
+                geometry=None) -> int:
+    """Draws slices first .. first + count - 1 (far to near; all by default) into the bound
+    framebuffer, which the caller cleared to 0, depth 1, before slice 0. Returns how many it drew.
+
+    Drawing a view's slices in several calls, in order, into the same framebuffer gives the same
+    image as one call: each slice blends over (DVR, back to front), adds to (DRR) or depth-tests
+    against (iso, MIP) what the slices before it left. The preview uses this to refine a still
+    view over several redraws instead of blocking Blender for the whole image. geometry: the
+    slice_geometry(...) of this view, reused between the calls."""
+    verts, n, spacing = geometry if geometry is not None else slice_geometry(view, box_lo, box_hi, s.spacing_mm,
+                                                                             s.origin_mm)
     s.stats.update(slices=n, spacing_mm=spacing)
-    if n == 0:
+    first = max(0, int(first))
+    last = n if count is None else min(n, first + max(0, int(count)))
+    if last <= first:
         return 0
+    verts = verts[6 * first:6 * last]
     if s.source == "PROJ":
         views = res.meta["views"]
         sh = shaders.slice_shader("PROJ", s.mode, s.interpolation, views, res.meta["matrix_texture"], s.gradient)
@@ -232,7 +243,7 @@ def draw_slices(res, view: View, s: SliceSettings, box_lo, box_hi) -> int:
     gpu.state.depth_test_set("NONE")
     gpu.state.depth_mask_set(False)
     gpu.state.blend_set("NONE")
-    return n
+    return last - first
 
 
 _quad = None

@@ -74,8 +74,9 @@ def settings(d2vr, mode, **kw):
 
 
 def gpu_image(field, cam, mode, origin_mm, tf=None, source="PROJ", grid=None, stride=1, matrix_texture=None,
-              interpolation="LINEAR", spacing=DT, gradient="FINITE_DIFFERENCE"):
-    """The preview of `field` (or of `grid`) drawn through cam into an offscreen, as (H, W, 4)."""
+              interpolation="LINEAR", spacing=DT, gradient="FINITE_DIFFERENCE", chunk=None):
+    """The preview of `field` (or of `grid`) drawn through cam into an offscreen, as (H, W, 4);
+    chunk: draw the slices that many at a time, as the viewport's refinement does."""
     import gpu
     from d2vr_blender.preview import renderer, resources
 
@@ -100,7 +101,13 @@ def gpu_image(field, cam, mode, origin_mm, tf=None, source="PROJ", grid=None, st
         with slices.bind():
             fb = gpu.state.active_framebuffer_get()
             fb.clear(color=(0.0, 0.0, 0.0, 0.0), depth=1.0)
-            n = renderer.draw_slices(res, view, s, lo, hi)
+            if chunk is None:
+                n = renderer.draw_slices(res, view, s, lo, hi)
+            else:
+                geometry = renderer.slice_geometry(view, lo, hi, s.spacing_mm, s.origin_mm)
+                n = 0
+                while n < geometry[1]:
+                    n += renderer.draw_slices(res, view, s, lo, hi, first=n, count=chunk, geometry=geometry)
         with final.bind():
             fb = gpu.state.active_framebuffer_get()
             fb.clear(color=(0.0, 0.0, 0.0, 0.0))
@@ -237,6 +244,13 @@ def test_viewport_handler_draws_and_follows_properties(d2vr):
         bpy.ops.wm.redraw_timer(type="DRAW_WIN", iterations=1)
     assert draw.frames_drawn > before, draw.status_text(obj)
     assert draw.status_text(obj).startswith("Preview:"), draw.status_text(obj)
+    # A still view refines over a few redraws (REFINE_BUDGET_S of slices each), then stops.
+    for _ in range(200):
+        if "refining" not in draw.status_text(obj):
+            break
+        with bpy.context.temp_override(window=win, area=area):
+            bpy.ops.wm.redraw_timer(type="DRAW_WIN", iterations=1)
+    assert "refining" not in draw.status_text(obj), draw.status_text(obj)
     n = draw.frames_drawn
     with bpy.context.temp_override(window=win, area=area):
         bpy.ops.wm.redraw_timer(type="DRAW_WIN", iterations=1)
@@ -245,3 +259,28 @@ def test_viewport_handler_draws_and_follows_properties(d2vr):
     with bpy.context.temp_override(window=win, area=area):
         bpy.ops.wm.redraw_timer(type="DRAW_WIN", iterations=1)
     assert draw.frames_drawn > n, draw.status_text(obj)
+
+
+@pytest.mark.parametrize("mode", ["DVR", "ISO", "MIP", "DRR"])
+def test_refining_in_steps_gives_the_same_image(phantom, d2vr, mode):
+    """The viewport refines a still view a few slices per redraw: the image it ends with is the
+    one-call image, bit for bit (same slices, same order, same blending or depth test)."""
+    _, _, fields = phantom
+    f = fields["linear"]
+    cam = oblique_camera(d2vr)
+    st = settings(d2vr, mode)
+    whole = gpu_image(f, cam, mode, 0.0, tf=st.transfer)
+    stepped = gpu_image(f, cam, mode, 0.0, tf=st.transfer, chunk=7)
+    assert (whole[..., 3] > 0).sum() > 0
+    np.testing.assert_array_equal(stepped, whole)
+
+
+def test_refinement_steps_follow_the_time_budget():
+    from d2vr_blender.preview import draw
+
+    b = draw.REFINE_BUDGET_S
+    assert draw.next_chunk(10, b / 4, 1000) == 20  # fast: at most doubles
+    assert draw.next_chunk(10, b * 2, 1000) == 5  # slow: scaled to the budget
+    assert draw.next_chunk(10, b * 100, 1000) == 1  # never below one slice
+    assert draw.next_chunk(10, b / 4, 3) == 3  # never past the last slice
+    assert draw.next_chunk(10, 0.0, 1000) == 20
