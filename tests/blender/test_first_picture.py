@@ -118,3 +118,39 @@ def test_the_first_ramp_is_transparent_below_the_otsu_threshold(scene):
     assert ramp.evaluate(max(0.0, t - 0.01))[3] == pytest.approx(0.0, abs=1e-6)
     assert ramp.evaluate(1.0)[3] == pytest.approx(auto_transfer.PLATEAU_ALPHA, abs=1e-6)
     assert p.tf_reference_mm > 0
+
+
+def _sample(name: str):
+    """A module of samples/ loaded from its file (its helpers, not a copy of them)."""
+    import importlib.util
+
+    from conftest import ROOT
+
+    spec = importlib.util.spec_from_file_location(f"d2vr_sample_{name}", os.path.join(ROOT, "samples", f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_first_picture_of_the_cranium_scan(scene, tmp_path, d2vr):
+    """Debian's Cranium CT volume (invesalius-examples), scanned as samples/cranium.py --quick does
+    (binned 4x, 64 views), saved as a projection set and imported like any scan."""
+    cranium = _sample("cranium")
+    try:
+        hu = cranium.load_cranium()
+    except FileNotFoundError as e:
+        pytest.skip(str(e))
+    b = 4
+    mu = np.clip(0.0192 * (1.0 + cranium.bin_volume(hu, b) / 1000.0), 0.0, None).astype(np.float32)
+    nz, ny, nx = mu.shape
+    h = [s * b for s in cranium.SPACING_XYZ]
+    half = [0.5 * nx * h[0], 0.5 * ny * h[1], 0.5 * nz * h[2]]
+    truth = d2vr.GridField(mu, [-x for x in half], half, "linear")
+    cols, rows = int(np.ceil(np.hypot(nx, ny))) + 2, nz
+    geom = d2vr.uniform_geometry(64, rows, cols, 0.5 * cols * h[0], -half[2], half[2])
+    scan = d2vr.scan_volume(truth, geom, rows, cols, voxel_step=0.5)
+    folder = str(tmp_path / "cranium")
+    d2vr.save_projection_set(scan, folder)
+    _scene(scene)
+    assert bpy.ops.d2vr.import_projections(filepath=folder) == {"FINISHED"}
+    check("cranium", scene, bpy.context.view_layer.objects.active)
