@@ -1,0 +1,311 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// Isosurface integrator (a TileWalker policy): the first sample pair (k, k+1) whose values f - iso
+// have opposite signs (>= 0 counts as above, NaN = outside the domain has no side), refined by the
+// Illinois method, shaded Blinn-Phong (shading.hpp) at the refined hit.
+// With the octree, a culled node has all its values on one known side of the iso value (or none,
+// if empty), so consecutive culled nodes with compatible sides are merged into one run and only the
+// run's first and last samples are evaluated; the last is deferred until the sample after it says
+// whether the pair across the run's end can cross at all. Every pair that could change sign then
+// has both values, and interior pairs of a run cannot.
+#include "shading.hpp"
+#include "tile_walker.hpp"
+
+namespace d2vr::detail {
+
+class IsoIntegrator : public IntegratorDefaults {
+public:
+    struct State {
+        // pending merged culled run
+        bool pend = false;
+        int pend_side = 0;
+        std::int64_t pend0 = 0, pend1 = 0;
+        // a culled run's last sample, evaluated only if the sample after it is on the other side
+        bool defer = false, verify = false;
+        int defer_side = 0;
+        std::int64_t defer_k = 0;
+        // the last consumed sample, and the bracketing pair once hit
+        bool has_prev = false, hit = false;
+        int prev_side = 0;
+        std::int64_t prev_k = 0;
+        float prev_g = 0, hit_ga = 0, hit_gb = 0;
+    };
+    using Ray = TileRay<State>;
+    static constexpr std::size_t kMinRequest = 1;
+
+    explicit IsoIntegrator(const TileContext& c)
+        : m_c(c), m_iso(float(c.s->iso_value)), m_shade(c.s->shade) {}
+
+    static int side_of(float g) { return g == g ? (g >= 0.0f ? 1 : -1) : 0; }
+
+    bool walk(Ray& r, OctreeRayWalker::Node& node, Counters& cnt) {
+        const float iso = m_iso;
+        return r.walker.next([iso](float lo, float hi) { return !(lo <= iso && iso <= hi); }, node, cnt.visited);
+    }
+
+    void culled(Ray& r, std::uint32_t id, const OctreeRayWalker::Node& node, std::int64_t ka, std::int64_t kb,
+                Batch& b, std::size_t& got, Counters& cnt) {
+        State& s = r.s;
+        const int side = !(node.lo <= node.hi) ? 0 : (node.hi < m_iso ? -1 : 1);
+        if (kb <= ka) return;
+        if (s.pend && (s.pend_side == 0 || side == 0 || s.pend_side == side)) {
+            s.pend1 = kb;
+            if (s.pend_side == 0) s.pend_side = side;
+        } else {
+            flush_pending(s, id, b, got, false, cnt);
+            s.pend = true;
+            s.pend_side = side;
+            s.pend0 = ka;
+            s.pend1 = kb;
+        }
+    }
+
+    void before_run(Ray& r, std::uint32_t id, Batch& b, std::size_t& got, Counters& cnt) {
+        flush_pending(r.s, id, b, got, true, cnt);
+    }
+
+    // The deferred last sample of a culled run, asked for by consume.
+    bool first_request(Ray& r, std::uint32_t id, Batch& b, std::size_t& got, Counters& cnt) {
+        if (!r.s.verify) return false;
+        b.emit(id, r.s.defer_k, got);
+        ++cnt.boundary;
+        return true;
+    }
+
+    // The sample that decides a deferred sample ends the round's request: if it asks for the
+    // deferred one, nothing after it may have been consumed yet.
+    std::int64_t limit_take(const Ray& r, std::int64_t take, bool& stop) {
+        const State& s = r.s;
+        stop = s.defer && r.run0 <= s.defer_k + 1 && s.defer_k + 1 < r.run0 + take;
+        return stop ? s.defer_k + 1 - r.run0 + 1 : take;
+    }
+
+    bool has_request(const Ray& r) { return r.s.verify; }
+
+    void consume(std::vector<Ray>& rays, const Batch& b, Counters&) {
+        for (std::uint32_t id = 0; id < rays.size(); ++id) {
+            if (b.count[id] == 0) continue;
+            const std::size_t q0 = b.begin[id];
+            consume_ray(rays[id], &b.vals[q0], &b.k[q0], b.count[id]);
+        }
+    }
+
+    void write(std::vector<Ray>& rays, const TileRect& t, float* rgba, float* depth, Counters& cnt);
+
+private:
+    void flush_pending(State& s, std::uint32_t id, Batch& b, std::size_t& got, bool may_defer, Counters& cnt) {
+        if (!s.pend) return;
+        s.pend = false;
+        const std::int64_t len = s.pend1 - s.pend0;
+        if (len <= 0) return;
+        // The first sample is only needed to test the pair (pend0 - 1, pend0): if sample pend0 - 1
+        // is already consumed and not on the opposite side, that pair cannot cross (pend0's side is
+        // the run's side or NaN), so a run of >= 2 samples needs only its last one.
+        const bool prev_known = s.has_prev && s.prev_k + 1 == s.pend0 && s.prev_side * s.pend_side >= 0;
+        const bool need_first = !(prev_known && len >= 2);
+        if (need_first) b.emit(id, s.pend0, got), ++cnt.boundary;
+        // The last sample is only needed to test the pair (pend1 - 1, pend1). When the next sample
+        // to be emitted is pend1 itself (a visible run or the end of the walk follows, not another
+        // culled run), it is deferred: consume asks for it only if pend1 lands on the other side.
+        bool emitted_last = false;
+        if (len >= 2) {
+            if (may_defer && !s.defer) {
+                s.defer = true;
+                s.defer_k = s.pend1 - 1;
+                s.defer_side = s.pend_side;
+            } else {
+                b.emit(id, s.pend1 - 1, got);
+                ++cnt.boundary;
+                emitted_last = true;
+            }
+        }
+        cnt.skipped += std::uint64_t(len - (need_first ? 1 : 0) - (emitted_last ? 1 : 0));
+    }
+
+    void consume_ray(Ray& r, const float* v, const std::int64_t* k, std::size_t n) {
+        State& s = r.s;
+        if (s.verify) {  // v[0] is the deferred sample defer_k; prev is sample defer_k + 1
+            s.verify = false;
+            const float g = v[0] - m_iso;
+            if (side_of(g) * s.prev_side < 0) {
+                s.hit = true;
+                s.prev_k = s.defer_k;
+                s.hit_ga = g;
+                s.hit_gb = s.prev_g;
+                r.live = false;
+            }
+            return;
+        }
+        for (std::size_t q = 0; q < n; ++q) {
+            const float g = v[q] - m_iso;
+            const int side = side_of(g);
+            if (s.defer && k[q] == s.defer_k + 1) {
+                // Sample defer_k's side is the run's side or NaN: the pair can cross only if this
+                // sample is on the other side; then evaluate defer_k next round (generate() made
+                // this the ray's last sample of the round).
+                s.defer = false;
+                if (side * s.defer_side < 0) {
+                    s.verify = true;
+                    s.has_prev = true;
+                    s.prev_k = k[q];
+                    s.prev_side = side;
+                    s.prev_g = g;
+                    return;
+                }
+            }
+            if (s.has_prev && s.prev_k + 1 == k[q] && s.prev_side * side < 0) {
+                s.hit = true;
+                s.hit_ga = s.prev_g;
+                s.hit_gb = g;
+                r.live = false;
+                return;
+            }
+            s.has_prev = true;
+            s.prev_k = k[q];
+            s.prev_side = side;
+            s.prev_g = g;
+        }
+    }
+
+    const TileContext& m_c;
+    float m_iso;
+    bool m_shade;
+};
+
+// Refines every hit of the tile (Illinois, batched over the tile's rays), then writes the tile:
+// background everywhere, the (shaded) surface colour and the depth at the hits.
+inline void IsoIntegrator::write(std::vector<Ray>& rays, const TileRect& t, float* rgba, float* depth,
+                                 Counters& cnt) {
+    const double dt = m_c.dt, tol = m_c.s->refine_tolerance * dt;
+    struct Br {
+        std::uint32_t id;
+        double ta, tb;
+        float ga, gb;      // real values of f - iso at the ends
+        float ma, mb;      // Illinois-scaled copies
+        int retained = 0;  // -1: a kept twice in a row direction, +1: b
+        int stall = 0;
+        bool active = true;
+        double t_hit = 0;
+    };
+    std::vector<Br> br;
+    for (std::uint32_t id = 0; id < rays.size(); ++id) {
+        const State& s = rays[id].s;
+        if (!s.hit) continue;
+        Br x{};
+        x.id = id;
+        x.ta = rays[id].t0 + double(s.prev_k) * dt;
+        x.tb = x.ta + dt;
+        x.ga = x.ma = s.hit_ga;
+        x.gb = x.mb = s.hit_gb;
+        x.active = true;
+        br.push_back(x);
+    }
+    cnt.hits += br.size();
+    std::vector<float> pts, vals;
+    std::vector<double> tc(br.size());
+    for (int it = 0; it < m_c.s->refine_max_iterations; ++it) {
+        std::size_t n = 0;
+        pts.resize(3 * br.size());
+        for (std::size_t q = 0; q < br.size(); ++q) {
+            Br& x = br[q];
+            if (!x.active) continue;
+            // (An end value exactly at the iso value is not taken as the root: on a plateau f = iso
+            // that would stop anywhere on the plateau. It counts as "above", as in the crossing
+            // test, so the bracket closes on the edge of {f >= iso}; at an ordinary root it closes
+            // on the root all the same.)
+            if (x.tb - x.ta <= tol) {
+                x.active = false;
+                continue;
+            }
+            double c;
+            if (x.stall >= 4) {  // rarely: Illinois already halves a stuck end
+                c = 0.5 * (x.ta + x.tb);
+                x.stall = 0;
+            } else {
+                c = x.ta - double(x.ma) * (x.tb - x.ta) / (double(x.mb) - double(x.ma));
+                if (!(c > x.ta && c < x.tb)) c = 0.5 * (x.ta + x.tb);
+            }
+            tc[q] = c;
+            rays[x.id].point(c, &pts[3 * n]);
+            ++n;
+        }
+        if (n == 0) break;
+        eval_values(*m_c.field, pts, n, vals);
+        cnt.samples += n;
+        cnt.refine += n;
+        std::size_t v = 0;
+        for (std::size_t q = 0; q < br.size(); ++q) {
+            Br& x = br[q];
+            if (!x.active || x.tb - x.ta <= tol) continue;
+            const float g = vals[v++] - m_iso;
+            const double c = tc[q], old = x.tb - x.ta;
+            const int s = side_of(g);
+            if (s == 0) {  // left the domain inside the bracket: stop here
+                x.ta = x.tb = c;
+                x.active = false;
+                continue;
+            }
+            if (s == side_of(x.ga)) {
+                x.ta = c;
+                x.ga = x.ma = g;
+                if (x.retained == 1) x.mb *= 0.5f;
+                x.retained = 1;
+            } else {
+                x.tb = c;
+                x.gb = x.mb = g;
+                if (x.retained == -1) x.ma *= 0.5f;
+                x.retained = -1;
+            }
+            x.stall = (x.tb - x.ta) > 0.5 * old ? x.stall + 1 : 0;
+        }
+    }
+    // Final estimate: the secant of the real end values, inside the bracket.
+    for (Br& x : br) {
+        if (x.ta == x.tb) {
+            x.t_hit = x.ta;
+            continue;
+        }
+        double c = x.ta - double(x.ga) * (x.tb - x.ta) / (double(x.gb) - double(x.ga));
+        if (!(c >= x.ta && c <= x.tb)) c = 0.5 * (x.ta + x.tb);
+        x.t_hit = c;
+    }
+    // Gradients at the hits (only when shading).
+    std::vector<float> grads;
+    if (m_shade && !br.empty()) {
+        pts.resize(3 * br.size());
+        for (std::size_t q = 0; q < br.size(); ++q) rays[br[q].id].point(br[q].t_hit, &pts[3 * q]);
+        eval_gradients(*m_c.field, pts, br.size(), grads);
+        cnt.grads += br.size();
+    }
+    // Background everywhere, then the hits.
+    const auto& bg = m_c.s->background;
+    for (std::size_t j = 0; j < t.h; ++j)
+        for (std::size_t i = 0; i < t.w; ++i) {
+            const std::size_t p = t.pixel(i, j);
+            for (int c = 0; c < 4; ++c) rgba[4 * p + c] = bg[c];
+            if (depth) depth[p] = std::numeric_limits<float>::infinity();
+        }
+    const Shading& sh = m_c.s->shading;
+    const auto& col = m_c.s->surface_color;
+    const glsl::vec4 k = shading_coefficients(sh.ambient, sh.diffuse, sh.specular, sh.shininess);
+    const glsl::vec3 base{col[0], col[1], col[2]}, light = to_glsl(m_c.light_world);
+    for (std::size_t q = 0; q < br.size(); ++q) {
+        const Br& x = br[q];
+        const std::size_t p = t.pixel(x.id % t.w, x.id / t.w);
+        if (depth) depth[p] = float(x.t_hit);
+        float* px = rgba + 4 * p;
+        px[3] = 1.0f;
+        if (!m_shade) {
+            for (int c = 0; c < 3; ++c) px[c] = col[c];
+            continue;
+        }
+        const glsl::vec3 dir = to_glsl(rays[x.id].d);
+        const glsl::vec3 g{grads[3 * q], grads[3 * q + 1], grads[3 * q + 2]};
+        const glsl::vec3 rgb = glsl::d2vr_blinn_phong(base, glsl::d2vr_surface_normal(g, dir), dir, light, k);
+        px[0] = float(rgb.x);
+        px[1] = float(rgb.y);
+        px[2] = float(rgb.z);
+    }
+}
+
+}  // namespace d2vr::detail

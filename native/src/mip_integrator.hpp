@@ -1,0 +1,52 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// Maximum intensity projection integrator (a TileWalker policy): the largest finite sample along
+// the ray; rgb = that value (through value_window if set), alpha = 1 where the ray met the domain.
+// With the octree (culling = on), a node is skipped when nothing in it can raise the maximum found
+// so far.
+#include "tile_walker.hpp"
+
+namespace d2vr::detail {
+
+class MipIntegrator : public IntegratorDefaults {
+public:
+    struct State {
+        float vmax = -std::numeric_limits<float>::infinity();
+        bool any = false;
+    };
+    using Ray = TileRay<State>;
+    static constexpr std::size_t kMinRequest = 16;  // every sample is needed anyway
+
+    explicit MipIntegrator(const TileContext& c) : m_c(c) {}
+
+    bool walk(Ray& r, OctreeRayWalker::Node& node, Counters& cnt) {
+        const float m = r.s.vmax;
+        return r.walker.next([m](float lo, float hi) { return !(lo <= hi) || hi <= m; }, node, cnt.visited);
+    }
+
+    void consume(std::vector<Ray>& rays, const Batch& b, Counters&) {
+        for (std::uint32_t id = 0; id < rays.size(); ++id) {
+            if (b.count[id] == 0) continue;
+            State& s = rays[id].s;
+            const float* v = &b.vals[b.begin[id]];
+            for (std::size_t q = 0, n = b.count[id]; q < n; ++q)
+                if (v[q] == v[q]) {
+                    s.any = true;
+                    s.vmax = std::max(s.vmax, v[q]);
+                }
+        }
+    }
+
+    void write(std::vector<Ray>& rays, const TileRect& t, float* rgba, float*, Counters&) {
+        for (std::size_t j = 0; j < t.h; ++j)
+            for (std::size_t i = 0; i < t.w; ++i) {
+                const State& s = rays[j * t.w + i].s;
+                write_value_pixel(rgba + 4 * t.pixel(i, j), s.any, double(s.vmax), *m_c.s);
+            }
+    }
+
+private:
+    const TileContext& m_c;
+};
+
+}  // namespace d2vr::detail

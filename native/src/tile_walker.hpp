@@ -1,0 +1,387 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// The generic half of the ray caster: tiles on TBB with progress and cancellation, each ray
+// clipped to the field's domain, samples on the fixed grid t_k = t_near + k dt, the octree walk
+// that decides which k are evaluated, wavefront rounds that send a whole tile's requests to one
+// Field::values call, and the tile's output. What a mode does with its samples is a policy class
+// (an "integrator", iso_integrator.hpp, dvr_integrator.hpp, mip_integrator.hpp,
+// drr_integrator.hpp), a template argument of TileWalker, so the hot loop makes no virtual calls.
+//
+// An integrator I provides:
+//   struct State;                       per-ray state; its default member initialisers are a fresh ray
+//   static constexpr std::size_t kMinRequest;  fewest samples a live ray asks for per round
+//   I(const TileContext&);              made per tile (may hold per-tile scratch)
+//   bool walk(Ray&, Node&, Counters&);  the next octree node with the mode's cull predicate
+//   void culled(Ray&, id, const Node&, ka, kb, Batch&, got, Counters&);  a culled node's samples [ka, kb)
+//   void widen(const Ray&, k0&, k1&);   widens a visible run (pre-integrated DVR: one step each side)
+//   void before_run(Ray&, id, Batch&, got, Counters&);  a visible run (or the walk's end) follows
+//   bool first_request(Ray&, id, Batch&, got, Counters&);  a request that replaces the round's (iso)
+//   std::int64_t limit_take(const Ray&, take, bool& stop);  shortens a run's request (iso)
+//   bool has_request(const Ray&);       the ray still asks although its generation is done (iso)
+//   void consume(std::vector<Ray>&, const Batch&, Counters&);  the round's values
+//   void write(std::vector<Ray>&, const TileRect&, float* rgba, float* depth, Counters&);  the tile
+// See native/src/renderer.cpp for the design notes (why the grid is fixed, how culling stays exact).
+#include <d2vr/camera.hpp>
+#include <d2vr/error.hpp>
+#include <d2vr/field.hpp>
+#include <d2vr/minmax_octree.hpp>
+#include <d2vr/progress.hpp>
+#include <d2vr/renderer.hpp>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <mutex>
+#include <vector>
+
+namespace d2vr::detail {
+
+using Vec3 = std::array<double, 3>;
+
+// Evaluation in pieces that keep the field's own work serial (the tiles are the parallelism).
+constexpr std::size_t kEvalPiece = 512;
+
+inline void eval_values(const Field& f, const std::vector<float>& pts, std::size_t n, std::vector<float>& out) {
+    out.resize(n);
+    for (std::size_t s = 0; s < n; s += kEvalPiece)
+        f.values(pts.data() + 3 * s, std::min(kEvalPiece, n - s), out.data() + s);
+}
+
+inline void eval_gradients(const Field& f, const std::vector<float>& pts, std::size_t n, std::vector<float>& out) {
+    out.resize(3 * n);
+    for (std::size_t s = 0; s < n; s += kEvalPiece)
+        f.gradients(pts.data() + 3 * s, std::min(kEvalPiece, n - s), out.data() + 3 * s);
+}
+
+/// What a tile did (summed into RenderStats).
+struct Counters {
+    std::uint64_t samples = 0, refine = 0, grads = 0, visited = 0, culled = 0, leaves = 0, skipped = 0,
+                  early = 0, hits = 0, in_domain = 0, boundary = 0;
+    void add(const Counters& o) {
+        samples += o.samples, refine += o.refine, grads += o.grads, visited += o.visited, culled += o.culled;
+        leaves += o.leaves, skipped += o.skipped, early += o.early, hits += o.hits, in_domain += o.in_domain;
+        boundary += o.boundary;
+    }
+};
+
+/// Everything constant over a render.
+struct TileContext {
+    const Field* field;
+    const Camera* camera;
+    const RenderSettings* s;
+    const MinMaxOctree* tree;  // null: no culling
+    double dt, inv_dt;
+    Vec3 light_world;          // unit, towards the light
+    std::size_t width, height;
+};
+
+/// A tile's pixels [x0, x0 + w) x [y0, y0 + h) of an image `width` wide.
+struct TileRect {
+    std::size_t x0, y0, w, h, width;
+    std::size_t pixel(std::size_t i, std::size_t j) const { return (y0 + j) * width + (x0 + i); }
+};
+
+enum class Phase : std::uint8_t { all, walk, done };
+
+/// A ray of a tile: what the walker needs (where it is on the sample grid, its octree walk) and
+/// the integrator's own state `s`.
+template <class State>
+struct TileRay {
+    TileRay() {}  // user-provided, so vector<TileRay>(n) does not zero the walkers' stacks first
+    Vec3 o{}, d{};
+    double t0 = 0;       // t of sample 0
+    double t1 = 0;       // end of the ray inside the domain
+    std::int64_t n = 0;  // samples on the grid
+    bool live = false, gen_done = false;
+    Phase phase = Phase::done;
+    std::int64_t run0 = 0, run1 = 0;  // current visible run of samples
+    std::int64_t k_exit = 0;         // first sample after the octree box
+    OctreeRayWalker walker;
+    State s;
+
+    // Back to the defaults above, except the walker (which start() resets): TileRay{} would
+    // zero and copy the walker's stack for every ray.
+    void reset() {
+        t0 = t1 = 0;
+        n = 0;
+        live = gen_done = false;
+        phase = Phase::done;
+        run0 = run1 = k_exit = 0;
+        s = State{};
+    }
+
+    std::int64_t first_at_or_after(double t, double inv_dt) const {
+        const double x = std::ceil((t - t0) * inv_dt);
+        if (!(x > 0)) return 0;
+        return x >= double(n) ? n : std::int64_t(x);
+    }
+    /// The point of sample k (computed in double, rounded to float: the same float with or
+    /// without culling).
+    void point(double t, float* p) const {
+        for (int a = 0; a < 3; ++a) p[a] = float(o[a] + t * d[a]);
+    }
+};
+
+/// Per-tile batch of sample requests.
+struct Batch {
+    std::vector<std::int64_t> k;       // sample index
+    std::vector<std::uint32_t> ray;    // owning ray (index in the tile)
+    std::vector<std::size_t> begin;    // per ray: first request in this round
+    std::vector<std::size_t> count;    // per ray: number of requests in this round
+    std::vector<float> pts, vals;
+
+    void emit(std::uint32_t id, std::int64_t kk, std::size_t& got) {
+        k.push_back(kk);
+        ray.push_back(id);
+        ++got;
+    }
+};
+
+/// MIP and DRR output: background where the ray missed the domain, else grey v mapped through
+/// the value window, alpha 1.
+inline void write_value_pixel(float* px, bool any, double v, const RenderSettings& s) {
+    if (!any) {
+        for (int c = 0; c < 4; ++c) px[c] = s.background[c];
+        return;
+    }
+    const auto& win = s.value_window;
+    if (win[0] < win[1]) v = (v - win[0]) / (win[1] - win[0]);
+    px[0] = px[1] = px[2] = float(v);
+    px[3] = 1.0f;
+}
+
+/// Integrator-independent defaults for the hooks most modes do not need.
+struct IntegratorDefaults {
+    template <class Ray>
+    void culled(Ray&, std::uint32_t, const OctreeRayWalker::Node&, std::int64_t ka, std::int64_t kb, Batch&,
+                std::size_t&, Counters& cnt) {
+        cnt.skipped += std::uint64_t(std::max<std::int64_t>(0, kb - ka));
+    }
+    template <class Ray>
+    void widen(const Ray&, std::int64_t&, std::int64_t&) {}
+    template <class Ray>
+    void before_run(Ray&, std::uint32_t, Batch&, std::size_t&, Counters&) {}
+    template <class Ray>
+    bool first_request(Ray&, std::uint32_t, Batch&, std::size_t&, Counters&) {
+        return false;
+    }
+    template <class Ray>
+    std::int64_t limit_take(const Ray&, std::int64_t take, bool& stop) {
+        stop = false;
+        return take;
+    }
+    template <class Ray>
+    bool has_request(const Ray&) {
+        return false;
+    }
+};
+
+/// One tile of rays marched in wavefront rounds, the integrator I deciding what samples mean.
+template <class I>
+class TileWalker {
+public:
+    using Ray = TileRay<typename I::State>;
+
+    TileWalker(const TileContext& c, Counters& cnt) : m_c(c), m_cnt(cnt), m_i(c) {}
+
+    void render(const TileRect& t, float* rgba, float* depth) {
+        const std::size_t nr = t.w * t.h;
+        std::vector<Ray> rays(nr);
+        for (std::size_t j = 0; j < t.h; ++j)
+            for (std::size_t i = 0; i < t.w; ++i) setup_ray(rays[j * t.w + i], t.x0 + i, t.y0 + j);
+
+        const std::size_t max_req = m_c.s->samples_per_batch;
+        Batch& b = m_b;
+        b.begin.assign(nr, 0);
+        b.count.assign(nr, 0);
+        // Rays advance in rounds; each round's requests go to one values() call of about
+        // kBatchTarget points (vectorised across rays). A ray asks for target / live samples, at
+        // least I::kMinRequest (iso and DVR: 1, no look-ahead wasted past a hit or a termination
+        // while many rays are live; MIP, DRR: 16, every sample is needed anyway), at most
+        // samples_per_batch.
+        constexpr std::size_t kBatchTarget = 256;
+        const std::size_t min_req = I::kMinRequest;
+        std::vector<std::uint32_t> live;
+        for (std::uint32_t id = 0; id < nr; ++id)
+            if (rays[id].live) live.push_back(id);
+        for (;;) {
+            b.k.clear();
+            b.ray.clear();
+            std::size_t kept = 0;
+            const std::size_t want = live.empty() ? 1
+                                                  : std::clamp((kBatchTarget + live.size() - 1) / live.size(),
+                                                               std::min(min_req, max_req), max_req);
+            for (std::uint32_t id : live) b.count[id] = 0;
+            for (std::uint32_t id : live) {
+                Ray& r = rays[id];
+                if (!r.live) continue;
+                if (r.gen_done && !m_i.has_request(r)) {
+                    r.live = false;
+                    continue;
+                }
+                b.begin[id] = b.k.size();
+                generate(r, id, want);
+                b.count[id] = b.k.size() - b.begin[id];
+                if (b.count[id] == 0) {
+                    r.live = false;
+                    continue;
+                }
+                live[kept++] = id;
+            }
+            live.resize(kept);
+            const std::size_t n = b.k.size();
+            if (n == 0) break;
+            b.pts.resize(3 * n);
+            for (std::size_t q = 0; q < n; ++q) {
+                const Ray& r = rays[b.ray[q]];
+                r.point(r.t0 + double(b.k[q]) * m_c.dt, &b.pts[3 * q]);
+            }
+            eval_values(*m_c.field, b.pts, n, b.vals);
+            m_cnt.samples += n;
+            m_i.consume(rays, b, m_cnt);
+        }
+        m_i.write(rays, t, rgba, depth, m_cnt);
+    }
+
+private:
+    void setup_ray(Ray& r, std::size_t i, std::size_t j) {
+        const d2vr::Ray ray = m_c.camera->ray(i, j);
+        double t0 = ray.t_min, t1 = ray.t_max;
+        r.reset();
+        r.o = ray.o;
+        r.d = ray.d;
+        if (!m_c.field->clip_ray(ray.o, ray.d, t0, t1) || !(t1 >= t0)) return;
+        ++m_cnt.in_domain;
+        r.t0 = t0;
+        r.t1 = t1;
+        const double steps = std::floor((t1 - t0) / m_c.dt);
+        r.n = std::int64_t(std::min(steps, 1e9)) + 1;
+        r.live = true;
+        if (m_c.tree && r.walker.start(*m_c.tree, r.o, r.d, t0, t1)) {
+            r.k_exit = r.first_at_or_after(r.walker.t_exit(), m_c.inv_dt);
+            // Samples before the octree box (only from rounding: the domain lies inside the box).
+            r.run0 = 0;
+            r.run1 = r.first_at_or_after(r.walker.t_enter(), m_c.inv_dt);
+            r.phase = Phase::walk;
+        } else {
+            r.phase = Phase::all;
+        }
+    }
+
+    // The next run of samples to evaluate, from the octree walk; false when the ray has no more.
+    bool next_run(Ray& r, std::uint32_t id, std::size_t& got) {
+        switch (r.phase) {
+            case Phase::all:
+                r.run0 = 0;
+                r.run1 = r.n;
+                r.phase = Phase::done;
+                return true;
+            case Phase::walk: {
+                OctreeRayWalker::Node node;
+                for (;;) {
+                    if (!m_i.walk(r, node, m_cnt)) {
+                        m_i.before_run(r, id, m_b, got, m_cnt);
+                        std::int64_t k0 = r.k_exit, k1 = r.n;
+                        m_i.widen(r, k0, k1);
+                        r.run0 = k0;
+                        r.run1 = k1;
+                        r.phase = Phase::done;
+                        return true;
+                    }
+                    const std::int64_t ka = r.first_at_or_after(node.t0, m_c.inv_dt);
+                    const std::int64_t kb = r.first_at_or_after(node.t1, m_c.inv_dt);
+                    if (node.culled) {
+                        ++m_cnt.culled;
+                        m_i.culled(r, id, node, ka, kb, m_b, got, m_cnt);
+                        continue;
+                    }
+                    ++m_cnt.leaves;  // (a visible leaf, or a node whose subtree is all visible)
+                    std::int64_t k0 = ka, k1 = kb;
+                    m_i.widen(r, k0, k1);
+                    if (k1 <= k0) continue;
+                    m_i.before_run(r, id, m_b, got, m_cnt);
+                    r.run0 = k0;
+                    r.run1 = k1;
+                    return true;
+                }
+            }
+            case Phase::done: return false;
+        }
+        return false;
+    }
+
+    void generate(Ray& r, std::uint32_t id, std::size_t want) {
+        std::size_t got = 0;
+        if (m_i.first_request(r, id, m_b, got, m_cnt)) return;
+        while (got < want) {
+            if (r.run0 < r.run1) {
+                bool stop = false;
+                const std::int64_t take =
+                    m_i.limit_take(r, std::min<std::int64_t>(r.run1 - r.run0, std::int64_t(want - got)), stop);
+                for (std::int64_t q = 0; q < take; ++q) m_b.emit(id, r.run0 + q, got);
+                r.run0 += take;
+                if (stop) break;
+                continue;
+            }
+            if (!next_run(r, id, got)) {
+                r.gen_done = true;
+                return;
+            }
+        }
+        if (r.run0 >= r.run1 && r.phase == Phase::done) r.gen_done = true;
+    }
+
+    const TileContext& m_c;
+    Counters& m_cnt;
+    I m_i;
+    Batch m_b;
+};
+
+/// Renders every tile of the image with integrator I on TBB: the cancel flag is polled and the
+/// progress callback called (in order, rising to 1) once per tile. Returns the summed counters.
+template <class I>
+Counters render_tiles(const TileContext& c, RenderImage& img, const ProgressCallback& progress,
+                      const std::atomic<bool>* cancel) {
+    const std::size_t W = c.width, H = c.height, ts = c.s->tile_size;
+    const std::size_t ntx = (W + ts - 1) / ts, nty = (H + ts - 1) / ts, ntiles = ntx * nty;
+    std::atomic<std::size_t> done{0};
+    std::atomic<bool> stop{false};
+    std::mutex mtx;
+    Counters total;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, ntiles, 1), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t tile = r.begin(); tile < r.end(); ++tile) {
+            if (stop.load(std::memory_order_relaxed) || (cancel && cancel->load(std::memory_order_relaxed))) {
+                stop = true;
+                throw_error<Cancelled>("render: cancelled after ", done.load(), " of ", ntiles, " tiles");
+            }
+            const std::size_t tx = tile % ntx, ty = tile / ntx;
+            const std::size_t x0 = tx * ts, y0 = ty * ts, x1 = std::min(W, x0 + ts), y1 = std::min(H, y0 + ts);
+            Counters cnt;
+            TileWalker<I> tw(c, cnt);
+            tw.render(TileRect{x0, y0, x1 - x0, y1 - y0, W}, img.rgba.data(),
+                      img.depth.empty() ? nullptr : img.depth.data());
+            // Count under the lock that orders the callbacks, so the fractions reported rise
+            // monotonically and the last one is 1 (counted outside it, a tile finishing just
+            // before the last could report after it).
+            std::lock_guard<std::mutex> lock(mtx);
+            const std::size_t now_done = done.fetch_add(1) + 1;
+            total.add(cnt);
+            if (progress && !stop.load()) {
+                if (!progress(double(now_done) / double(ntiles))) {
+                    stop = true;
+                    throw_error<Cancelled>("render: cancelled by the progress callback after ", now_done, " of ",
+                                           ntiles, " tiles");
+                }
+            }
+        }
+    });
+    return total;
+}
+
+}  // namespace d2vr::detail
