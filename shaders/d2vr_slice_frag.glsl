@@ -8,8 +8,9 @@
 //  - DRR: value x ds added up (trapezoid, constant to the domain's exit, as C++), path length in
 //    alpha;
 //  - ISO: a crossing between this sample and the previous one (one step nearer the eye), its
-//    position interpolated linearly, shaded Blinn-Phong (two-sided headlight) with the field's
-//    gradient; the nearest crossing wins through the depth test.
+//    position interpolated linearly, shaded Blinn-Phong (d2vr_shading.glsl, the C++ renderer's
+//    source too: two-sided headlight) with the field's gradient; the nearest crossing wins
+//    through the depth test.
 // The composite pass (d2vr_composite_frag.glsl) applies the MIP/DRR value window.
 
 void main()
@@ -70,19 +71,8 @@ void main()
   vec3 hit = mix(x0, x, t);
   vec3 col = P.surface.rgb;
   if (P.surface.w > 0.5) {
-    vec3 n = d2vr_gradient(hit);
-    float len = length(n);
-    n = (len > 0.0 && !isinf(len)) ? n / len : -dir;
-    if (dot(n, dir) > 0.0) {
-      n = -n; /* two-sided: face the viewer */
-    }
-    vec3 L = P.light.xyz;
-    float ndl = max(0.0, dot(n, L));
-    vec3 h = L - dir;
-    float hl = length(h);
-    float ndh = hl > 0.0 ? max(0.0, dot(n, h) / hl) : 0.0;
-    float spec = P.shading.z * pow(ndh, P.shading.w);
-    col = col * (P.shading.x + P.shading.y * ndl) + spec;
+    /* d2vr_shading.glsl: the renderer's Blinn-Phong (two-sided, untinted specular) */
+    col = d2vr_blinn_phong(col, d2vr_surface_normal(d2vr_gradient(hit), dir), dir, P.light.xyz, P.shading);
   }
   /* Depth of the interpolated hit, so the nearest crossing wins between slices too. */
   vec4 clip = P.mvp * vec4(hit, 1.0);

@@ -55,6 +55,11 @@ def _read(name: str) -> str:
         return f.read()
 
 
+def shared_source() -> str:
+    """The GLSL of the files shared with the C++ renderer (shading), with their scalar type."""
+    return "#define D2VR_REAL float\n" + _read("d2vr_shading.glsl") + "\n"
+
+
 def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_texture: bool,
                  gradient: str = "FINITE_DIFFERENCE"):
     """The slice shader of a variant: source 'PROJ'/'GRID', mode 'ISO'/'DVR'/'MIP'/'DRR',
@@ -106,7 +111,7 @@ def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_
     info.vertex_out(iface)
     info.fragment_out(0, "VEC4", "frag_color")
     info.vertex_source(_read("d2vr_slice_vert.glsl"))
-    info.fragment_source(_read("d2vr_sampling.glsl") + "\n" + _read("d2vr_slice_frag.glsl"))
+    info.fragment_source(shared_source() + _read("d2vr_sampling.glsl") + "\n" + _read("d2vr_slice_frag.glsl"))
     sh = gpu.shader.create_from_info(info)
     _cache[key] = sh
     return sh

@@ -157,6 +157,32 @@ TEST(Renderer, IsoIsTwoSidedAndShadedByTheHeadlight) {
     EXPECT_EQ(px[3], 1.0f);
 }
 
+TEST(Renderer, DvrShadingIsTwoSidedWithAnUntintedHighlight) {
+    // Specular only (ambient = diffuse = 0, shininess 1), headlight, a dark red medium of constant
+    // extinction: on the centre ray the blob's gradient lies along the ray, pointing away from the
+    // viewer in the front half (a back face) and towards it in the back half. Two-sided shading
+    // (docs/rendering_model.md) flips the normal before n.l AND n.h, so every sample has n = l = h
+    // and shades to the white highlight k_s = 1, untinted: rgb = alpha in every channel. (Before:
+    // the front half lost its highlight, n.h < 0, and the rest was tinted red: green stayed 0.)
+    // Tolerance: each sample's shaded colour is 1 to a few ulp (the ray is along z to rounding);
+    // C and 1 - T then differ by float rounding over ~160 steps, < 160 * 2 * 6e-8 ~ 2e-5.
+    const GaussianPhantom f = sphere_blob(0.3);
+    RenderSettings s;
+    s.mode = RenderMode::dvr;
+    s.dvr_shade = true;
+    s.step_mm = 0.0123;  // no sample at z = 0 exactly, where the gradient vanishes
+    s.early_termination = 1.0;
+    s.shading.ambient = s.shading.diffuse = 0.0f;
+    s.shading.specular = 1.0f;
+    s.shading.shininess = 1.0f;
+    s.transfer = TransferFunction({{{0.2f, 0.0f, 0.0f, 0.5f}}, {{0.2f, 0.0f, 0.0f, 0.5f}}}, 0.0, 2.0);
+    const Camera cam = ortho_down_z(3, 0.3);
+    const RenderImage img = render(f, cam, s);
+    const float* px = &img.rgba[4 * (1 * 3 + 1)];
+    ASSERT_GT(px[3], 0.5f);
+    for (int c = 0; c < 3; ++c) EXPECT_NEAR(px[c], px[3], 2e-5f) << "channel " << c;
+}
+
 TEST(Renderer, DvrOfUniformSlabMatchesDiscreteModel) {
     // A constant field over [-0.5, 0.5]^3 seen along z: the ray has n = floor(1 / dt) + 1 samples,
     // each of opacity a = 1 - exp(-sigma dt): alpha = 1 - (1 - a)^n and colour = c alpha.
