@@ -63,49 +63,14 @@ def _normalised(v) -> np.ndarray:
 
 
 def camera_view(cam, model: np.ndarray | None = None) -> View:
-    """The View of a d2vr.Camera (Blender's conventions: looks down local -Z, +Y up, sensor fit,
-    shift); model maps the camera's space (data mm) to world, identity by default."""
-    m = np.array(cam.matrix_world, dtype=np.float64)
-    r = m[:3, :3] / np.linalg.norm(m[:3, :3], axis=0)
-    world_to_cam = np.eye(4)
-    world_to_cam[:3, :3] = r.T
-    world_to_cam[:3, 3] = -r.T @ m[:3, 3]
-    rx, ry = int(cam.resolution_x), int(cam.resolution_y)
-    fit = cam.sensor_fit
-    horizontal = (rx >= ry) if fit == "auto" else fit == "horizontal"
-    n, f = float(cam.clip_start_mm), float(cam.clip_end_mm)
-    persp = cam.type == "perspective"
-    if persp:
-        sensor = cam.sensor_width_mm if fit in ("auto", "horizontal") else cam.sensor_height_mm
-        half = 0.5 * sensor / cam.lens_mm  # half the fitted extent at unit depth
-    else:
-        half = 0.5 * cam.ortho_scale
-    if horizontal:
-        hx, hy = half, half * ry / rx
-        sx, sy = cam.shift_x * 2 * half, cam.shift_y * 2 * half
-    else:
-        hx, hy = half * rx / ry, half
-        sx, sy = cam.shift_x * 2 * half, cam.shift_y * 2 * half
-    left, right, bottom, top = sx - hx, sx + hx, sy - hy, sy + hy
-    p = np.zeros((4, 4))
-    if persp:  # glFrustum with the planes at unit depth scaled to the near plane
-        p[0, 0] = 2.0 / (right - left)
-        p[1, 1] = 2.0 / (top - bottom)
-        p[0, 2] = (right + left) / (right - left)
-        p[1, 2] = (top + bottom) / (top - bottom)
-        p[2, 2] = -(f + n) / (f - n)
-        p[2, 3] = -2.0 * f * n / (f - n)
-        p[3, 2] = -1.0
-    else:
-        p[0, 0] = 2.0 / (right - left)
-        p[1, 1] = 2.0 / (top - bottom)
-        p[0, 3] = -(right + left) / (right - left)
-        p[1, 3] = -(top + bottom) / (top - bottom)
-        p[2, 2] = -2.0 / (f - n)
-        p[2, 3] = -(f + n) / (f - n)
-        p[3, 3] = 1.0
-    return View(model=np.eye(4) if model is None else np.asarray(model, np.float64), view=world_to_cam,
-                projection=p, perspective=persp)
+    """The View of a d2vr.Camera: its view and projection matrices as the C++ camera model computes
+    them (Camera.view_matrix / projection_matrix: Blender's conventions, sensor fit, shift, the
+    pixel grid of the CPU renderer's rays); model maps the camera's space (data mm) to world,
+    identity by default."""
+    return View(model=np.eye(4) if model is None else np.asarray(model, np.float64),
+                view=np.array(cam.view_matrix, dtype=np.float64),
+                projection=np.array(cam.projection_matrix, dtype=np.float64),
+                perspective=cam.type == "perspective")
 
 
 def slice_geometry(view: View, lo, hi, spacing_mm: float, origin_mm: float = 0.0):

@@ -190,6 +190,24 @@ void bind_render(py::module_& m) {
                 return py::make_tuple(ip.x, ip.y, ip.depth_mm, ip.in_front);
             },
             py::arg("point"), "World point -> (x, y, depth_mm, in_front), image coordinates from the top-left.")
+        .def_property_readonly(
+            "view_matrix",
+            [](const Camera& c) {
+                const auto mat = c.view_matrix();
+                py::array_t<double> a({4, 4});
+                std::copy(mat.begin(), mat.end(), a.mutable_data());
+                return a;
+            },
+            "4x4 world -> view (rigid, looking down -Z), row-major.")
+        .def_property_readonly(
+            "projection_matrix",
+            [](const Camera& c) {
+                const auto mat = c.projection_matrix();
+                py::array_t<double> a({4, 4});
+                std::copy(mat.begin(), mat.end(), a.mutable_data());
+                return a;
+            },
+            "4x4 view -> clip (OpenGL; the pixel grid of ray() and project()), row-major.")
         .def_property_readonly("location", &Camera::location)
         .def_property_readonly("forward", &Camera::forward)
         .def_static(

@@ -123,6 +123,47 @@ std::array<double, 3> Camera::location() const {
 
 std::array<double, 3> Camera::forward() const { return scaled(axis(*this, 2), -1.0); }
 
+std::array<double, 16> Camera::view_matrix() const {
+    // Rows of R^T are the normalised axes; the translation is -R^T location.
+    const Vec3 loc = location();
+    std::array<double, 16> v{0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1};
+    for (int r = 0; r < 3; ++r) {
+        const Vec3 a = axis(*this, r);
+        for (int c = 0; c < 3; ++c) v[4 * r + c] = a[c];
+        v[4 * r + 3] = -dot(a, loc);
+    }
+    return v;
+}
+
+std::array<double, 16> Camera::projection_matrix() const {
+    // The view plane of ray_at: a pixel (x, y) is X = (x - W/2 + shift_px_x) * pixel_size at unit
+    // depth (perspective) or absolute (orthographic), Y likewise from the bottom, so the image
+    // spans [left, right] x [bottom, top] below; glFrustum / glOrtho of those bounds.
+    const ViewPlane vp = view_plane();
+    const double w = double(resolution_x), h = double(resolution_y);
+    const double left = (-0.5 * w + vp.shift_px_x) * vp.pixel_size, right = (0.5 * w + vp.shift_px_x) * vp.pixel_size;
+    const double bottom = (-0.5 * h + vp.shift_px_y) * vp.pixel_size, top = (0.5 * h + vp.shift_px_y) * vp.pixel_size;
+    const double n = clip_start_mm, f = clip_end_mm;
+    std::array<double, 16> p{};
+    p[0] = 2.0 / (right - left);
+    p[5] = 2.0 / (top - bottom);
+    if (type == CameraType::perspective) {
+        // glFrustum with the planes at unit depth (near-plane bounds divided by n).
+        p[2] = (right + left) / (right - left);
+        p[6] = (top + bottom) / (top - bottom);
+        p[10] = -(f + n) / (f - n);
+        p[11] = -2.0 * f * n / (f - n);
+        p[14] = -1.0;
+    } else {
+        p[3] = -(right + left) / (right - left);
+        p[7] = -(top + bottom) / (top - bottom);
+        p[10] = -2.0 / (f - n);
+        p[11] = -(f + n) / (f - n);
+        p[15] = 1.0;
+    }
+    return p;
+}
+
 Ray Camera::ray_at(double x_px, double y_px) const {
     const ViewPlane vp = view_plane();
     const double w = double(resolution_x), h = double(resolution_y);

@@ -176,3 +176,44 @@ TEST(Camera, ValidateNamesTheBadParameter) {
     EXPECT_THROW(parse_camera_type("fisheye"), InvalidArgument);
     EXPECT_EQ(parse_sensor_fit("VERTICAL"), SensorFit::vertical);
 }
+
+TEST(Camera, ProjectionAndViewMatricesPutPointsOnTheirPixels) {
+    // The slice preview draws with projection_matrix() * view_matrix(): a point must land in NDC
+    // where project() puts it (x_ndc = 2 x / W - 1, y_ndc = 1 - 2 y / H), and its NDC depth must
+    // map clip_start / clip_end view depth to -1 / +1, for every type, fit and shift. The chain
+    // is ~20 double operations on numbers ~1e2: 1e-9 is far above rounding.
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (CameraType type : {CameraType::perspective, CameraType::orthographic})
+        for (SensorFit fit : {SensorFit::automatic, SensorFit::horizontal, SensorFit::vertical})
+            for (auto res : {std::array<std::size_t, 2>{200, 120}, std::array<std::size_t, 2>{90, 160}}) {
+                Camera c = Camera::look_at({3, -4, 2}, {0.2, 0.1, -0.3}, {0, 0, 1}, type);
+                c.sensor_fit = fit;
+                c.resolution_x = res[0];
+                c.resolution_y = res[1];
+                c.shift_x = 0.13;
+                c.shift_y = -0.07;
+                c.ortho_scale = 3.0;
+                c.clip_start_mm = 0.5;
+                c.clip_end_mm = 20.0;
+                const auto v = c.view_matrix(), p = c.projection_matrix();
+                for (int k = 0; k < 20; ++k) {
+                    const std::array<double, 3> x{u(rng), u(rng), u(rng)};
+                    double xv[4], xc[4];
+                    for (int r = 0; r < 4; ++r)
+                        xv[r] = v[4 * r] * x[0] + v[4 * r + 1] * x[1] + v[4 * r + 2] * x[2] + v[4 * r + 3];
+                    for (int r = 0; r < 4; ++r)
+                        xc[r] = p[4 * r] * xv[0] + p[4 * r + 1] * xv[1] + p[4 * r + 2] * xv[2] + p[4 * r + 3] * xv[3];
+                    const ImagePoint ip = c.project(x);
+                    ASSERT_TRUE(ip.in_front);
+                    EXPECT_NEAR(xc[0] / xc[3], 2.0 * ip.x / double(res[0]) - 1.0, 1e-9);
+                    EXPECT_NEAR(xc[1] / xc[3], 1.0 - 2.0 * ip.y / double(res[1]), 1e-9);
+                    EXPECT_NEAR(xv[2], -ip.depth_mm, 1e-9);  // view depth along -Z
+                }
+                for (double depth : {c.clip_start_mm, c.clip_end_mm}) {
+                    const double z = -depth;
+                    const double zc = p[10] * z + p[11], wc = p[14] * z + p[15];
+                    EXPECT_NEAR(zc / wc, depth == c.clip_start_mm ? -1.0 : 1.0, 1e-9);
+                }
+            }
+}

@@ -73,6 +73,15 @@ struct Camera {
     /// Where a world point lands in the image (continuous coordinates, see ImagePoint).
     ImagePoint project(const std::array<double, 3>& p_world) const;
 
+    /// World -> view, row-major 4x4: the inverse of matrix_world with its axes normalised (a
+    /// rigid map; the camera looks down view -Z with +Y up, OpenGL's and Blender's view matrix).
+    std::array<double, 16> view_matrix() const;
+    /// View -> clip, row-major 4x4, OpenGL conventions (clip_start -> depth -1, clip_end -> +1):
+    /// the frustum (perspective) or box (orthographic) whose pixel grid is the one ray() and
+    /// project() use (lens, sensor fit, shift, ortho_scale), so NDC x = 2 x / W - 1 and
+    /// y = 1 - 2 y / H for the image position (x, y) of project(). The slice preview draws with it.
+    std::array<double, 16> projection_matrix() const;
+
     /// Camera position (translation column of matrix_world).
     std::array<double, 3> location() const;
     /// Unit view direction in world space (local -Z).
