@@ -20,6 +20,7 @@ import numpy as np
 import gpu
 from gpu_extras.batch import batch_for_shader
 
+from .. import native
 from . import shaders
 
 #: Most slices drawn for one object (beyond this the spacing grows).
@@ -119,38 +120,35 @@ def slice_geometry(view: View, lo, hi, spacing_mm: float, origin_mm: float = 0.0
 
 
 def params_block(view: View, res, s: SliceSettings, box_lo, box_hi, spacing: float) -> np.ndarray:
-    """The D2vrParams block (shaders.PARAMS_STRUCT) as 64 floats."""
+    """The D2vrParams block as float32: what each member holds for this draw is decided here, its
+    layout and std140 packing by d2vr.PreviewParams (the C++ table shaders.params_struct() shares)."""
     mv = view.view @ view.model
     inv = np.linalg.inv(mv)
-    mvp = view.projection @ mv
-    eye = inv @ np.array([0.0, 0.0, 0.0, 1.0])
-    fwd = _normalised(inv[:3, :3] @ np.array([0.0, 0.0, -1.0]))
-    light = _normalised(inv[:3, :3] @ np.array([0.0, 0.0, 1.0]))  # headlight: camera +Z
-    out = np.zeros((16, 4), np.float32)
-    out[0:4] = mvp.T  # std140 mat4: four column vectors
-    out[4, :3] = box_lo
-    out[5, :3] = box_hi
-    out[6] = (*eye[:3], 1.0 if view.perspective else 0.0)
-    out[7] = (*fwd, spacing)
-    out[8] = (*light, s.iso)
+    p = native.module().PreviewParams()
+    p.mvp = (view.projection @ mv).ravel()
+    p.box_lo, p.box_hi = box_lo, box_hi
+    p.eye = (inv @ np.array([0.0, 0.0, 0.0, 1.0]))[:3]
+    p.perspective = bool(view.perspective)
+    p.view_dir = _normalised(inv[:3, :3] @ np.array([0.0, 0.0, -1.0]))
+    p.slice_spacing_mm = spacing
+    p.light = _normalised(inv[:3, :3] @ np.array([0.0, 0.0, 1.0]))  # headlight: camera +Z
+    p.iso_value = s.iso
     m = res.meta
     if s.source == "PROJ":
-        out[9] = (m["cols"], m["rows"], m["apron_u"], m["apron_v"])
-        out[10] = (m["pitch"], m["rows_padded"], res.weight_scale(s.view_first, s.view_stride), m["views"])
+        p.detector = (m["cols"], m["rows"], m["apron_u"], m["apron_v"])
+        p.table = (m["pitch"], m["rows_padded"], res.weight_scale(s.view_first, s.view_stride), m["views"])
         summed = len(range(s.view_first, m["views"], s.view_stride))
-        out[11] = (s.view_first, s.view_stride, summed, 0.0)
+        p.views = (s.view_first, s.view_stride, summed, 0.0)
     if s.mode == "DVR":
-        out[12] = (s.tf_range[0], s.tf_range[1], res.tf_size, 0.0)
+        p.tf = (s.tf_range[0], s.tf_range[1], res.tf_size, 0.0)
     elif s.mode == "MIP":
         lo, hi = s.window if s.window[0] < s.window[1] else (0.0, 1.0)
-        out[12] = (lo, hi, 0.0, 0.0)
-    out[13] = (*s.surface_color[:3], 1.0 if s.shade else 0.0)
-    out[14] = s.shading
-    if s.source == "GRID":
-        out[15, :3] = res.grid_meta["size"]
-    else:
-        out[15, :3] = m["fd_steps_mm"]
-    return out.ravel()
+        p.tf = (lo, hi, 0.0, 0.0)
+    p.surface_color = tuple(s.surface_color[:3])
+    p.shade = bool(s.shade)
+    p.shading = tuple(s.shading)
+    p.grid_size = res.grid_meta["size"] if s.source == "GRID" else m["fd_steps_mm"]
+    return p.pack()
 
 
 def draw_slices(res, view: View, s: SliceSettings, box_lo, box_hi) -> int:

@@ -3,7 +3,8 @@
 with gpu.types.GPUShaderCreateInfo, compiled lazily (first draw) and cached per variant.
 
 Resources of the slice shader:
-  uniform block 0 "P" (D2vrParams): everything per draw (matrices, box, detector, modes);
+  uniform block 0 "P" (D2vrParams): everything per draw (matrices, box, detector, modes), declared
+    and packed by the C++ d2vr.PreviewParams (params_struct(); renderer.params_block fills it);
   uniform block 1 "V" (D2vrViews): per-view 3x4 matrices as vec4 rows and weights (K <= 300);
     for more views the same numbers come from a 4 x K RGBA32F texture (D2VR_MATRIX_TEXTURE);
   samplers: proj_tex (filtered projections, 2-D array: pitch x rows_padded x K, R32F), dq_tex
@@ -16,28 +17,11 @@ import os
 
 import gpu
 
+from .. import native
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 #: Largest K kept in the uniform block: 16 KiB / (3 vec4 rows + 1 float) = 315 views.
 MAX_UBO_VIEWS = 300
-
-# std140: only vec4 / mat4 members, so the Python packing is a flat float array.
-PARAMS_STRUCT = """
-struct D2vrParams {
-  mat4 mvp;        /* data (mm) -> clip */
-  vec4 box_lo;     /* xyz: reconstruction box */
-  vec4 box_hi;
-  vec4 eye;        /* xyz: eye in data space; w: 1 perspective, 0 orthographic */
-  vec4 view_dir;   /* xyz: unit view axis in data space; w: slice spacing along it (mm) */
-  vec4 light;      /* xyz: unit light direction (data space); w: iso value */
-  vec4 detector;   /* cols, rows, apron_u, apron_v */
-  vec4 table;      /* pitch, rows_padded, weight scale of the view subset, K */
-  vec4 views;      /* first view, stride, views summed, unused */
-  vec4 tf;         /* vmin, vmax, entries (DVR) / value window (MIP) */
-  vec4 surface;    /* iso: rgb colour, w: shade */
-  vec4 shading;    /* ambient, diffuse, specular, shininess */
-  vec4 grid_size;  /* GRID: nx, ny, nz; PROJ: finite-difference steps x, y, z (mm) */
-};
-"""
 
 _cache: dict = {}
 
@@ -53,6 +37,11 @@ def shader_dir() -> str:
 def _read(name: str) -> str:
     with open(os.path.join(shader_dir(), name), encoding="utf-8") as f:
         return f.read()
+
+
+def params_struct() -> str:
+    """The GLSL declaration of the D2vrParams block (std140, vec4/mat4 members), from C++."""
+    return native.module().PreviewParams.glsl_struct()
 
 
 def shared_source() -> str:
@@ -74,7 +63,7 @@ def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_
     info = gpu.types.GPUShaderCreateInfo()
     info.define(f"D2VR_SOURCE_{source}", "1")
     info.define(f"D2VR_MODE_{mode}", "1")
-    typedefs = PARAMS_STRUCT
+    typedefs = params_struct()
     if source == "PROJ":
         info.define(f"D2VR_INTERP_{interpolation}", "1")
         info.define("D2VR_VIEWS", str(int(views)))

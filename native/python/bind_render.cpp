@@ -8,6 +8,7 @@
 #include <d2vr/camera.hpp>
 #include <d2vr/image_io.hpp>
 #include <d2vr/minmax_octree.hpp>
+#include <d2vr/preview_params.hpp>
 #include <d2vr/renderer.hpp>
 #include <d2vr/transfer_function.hpp>
 
@@ -139,6 +140,35 @@ std::string camera_repr(const Camera& c) {
 }  // namespace
 
 void bind_render(py::module_& m) {
+    py::class_<PreviewParams>(m, "PreviewParams",
+                              "The slice preview's per-draw uniform block: fields in data space (mm); "
+                              "glsl_struct() declares it, pack() gives its std140 floats.")
+        .def(py::init<>())
+        .def_readwrite("mvp", &PreviewParams::mvp, "data (mm) -> clip, row-major 4x4 flattened (16)")
+        .def_readwrite("box_lo", &PreviewParams::box_lo)
+        .def_readwrite("box_hi", &PreviewParams::box_hi)
+        .def_readwrite("eye", &PreviewParams::eye)
+        .def_readwrite("perspective", &PreviewParams::perspective)
+        .def_readwrite("view_dir", &PreviewParams::view_dir)
+        .def_readwrite("slice_spacing_mm", &PreviewParams::slice_spacing_mm)
+        .def_readwrite("light", &PreviewParams::light)
+        .def_readwrite("iso_value", &PreviewParams::iso_value)
+        .def_readwrite("detector", &PreviewParams::detector, "cols, rows, apron_u, apron_v")
+        .def_readwrite("table", &PreviewParams::table, "pitch, rows_padded, weight scale, K")
+        .def_readwrite("views", &PreviewParams::views, "first view, stride, views summed, unused")
+        .def_readwrite("tf", &PreviewParams::tf, "DVR: vmin, vmax, entries; MIP: window lo, hi")
+        .def_readwrite("surface_color", &PreviewParams::surface_color)
+        .def_readwrite("shade", &PreviewParams::shade)
+        .def_readwrite("shading", &PreviewParams::shading, "ambient, diffuse, specular, shininess")
+        .def_readwrite("grid_size", &PreviewParams::grid_size, "GRID: nx, ny, nz; PROJ: finite-difference steps (mm)")
+        .def_static("glsl_struct", &PreviewParams::glsl_struct)
+        .def("pack", [](const PreviewParams& p) {
+            const std::vector<float> v = p.pack();
+            py::array_t<float> a(v.size());
+            std::copy(v.begin(), v.end(), a.mutable_data());
+            return a;
+        }, "The block's std140 floats (float32).");
+
     // ---- Camera
     py::class_<Camera>(m, "Camera",
                        "Blender-compatible camera: matrix_world (4x4, camera -> world), lens/sensor/fit/shift "

@@ -224,3 +224,35 @@ def test_write_image_round_trips(tmp_path, gauss_field):
         d2vr.write_image(str(tmp_path / "x.jpg2"), rgba)
     with pytest.raises(d2vr.IoError):
         d2vr.read_image(str(tmp_path / "nothing.png"))
+
+
+def test_preview_params_block_layout_is_the_packing():
+    # The preview's uniform block: glsl_struct() and pack() come from one C++ table, so the
+    # member order the shader declares is where pack() writes each field (std140 with vec4/mat4
+    # only: member i starts at the sum of the earlier sizes, 16 floats a mat4, 4 a vec4).
+    import re
+    text = d2vr.PreviewParams.glsl_struct()
+    members = re.findall(r"^\s*(mat4|vec4)\s+(\w+);", text, re.M)
+    assert text.startswith("struct D2vrParams {") and len(members) == 13
+    offset, at = {}, 0
+    for kind, name in members:
+        offset[name] = at
+        at += 16 if kind == "mat4" else 4
+    p = d2vr.PreviewParams()
+    mvp = np.arange(16, dtype=np.float64).reshape(4, 4)
+    p.mvp = mvp.ravel()
+    p.eye, p.perspective = (1.0, 2.0, 3.0), True
+    p.view_dir, p.slice_spacing_mm = (0.0, 0.0, -1.0), 0.25
+    p.light, p.iso_value = (0.0, 1.0, 0.0), 0.5
+    p.surface_color, p.shade = (0.1, 0.2, 0.3), False
+    p.shading = (0.15, 0.75, 0.25, 32.0)
+    p.grid_size = (4.0, 5.0, 6.0)
+    b = p.pack()
+    assert b.dtype == np.float32 and b.size == at
+    assert np.array_equal(b[offset["mvp"]:offset["mvp"] + 16], mvp.T.ravel().astype(np.float32))  # columns
+    assert list(b[offset["eye"]:offset["eye"] + 4]) == [1, 2, 3, 1]
+    assert list(b[offset["view_dir"]:offset["view_dir"] + 4]) == [0, 0, -1, 0.25]
+    assert list(b[offset["light"]:offset["light"] + 4]) == [0, 1, 0, 0.5]
+    assert np.allclose(b[offset["surface"]:offset["surface"] + 4], [0.1, 0.2, 0.3, 0.0])
+    assert np.allclose(b[offset["shading"]:offset["shading"] + 4], [0.15, 0.75, 0.25, 32.0])
+    assert list(b[offset["grid_size"]:offset["grid_size"] + 4]) == [4, 5, 6, 0]
