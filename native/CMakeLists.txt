@@ -3,7 +3,8 @@
 find_package(nlohmann_json 3 CONFIG REQUIRED)
 file(GLOB D2VR_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
 add_library(d2vr_core STATIC ${D2VR_SOURCES})
-target_include_directories(d2vr_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# shaders/: the GLSL files the C++ compiles too (d2vr_kernels.glsl, d2vr_shading.glsl).
+target_include_directories(d2vr_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include ${PROJECT_SOURCE_DIR}/shaders)
 target_link_libraries(d2vr_core
   PUBLIC TBB::tbb glm::glm
   PRIVATE d2vr_warnings PkgConfig::FFTW3F OpenVDB::openvdb OpenImageIO::OpenImageIO hdf5::hdf5 nlohmann_json::nlohmann_json)

@@ -12,7 +12,7 @@
 //    (v likewise), so hardware bilinear filtering at texcoord (s + 0.5) / size is the C++ linear
 //    kernel (GL texel centres are at (j + 0.5) / size);
 //  - cubic kernels (Catmull-Rom, B-spline on prefiltered tables) use 4 x 4 texelFetch taps from
-//    floor(s) - 1 with the weights of interpolation.hpp.
+//    floor(s) - 1 with the weights of d2vr_kernels.glsl (compiled into interpolation.hpp too).
 // Defines chosen by Python: D2VR_VIEWS (K), D2VR_MATRIX_TEXTURE (matrices in a texture instead of
 // the uniform block), D2VR_INTERP_{NEAREST,LINEAR,CATMULL_ROM,BSPLINE}, D2VR_SOURCE_{PROJ,GRID}.
 
@@ -98,16 +98,15 @@ void d2vr_domain_interval(vec3 x, vec3 dir, out float t0, out float t1)
 }
 #endif
 
+/* The cubic kernels of d2vr_kernels.glsl (the C++ sampler's source too). */
 void d2vr_kernel(float f, out vec4 w, out vec4 dw)
 {
 #if defined(D2VR_INTERP_CATMULL_ROM)
-  float f2 = f * f, f3 = f2 * f;
-  w = 0.5 * vec4(-f3 + 2.0 * f2 - f, 3.0 * f3 - 5.0 * f2 + 2.0, -3.0 * f3 + 4.0 * f2 + f, f3 - f2);
-  dw = 0.5 * vec4(-3.0 * f2 + 4.0 * f - 1.0, 9.0 * f2 - 10.0 * f, -9.0 * f2 + 8.0 * f + 1.0, 3.0 * f2 - 2.0 * f);
+  w = d2vr_catmull_rom_weights(f);
+  dw = d2vr_catmull_rom_derivatives(f);
 #else /* cubic B-spline */
-  float g = 1.0 - f, f2 = f * f, f3 = f2 * f;
-  w = vec4(g * g * g, 3.0 * f3 - 6.0 * f2 + 4.0, -3.0 * f3 + 3.0 * f2 + 3.0 * f + 1.0, f3) / 6.0;
-  dw = vec4(-0.5 * g * g, 1.5 * f2 - 2.0 * f, -1.5 * f2 + f + 0.5, 0.5 * f2);
+  w = d2vr_bspline_weights(f);
+  dw = d2vr_bspline_derivatives(f);
 #endif
 }
 

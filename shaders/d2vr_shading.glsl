@@ -3,13 +3,14 @@
  * vec3/vec4/dot/length/max/pow defined over double) and the GLSL preview (addon/preview/shaders.py
  * splices it in front of the sampling library, D2VR_REAL = float). Write only the common subset
  * of C++ and GLSL here: no swizzles but .x .y .z .w, no GLSL-only built-ins, literals that are
- * valid in both (0.0), D2VR_REAL for scalars. The model is stated in docs/rendering_model.md. */
+ * valid in both (0.0), D2VR_REAL for scalars, D2VR_FN before each function (C++: inline;
+ * GLSL: empty). The model is stated in docs/rendering_model.md. */
 #ifndef D2VR_SHADING_GLSL
 #define D2VR_SHADING_GLSL
 
 /* The normal of an isosurface at a hit from the field's gradient g: g / |g|, or facing the
  * viewer (-dir) where the gradient vanishes or is not finite. */
-vec3 d2vr_surface_normal(vec3 g, vec3 dir)
+D2VR_FN vec3 d2vr_surface_normal(vec3 g, vec3 dir)
 {
   D2VR_REAL len = length(g);
   return (len > 0.0 && !isinf(len)) ? g / len : -dir;
@@ -22,7 +23,7 @@ vec3 d2vr_surface_normal(vec3 g, vec3 dir)
  * seen from behind. The specular term is the light's colour (white): it is added untinted, the
  * base colour scales only the ambient and diffuse terms.
  *   rgb = base (k_a + k_d max(0, n . l)) + k_s max(0, n . h)^shininess,  h = (l + v) / |l + v| */
-vec3 d2vr_blinn_phong(vec3 base, vec3 n, vec3 dir, vec3 l, vec4 k)
+D2VR_FN vec3 d2vr_blinn_phong(vec3 base, vec3 n, vec3 dir, vec3 l, vec4 k)
 {
   if (dot(n, dir) > 0.0) {
     n = -n;

@@ -44,9 +44,15 @@ def params_struct() -> str:
     return native.module().PreviewParams.glsl_struct()
 
 
+#: The GLSL files the C++ core compiles too (native/src/shading.hpp, d2vr/interpolation.hpp).
+SHARED_FILES = ("d2vr_kernels.glsl", "d2vr_shading.glsl")
+
+
 def shared_source() -> str:
-    """The GLSL of the files shared with the C++ renderer (shading), with their scalar type."""
-    return "#define D2VR_REAL float\n" + _read("d2vr_shading.glsl") + "\n"
+    """The GLSL of the files shared with the C++ core, with the macros they expect (scalar types;
+    D2VR_FN is C++'s `inline`, empty in GLSL)."""
+    head = "#define D2VR_REAL float\n#define D2VR_FLOAT float\n#define D2VR_FN\n"
+    return head + "".join(_read(name) + "\n" for name in SHARED_FILES)
 
 
 def slice_shader(source: str, mode: str, interpolation: str, views: int, matrix_texture: bool,

@@ -33,7 +33,9 @@ inline double pow(double a, double b) { return std::pow(a, b); }
 inline bool isinf(double a) { return std::isinf(a); }
 
 #define D2VR_REAL double
-#include "../../shaders/d2vr_shading.glsl"
+#define D2VR_FN inline
+#include <d2vr_shading.glsl>
+#undef D2VR_FN
 #undef D2VR_REAL
 
 }  // namespace glsl

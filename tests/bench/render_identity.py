@@ -7,9 +7,10 @@ images (--save DIR) or compares them with saved ones (--check DIR, np.array_equa
 difference). Run the --save with the old build, the --check with the new one:
 
   PYTHONPATH=/old/build/python tests/bench/render_identity.py --save /tmp/ref
-  PYTHONPATH=build/python      tests/bench/render_identity.py --check /tmp/ref [--skip-shaded]
+  PYTHONPATH=build/python      tests/bench/render_identity.py --check /tmp/ref [--skip-dvr-shaded]
 
---skip-shaded leaves out the shaded images (for a change that is meant to alter shading only).
+--skip-dvr-shaded leaves out the shaded DVR images (changed on purpose by the two-sided,
+untinted Blinn-Phong of docs/rendering_model.md; compare with a reference made after it).
 Takes a few seconds.
 """
 from __future__ import annotations
@@ -30,8 +31,9 @@ def fields():
     scan = d2vr.scan(phantom, d2vr.uniform_geometry(24, 16, 24, 1.0, -1.0, 1.0), 16, 24)
     pf = d2vr.ProjectionField(scan)
     ps = d2vr.ProjectionField(scan, interpolation="catmull-rom", gradient="spectral")
+    pb = d2vr.ProjectionField(scan, interpolation="bspline")
     grid = d2vr.GridField.reconstruct(pf, [16, 16, 16])
-    return {"proj": pf, "projspec": ps, "grid": grid, "analytic": phantom}
+    return {"proj": pf, "projspec": ps, "projbspline": pb, "grid": grid, "analytic": phantom}
 
 
 def cases():
@@ -57,7 +59,7 @@ def main(argv=None) -> int:
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--save")
     g.add_argument("--check")
-    ap.add_argument("--skip-shaded", action="store_true")
+    ap.add_argument("--skip-dvr-shaded", action="store_true")
     args = ap.parse_args(argv)
     out = args.save or args.check
     os.makedirs(out, exist_ok=True)
@@ -74,7 +76,7 @@ def main(argv=None) -> int:
             n += 1
             if args.save:
                 np.save(path, img)
-            elif not (args.skip_shaded and shade):
+            elif not (args.skip_dvr_shaded and shade and s.mode == "dvr"):
                 ref = np.load(path)
                 if not np.array_equal(ref, img, equal_nan=True):
                     bad.append(f"{fname}_{name}: max |diff| {np.nanmax(np.abs(ref - img)):.3g}")

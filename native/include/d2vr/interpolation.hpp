@@ -27,6 +27,21 @@ int kernel_first_offset(Interpolation i);
 
 namespace detail {
 
+/// The GLSL types shaders/d2vr_kernels.glsl uses, over float, so the C++ sampler and the preview
+/// compile the same cubic weights.
+namespace glslf {
+struct vec4 {
+    float x, y, z, w;
+};
+constexpr vec4 operator*(float s, const vec4& a) { return {s * a.x, s * a.y, s * a.z, s * a.w}; }
+constexpr vec4 operator/(const vec4& a, float s) { return {a.x / s, a.y / s, a.z / s, a.w / s}; }
+#define D2VR_FLOAT float
+#define D2VR_FN inline
+#include <d2vr_kernels.glsl>
+#undef D2VR_FN
+#undef D2VR_FLOAT
+}  // namespace glslf
+
 /// Tap weights w[k] (and dw[k] = d w[k] / d s) at fraction f = s - floor(s) in [0, 1).
 template <Interpolation I>
 inline void kernel_weights(float f, float* w, float* dw) {
@@ -38,28 +53,18 @@ inline void kernel_weights(float f, float* w, float* dw) {
         w[1] = f;
         if (dw) { dw[0] = -1.0f; dw[1] = 1.0f; }
     } else if constexpr (I == Interpolation::catmull_rom) {
-        const float f2 = f * f, f3 = f2 * f;
-        w[0] = 0.5f * (-f3 + 2.0f * f2 - f);
-        w[1] = 0.5f * (3.0f * f3 - 5.0f * f2 + 2.0f);
-        w[2] = 0.5f * (-3.0f * f3 + 4.0f * f2 + f);
-        w[3] = 0.5f * (f3 - f2);
+        const glslf::vec4 a = glslf::d2vr_catmull_rom_weights(f);
+        w[0] = a.x, w[1] = a.y, w[2] = a.z, w[3] = a.w;
         if (dw) {
-            dw[0] = 0.5f * (-3.0f * f2 + 4.0f * f - 1.0f);
-            dw[1] = 0.5f * (9.0f * f2 - 10.0f * f);
-            dw[2] = 0.5f * (-9.0f * f2 + 8.0f * f + 1.0f);
-            dw[3] = 0.5f * (3.0f * f2 - 2.0f * f);
+            const glslf::vec4 b = glslf::d2vr_catmull_rom_derivatives(f);
+            dw[0] = b.x, dw[1] = b.y, dw[2] = b.z, dw[3] = b.w;
         }
     } else {  // cubic B-spline
-        const float g = 1.0f - f, f2 = f * f, f3 = f2 * f;
-        w[0] = g * g * g / 6.0f;
-        w[1] = (3.0f * f3 - 6.0f * f2 + 4.0f) / 6.0f;
-        w[2] = (-3.0f * f3 + 3.0f * f2 + 3.0f * f + 1.0f) / 6.0f;
-        w[3] = f3 / 6.0f;
+        const glslf::vec4 a = glslf::d2vr_bspline_weights(f);
+        w[0] = a.x, w[1] = a.y, w[2] = a.z, w[3] = a.w;
         if (dw) {
-            dw[0] = -0.5f * g * g;
-            dw[1] = 1.5f * f2 - 2.0f * f;
-            dw[2] = -1.5f * f2 + f + 0.5f;
-            dw[3] = 0.5f * f2;
+            const glslf::vec4 b = glslf::d2vr_bspline_derivatives(f);
+            dw[0] = b.x, dw[1] = b.y, dw[2] = b.z, dw[3] = b.w;
         }
     }
 }
