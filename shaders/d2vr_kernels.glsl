@@ -1,7 +1,7 @@
 /* SPDX-License-Identifier: GPL-3.0-or-later */
 /* D2VR interpolation kernels and transfer-function indexing, ONE source for the C++ sampler
- * (native/include/d2vr/interpolation.hpp and transfer_function.hpp include this file with a
- * float vec4 defined) and the GLSL preview (addon/preview/shaders.py splices it in, D2VR_FLOAT =
+ * (native/include/d2vr/shared_kernels.hpp includes this file with a float vec4 defined, for
+ * interpolation.hpp and transfer_function.hpp) and the GLSL preview (addon/preview/shaders.py splices it in, D2VR_FLOAT =
  * float, D2VR_FN empty; C++: inline). Common subset of C++ and GLSL only: vec4 built from four scalars, scalar * vec4,
  * vec4 / scalar, float literals with an f suffix (so C++ computes in float as GLSL does), D2VR_FN
  * before each function (C++: inline; GLSL: empty). */
@@ -38,6 +38,23 @@ D2VR_FN vec4 d2vr_bspline_derivatives(D2VR_FLOAT f)
   D2VR_FLOAT g = 1.0f - f;
   D2VR_FLOAT f2 = f * f;
   return vec4(-0.5f * g * g, 1.5f * f2 - 2.0f * f, -1.5f * f2 + f + 0.5f, 0.5f * f2);
+}
+
+/* Transfer function: position of value v in its table of `entries` RGBA entries over [vmin, vmax],
+ * s = (v - vmin) index_scale clamped to [0, last], last = entries - 1 and index_scale =
+ * (entries - 1) / (vmax - vmin) (rounded once to float by TransferFunction::index_scale, which
+ * d2vr.PreviewParams packs for the shader); the value is entry k = d2vr_tf_entry(s) and the next,
+ * mixed linearly by the fraction s - k. */
+D2VR_FN D2VR_FLOAT d2vr_tf_position(D2VR_FLOAT v, D2VR_FLOAT vmin, D2VR_FLOAT index_scale, D2VR_FLOAT last)
+{
+  D2VR_FLOAT s = (v - vmin) * index_scale;
+  return s < 0.0f ? 0.0f : (s > last ? last : s);
+}
+
+D2VR_FN int d2vr_tf_entry(D2VR_FLOAT s, int entries)
+{
+  int k = int(s);
+  return k < entries - 2 ? k : entries - 2;
 }
 
 #endif /* D2VR_KERNELS_GLSL */

@@ -291,12 +291,12 @@ vec3 d2vr_gradient(vec3 x)
 
 #ifdef D2VR_MODE_DVR
 /* The transfer function: N RGBA entries (rgb, extinction sigma in 1/mm) over [vmin, vmax],
- * linearly interpolated and clamped, as TransferFunction::lookup. */
+ * linearly interpolated and clamped, as TransferFunction::lookup (d2vr_kernels.glsl). */
 vec4 d2vr_transfer(float v)
 {
   float n = P.tf.z;
-  float s = clamp((v - P.tf.x) * ((n - 1.0) / (P.tf.y - P.tf.x)), 0.0, n - 1.0);
-  int k = min(int(s), int(n) - 2);
+  float s = d2vr_tf_position(v, P.tf.x, P.tf.w, n - 1.0);
+  int k = d2vr_tf_entry(s, int(n));
   float f = s - float(k);
   vec4 a = texelFetch(tf_tex, ivec2(k, 0), 0);
   vec4 b = texelFetch(tf_tex, ivec2(k + 1, 0), 0);

@@ -2,6 +2,7 @@
 // The preview block's one member table: each entry names its GLSL type and member, says what it
 // holds, and writes its floats; glsl_struct() and pack() both walk it in order.
 #include <d2vr/preview_params.hpp>
+#include <d2vr/transfer_function.hpp>
 
 #include <cstddef>
 
@@ -43,8 +44,13 @@ const Member kMembers[] = {
     {"vec4", "table", "pitch, rows_padded, weight scale of the view subset, K",
      [](const PreviewParams& p, float* o) { put4(o, p.table); }},
     {"vec4", "views", "first view, stride, views summed, unused", [](const PreviewParams& p, float* o) { put4(o, p.views); }},
-    {"vec4", "tf", "vmin, vmax, entries (DVR) / value window (MIP)",
-     [](const PreviewParams& p, float* o) { put4(o, p.tf); }},
+    {"vec4", "tf", "DVR: vmin, vmax, entries, index scale (entries - 1) / (vmax - vmin); MIP: value window",
+     [](const PreviewParams& p, float* o) {
+         put4(o, p.tf);
+         // The transfer function's own rounding of its index scale, so d2vr_tf_position is exact.
+         if (p.tf[2] >= 2 && p.tf[1] > p.tf[0])
+             o[3] = TransferFunction::index_scale(std::size_t(p.tf[2]), p.tf[0], p.tf[1]);
+     }},
     {"vec4", "surface", "iso: rgb colour, w: shade",
      [](const PreviewParams& p, float* o) { put3(o, p.surface_color, p.shade ? 1.0 : 0.0); }},
     {"vec4", "shading", "ambient, diffuse, specular, shininess", [](const PreviewParams& p, float* o) { put4(o, p.shading); }},

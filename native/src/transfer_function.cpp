@@ -132,7 +132,7 @@ TransferFunction TransferFunction::from_points(const std::vector<TransferPoint>&
 
 void TransferFunction::finish() {
     m_vmin_f = float(m_vmin);
-    m_inv_width = float(double(m_n - 1) / (m_vmax - m_vmin));
+    m_inv_width = index_scale(m_n, m_vmin, m_vmax);
     m_last = float(m_n - 1);
     // Sparse tables: m_sparse[l][i] = max (m_sparse_min: min) sigma over entries i .. i + 2^l - 1.
     m_sparse.clear();
@@ -162,10 +162,6 @@ float TransferFunction::alpha(float v, float ds_mm) const {
 
 float TransferFunction::min_sigma(float lo, float hi) const {
     if (!(lo <= hi)) return 0.0f;
-    auto position = [&](float v) {
-        const float s = (v - m_vmin_f) * m_inv_width;
-        return s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
-    };
     // Interpolation between entries stays above their minimum: the entries floor(s(lo)) ..
     // ceil(s(hi)) bound every value in the range from below.
     const std::size_t a = std::min(static_cast<std::size_t>(std::floor(position(lo))), m_n - 1);
@@ -180,10 +176,6 @@ float TransferFunction::max_sigma(float lo, float hi) const {
     // The same float arithmetic as lookup(), which is monotone in v, so every v in [lo, hi] has its
     // position s in [s(lo), s(hi)] and reads entries floor(s), ceil(s) (a + f (b - a) with f = 0 is
     // exactly a, and with f = 1 exactly b when a = 0 or b = 0).
-    auto position = [&](float v) {
-        const float s = (v - m_vmin_f) * m_inv_width;
-        return s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
-    };
     // Entries with non-zero weight: floor(s) and, when s is not an entry, floor(s) + 1 = ceil(s).
     const std::size_t a = std::min(static_cast<std::size_t>(std::floor(position(lo))), m_n - 1);
     const std::size_t b = std::min(static_cast<std::size_t>(std::ceil(position(hi))), m_n - 1);

@@ -247,6 +247,7 @@ def test_preview_params_block_layout_is_the_packing():
     p.surface_color, p.shade = (0.1, 0.2, 0.3), False
     p.shading = (0.15, 0.75, 0.25, 32.0)
     p.grid_size = (4.0, 5.0, 6.0)
+    p.tf = (0.0, 0.3, 256.0, 0.0)  # DVR: the shader gets the transfer function's own index scale
     b = p.pack()
     assert b.dtype == np.float32 and b.size == at
     assert np.array_equal(b[offset["mvp"]:offset["mvp"] + 16], mvp.T.ravel().astype(np.float32))  # columns
@@ -256,3 +257,4 @@ def test_preview_params_block_layout_is_the_packing():
     assert np.allclose(b[offset["surface"]:offset["surface"] + 4], [0.1, 0.2, 0.3, 0.0])
     assert np.allclose(b[offset["shading"]:offset["shading"] + 4], [0.15, 0.75, 0.25, 32.0])
     assert list(b[offset["grid_size"]:offset["grid_size"] + 4]) == [4, 5, 6, 0]
+    assert b[offset["tf"] + 3] == np.float32(255.0 / 0.3)

@@ -4,6 +4,8 @@
 // Sample positions s are in "index space": sample k sits at s = k (a pixel centre at u = k + 0.5
 // has s = u - 0.5). Each kernel gives the integer base index and tap weights (and their
 // derivatives with respect to s) for its support.
+#include <d2vr/shared_kernels.hpp>
+
 #include <cmath>
 #include <string>
 
@@ -26,21 +28,6 @@ int kernel_taps(Interpolation i);
 int kernel_first_offset(Interpolation i);
 
 namespace detail {
-
-/// The GLSL types shaders/d2vr_kernels.glsl uses, over float, so the C++ sampler and the preview
-/// compile the same cubic weights.
-namespace glslf {
-struct vec4 {
-    float x, y, z, w;
-};
-constexpr vec4 operator*(float s, const vec4& a) { return {s * a.x, s * a.y, s * a.z, s * a.w}; }
-constexpr vec4 operator/(const vec4& a, float s) { return {a.x / s, a.y / s, a.z / s, a.w / s}; }
-#define D2VR_FLOAT float
-#define D2VR_FN inline
-#include <d2vr_kernels.glsl>
-#undef D2VR_FN
-#undef D2VR_FLOAT
-}  // namespace glslf
 
 /// Tap weights w[k] (and dw[k] = d w[k] / d s) at fraction f = s - floor(s) in [0, 1).
 template <Interpolation I>

@@ -24,7 +24,8 @@ struct PreviewParams {
     std::array<double, 4> detector{};        ///< cols, rows, apron_u, apron_v
     std::array<double, 4> table{};           ///< pitch, rows_padded, weight scale of the views summed, K
     std::array<double, 4> views{};           ///< first view, stride, views summed, unused
-    std::array<double, 4> tf{};              ///< DVR: vmin, vmax, entries; MIP: value window lo, hi
+    /// DVR: vmin, vmax, entries (pack() adds TransferFunction::index_scale as w); MIP: window lo, hi
+    std::array<double, 4> tf{};
     std::array<double, 3> surface_color{};   ///< iso colour
     bool shade = true;                       ///< iso: Blinn-Phong
     std::array<double, 4> shading{};         ///< ambient, diffuse, specular, shininess

@@ -9,6 +9,8 @@
 //   - extinction (sigma, 1/mm) directly, or
 //   - opacity per reference step ds_ref: sigma = -ln(1 - a) / ds_ref (a = 1 -> sigma = +inf),
 // which is the usual "opacity correction": a sample at step ds then has 1 - (1 - a)^(ds / ds_ref).
+#include <d2vr/shared_kernels.hpp>
+
 #include <array>
 #include <cstddef>
 #include <string>
@@ -54,10 +56,8 @@ public:
     /// NaN gives all zeros.
     void lookup(float v, float* out) const {
         if (!(v == v)) { out[0] = out[1] = out[2] = out[3] = 0.0f; return; }
-        float s = (v - m_vmin_f) * m_inv_width;
-        s = s < 0.0f ? 0.0f : (s > m_last ? m_last : s);
-        std::size_t k = static_cast<std::size_t>(s);
-        if (k >= m_n - 1) k = m_n - 2;
+        const float s = position(v);
+        const std::size_t k = std::size_t(detail::glslf::d2vr_tf_entry(s, int(m_n)));
         const float f = s - float(k);
         const float* a = &m_table[4 * k];
         for (int c = 0; c < 4; ++c) out[c] = a[c] + f * (a[4 + c] - a[c]);
@@ -81,6 +81,13 @@ public:
     void segment(float front, float back, float* out) const;
 
     std::size_t size() const { return m_n; }
+    /// (entries - 1) / (vmax - vmin) rounded to float: value -> table position (entry units), as
+    /// lookup() and the GLSL preview (PreviewParams packs it) use it.
+    static float index_scale(std::size_t entries, double vmin, double vmax) {
+        return float(double(entries - 1) / (vmax - vmin));
+    }
+    /// Table position of v in entry units, clamped to [0, N - 1] (shaders/d2vr_kernels.glsl).
+    float position(float v) const { return detail::glslf::d2vr_tf_position(v, m_vmin_f, m_inv_width, m_last); }
     double vmin() const { return m_vmin; }
     double vmax() const { return m_vmax; }
     /// The LUT as rgb + sigma (1/mm), N x 4 floats.
