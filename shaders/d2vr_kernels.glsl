@@ -57,4 +57,10 @@ D2VR_FN int d2vr_tf_entry(D2VR_FLOAT s, int entries)
   return k < entries - 2 ? k : entries - 2;
 }
 
+/* A D2VR ray is clipped to where every view sees it: 0 <= u <= cols, 0 <= v <= rows, each slab
+ * shrunk by this fraction of the detector so float rounding at the very edge cannot flag a sample
+ * as outside (ProjectionField::clip_ray; the preview's d2vr_domain_interval). A macro, so it is
+ * the double 1e-4 in C++ and the float 1e-4 in GLSL. */
+#define D2VR_CLIP_MARGIN 1e-4
+
 #endif /* D2VR_KERNELS_GLSL */

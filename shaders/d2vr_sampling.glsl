@@ -75,15 +75,15 @@ bool d2vr_in_domain(vec3 x)
 
 #ifdef D2VR_MODE_DRR
 /* Where the ray x + t dir is in the domain, as ProjectionField::clip_ray: the box, then every
- * view's slab 0 <= u <= U, 0 <= v <= V shrunk by 1e-4 of the detector (parallel beam: u and v
- * are affine along the ray). */
+ * view's slab 0 <= u <= U, 0 <= v <= V shrunk by D2VR_CLIP_MARGIN of the detector (parallel
+ * beam: u and v are affine along the ray). */
 void d2vr_domain_interval(vec3 x, vec3 dir, out float t0, out float t1)
 {
   t0 = -1e30;
   t1 = 1e30;
   d2vr_clip_box(x, dir, t0, t1);
   int first = int(P.views.x), stride = int(P.views.y);
-  vec2 lo = 1e-4 * P.detector.xy, hi = (1.0 - 1e-4) * P.detector.xy;
+  vec2 lo = D2VR_CLIP_MARGIN * P.detector.xy, hi = (1.0 - D2VR_CLIP_MARGIN) * P.detector.xy;
   for (int i = first; i < D2VR_VIEWS; i += stride) {
     vec2 a0 = d2vr_uv(i, x);
     vec2 a1 = vec2(dot(d2vr_row(i, 0).xyz, dir), dot(d2vr_row(i, 1).xyz, dir));

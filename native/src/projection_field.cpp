@@ -568,8 +568,9 @@ bool ProjectionField::clip_ray(const std::array<double, 3>& o, const std::array<
         t1 = std::min(t1, tb);
         return t0 <= t1;
     };
-    // Shrink by a relative hair so float rounding at the very edge cannot flag a sample as missed.
-    const double eps_u = 1e-4, eps_v = 1e-4;
+    // Shrink by a relative hair so float rounding at the very edge cannot flag a sample as missed
+    // (the margin is shaders/d2vr_kernels.glsl's, shared with the GLSL preview).
+    const double eps_u = D2VR_CLIP_MARGIN, eps_v = D2VR_CLIP_MARGIN;
     for (const ViewMatrix& m : m_matrices) {
         const double u0 = m[0] * o[0] + m[1] * o[1] + m[2] * o[2] + m[3];
         const double u1 = m[0] * d[0] + m[1] * d[1] + m[2] * d[2];
