@@ -51,10 +51,11 @@ D2VR_FN D2VR_FLOAT d2vr_tf_position(D2VR_FLOAT v, D2VR_FLOAT vmin, D2VR_FLOAT in
   return s < 0.0f ? 0.0f : (s > last ? last : s);
 }
 
+/* (Compared in float, so a NaN position, from a degenerate window, reads the last entry pair
+ * instead of converting NaN to int.) */
 D2VR_FN int d2vr_tf_entry(D2VR_FLOAT s, int entries)
 {
-  int k = int(s);
-  return k < entries - 2 ? k : entries - 2;
+  return s < D2VR_FLOAT(entries - 2) ? int(s) : entries - 2;
 }
 
 /* A D2VR ray is clipped to where every view sees it: 0 <= u <= cols, 0 <= v <= rows, each slab

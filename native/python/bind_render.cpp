@@ -29,6 +29,13 @@ std::array<double, 3> vec3(const char* where, const py::handle& h) {
     return {v[0], v[1], v[2]};
 }
 
+// A row-major 4x4 matrix as a (4, 4) array.
+py::array_t<double> matrix_array(const std::array<double, 16>& mat) {
+    py::array_t<double> a({4, 4});
+    std::copy(mat.begin(), mat.end(), a.mutable_data());
+    return a;
+}
+
 template <std::size_t N>
 std::array<float, N> floats(const char* where, const py::handle& h) {
     check_real(where, "the value", h);
@@ -156,7 +163,7 @@ void bind_render(py::module_& m) {
         .def_readwrite("detector", &PreviewParams::detector, "cols, rows, apron_u, apron_v")
         .def_readwrite("table", &PreviewParams::table, "pitch, rows_padded, weight scale, K")
         .def_readwrite("views", &PreviewParams::views, "first view, stride, views summed, unused")
-        .def_readwrite("tf", &PreviewParams::tf, "DVR: vmin, vmax, entries; MIP: window lo, hi")
+        .def_readwrite("tf", &PreviewParams::tf, "DVR: vmin, vmax, entries, (index scale, by pack()); MIP: window lo, hi")
         .def_readwrite("surface_color", &PreviewParams::surface_color)
         .def_readwrite("shade", &PreviewParams::shade)
         .def_readwrite("shading", &PreviewParams::shading, "ambient, diffuse, specular, shininess")
@@ -186,9 +193,7 @@ void bind_render(py::module_& m) {
         .def_property(
             "matrix_world",
             [](const Camera& c) {
-                py::array_t<double> a({4, 4});
-                std::copy(c.matrix_world.begin(), c.matrix_world.end(), a.mutable_data());
-                return a;
+                return matrix_array(c.matrix_world);
             },
             [](Camera& c, const py::object& o) { c.matrix_world = matrix4(o); }, "4x4 camera -> world (row-major)")
         .def_readwrite("lens_mm", &Camera::lens_mm)
@@ -221,23 +226,9 @@ void bind_render(py::module_& m) {
             },
             py::arg("point"), "World point -> (x, y, depth_mm, in_front), image coordinates from the top-left.")
         .def_property_readonly(
-            "view_matrix",
-            [](const Camera& c) {
-                const auto mat = c.view_matrix();
-                py::array_t<double> a({4, 4});
-                std::copy(mat.begin(), mat.end(), a.mutable_data());
-                return a;
-            },
-            "4x4 world -> view (rigid, looking down -Z), row-major.")
+            "view_matrix", [](const Camera& c) { return matrix_array(c.view_matrix()); }, "4x4 world -> view (rigid, looking down -Z), row-major.")
         .def_property_readonly(
-            "projection_matrix",
-            [](const Camera& c) {
-                const auto mat = c.projection_matrix();
-                py::array_t<double> a({4, 4});
-                std::copy(mat.begin(), mat.end(), a.mutable_data());
-                return a;
-            },
-            "4x4 view -> clip (OpenGL; the pixel grid of ray() and project()), row-major.")
+            "projection_matrix", [](const Camera& c) { return matrix_array(c.projection_matrix()); }, "4x4 view -> clip (OpenGL; the pixel grid of ray() and project()), row-major.")
         .def_property_readonly("location", &Camera::location)
         .def_property_readonly("forward", &Camera::forward)
         .def_static(

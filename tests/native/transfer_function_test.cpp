@@ -115,3 +115,15 @@ TEST(TransferFunction, FromPointsAndErrors) {
                  InvalidArgument);
     EXPECT_THROW(parse_opacity_unit("alpha?"), InvalidArgument);
 }
+
+TEST(TransferFunction, LookupWithAnOverflowingIndexScaleStaysInTheTable) {
+    // (N - 1) / (vmax - vmin) overflows float here, so the position of v = vmin is 0 * inf = NaN;
+    // d2vr_tf_entry must still pick an entry of the table (the last pair, as before it was
+    // shared with the GLSL), not convert NaN to an int (found by PropertySweep).
+    const TransferFunction tf({{{1, 0, 0, 1}}, {{0, 1, 0, 2}}, {{0, 0, 1, 3}}}, 0.0, 1e-40);
+    ASSERT_TRUE(std::isinf(TransferFunction::index_scale(3, 0.0, 1e-40)));
+    float out[4] = {-1, -1, -1, -1};
+    tf.lookup(0.0f, out);  // reads entries 1 and 2 (out of bounds before the fix: a crash)
+    tf.lookup(1.0f, out);
+    EXPECT_EQ(out[3], 3.0f);
+}

@@ -8,7 +8,9 @@
 //  - isosurface: the first k where f_k - iso and f_{k+1} - iso have opposite signs (>= 0 counts as
 //    above), refined by the Illinois (safeguarded regula falsi) method until the bracket is within
 //    refine_tolerance * dt; Blinn-Phong with the field's gradient as normal, two-sided (the normal
-//    is flipped to face the viewer), headlight by default. Unshaded: flat surface colour.
+//    is flipped to face the viewer), untinted highlight, headlight by default (one model for iso,
+//    DVR and the GLSL preview: shaders/d2vr_shading.glsl, docs/rendering_model.md). Unshaded:
+//    flat surface colour.
 //  - dvr: emission-absorption front to back, alpha_k = 1 - exp(-sigma(f_k) dt), C += T alpha c,
 //    T *= 1 - alpha; rays stop once 1 - T >= early_termination (exact results below it).
 //    Pre-integrated (settings.preintegrated): step k -> k+1 uses the TF's exact mean extinction
@@ -16,6 +18,8 @@
 //  - mip: the largest finite sample; drr: the trapezoid integral of f over the samples inside the
 //    domain (mm x field unit). For both, rgb = the value (mapped through value_window if set), alpha
 //    = 1 where the ray met the domain.
+// Structure: a generic tile walker with one integrator policy per mode (native/src/tile_walker.hpp,
+// *_integrator.hpp; docs/rendering_model.md).
 // Demand-driven: gradients (and ProjectionField's derivative projections) only when shading, the
 // octree only when the mode can cull (iso, dvr, mip) and the field supports it, and RenderStats
 // lists what was skipped and why.
@@ -74,7 +78,7 @@ struct RenderSettings {
 
     // dvr
     TransferFunction transfer;
-    bool dvr_shade = false;          ///< scale sample colour by Blinn-Phong (needs gradients)
+    bool dvr_shade = false;          ///< Blinn-Phong on each sample's colour (needs gradients)
     double early_termination = 0.995;  ///< stop when accumulated opacity reaches this (<= 1)
     /// Pre-integrated DVR: each step between consecutive samples f_k, f_k+1 takes the exact
     /// integral of the transfer function over [f_k, f_k+1] (TransferFunction::segment, the field
