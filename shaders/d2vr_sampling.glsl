@@ -12,7 +12,7 @@
 //    (v likewise), so hardware bilinear filtering at texcoord (s + 0.5) / size is the C++ linear
 //    kernel (GL texel centres are at (j + 0.5) / size);
 //  - cubic kernels (Catmull-Rom, B-spline on prefiltered tables) use 4 x 4 texelFetch taps from
-//    floor(s) - 1 with the weights of interpolation.hpp.
+//    floor(s) - 1 with the weights of d2vr_kernels.glsl (compiled into interpolation.hpp too).
 // Defines chosen by Python: D2VR_VIEWS (K), D2VR_MATRIX_TEXTURE (matrices in a texture instead of
 // the uniform block), D2VR_INTERP_{NEAREST,LINEAR,CATMULL_ROM,BSPLINE}, D2VR_SOURCE_{PROJ,GRID}.
 
@@ -75,15 +75,15 @@ bool d2vr_in_domain(vec3 x)
 
 #ifdef D2VR_MODE_DRR
 /* Where the ray x + t dir is in the domain, as ProjectionField::clip_ray: the box, then every
- * view's slab 0 <= u <= U, 0 <= v <= V shrunk by 1e-4 of the detector (parallel beam: u and v
- * are affine along the ray). */
+ * view's slab 0 <= u <= U, 0 <= v <= V shrunk by D2VR_CLIP_MARGIN of the detector (parallel
+ * beam: u and v are affine along the ray). */
 void d2vr_domain_interval(vec3 x, vec3 dir, out float t0, out float t1)
 {
   t0 = -1e30;
   t1 = 1e30;
   d2vr_clip_box(x, dir, t0, t1);
   int first = int(P.views.x), stride = int(P.views.y);
-  vec2 lo = 1e-4 * P.detector.xy, hi = (1.0 - 1e-4) * P.detector.xy;
+  vec2 lo = D2VR_CLIP_MARGIN * P.detector.xy, hi = (1.0 - D2VR_CLIP_MARGIN) * P.detector.xy;
   for (int i = first; i < D2VR_VIEWS; i += stride) {
     vec2 a0 = d2vr_uv(i, x);
     vec2 a1 = vec2(dot(d2vr_row(i, 0).xyz, dir), dot(d2vr_row(i, 1).xyz, dir));
@@ -98,16 +98,15 @@ void d2vr_domain_interval(vec3 x, vec3 dir, out float t0, out float t1)
 }
 #endif
 
+/* The cubic kernels of d2vr_kernels.glsl (the C++ sampler's source too). */
 void d2vr_kernel(float f, out vec4 w, out vec4 dw)
 {
 #if defined(D2VR_INTERP_CATMULL_ROM)
-  float f2 = f * f, f3 = f2 * f;
-  w = 0.5 * vec4(-f3 + 2.0 * f2 - f, 3.0 * f3 - 5.0 * f2 + 2.0, -3.0 * f3 + 4.0 * f2 + f, f3 - f2);
-  dw = 0.5 * vec4(-3.0 * f2 + 4.0 * f - 1.0, 9.0 * f2 - 10.0 * f, -9.0 * f2 + 8.0 * f + 1.0, 3.0 * f2 - 2.0 * f);
+  w = d2vr_catmull_rom_weights(f);
+  dw = d2vr_catmull_rom_derivatives(f);
 #else /* cubic B-spline */
-  float g = 1.0 - f, f2 = f * f, f3 = f2 * f;
-  w = vec4(g * g * g, 3.0 * f3 - 6.0 * f2 + 4.0, -3.0 * f3 + 3.0 * f2 + 3.0 * f + 1.0, f3) / 6.0;
-  dw = vec4(-0.5 * g * g, 1.5 * f2 - 2.0 * f, -1.5 * f2 + f + 0.5, 0.5 * f2);
+  w = d2vr_bspline_weights(f);
+  dw = d2vr_bspline_derivatives(f);
 #endif
 }
 
@@ -292,12 +291,12 @@ vec3 d2vr_gradient(vec3 x)
 
 #ifdef D2VR_MODE_DVR
 /* The transfer function: N RGBA entries (rgb, extinction sigma in 1/mm) over [vmin, vmax],
- * linearly interpolated and clamped, as TransferFunction::lookup. */
+ * linearly interpolated and clamped, as TransferFunction::lookup (d2vr_kernels.glsl). */
 vec4 d2vr_transfer(float v)
 {
   float n = P.tf.z;
-  float s = clamp((v - P.tf.x) * ((n - 1.0) / (P.tf.y - P.tf.x)), 0.0, n - 1.0);
-  int k = min(int(s), int(n) - 2);
+  float s = d2vr_tf_position(v, P.tf.x, P.tf.w, n - 1.0);
+  int k = d2vr_tf_entry(s, int(n));
   float f = s - float(k);
   vec4 a = texelFetch(tf_tex, ivec2(k, 0), 0);
   vec4 b = texelFetch(tf_tex, ivec2(k + 1, 0), 0);

@@ -8,6 +8,7 @@
 #include <d2vr/camera.hpp>
 #include <d2vr/image_io.hpp>
 #include <d2vr/minmax_octree.hpp>
+#include <d2vr/preview_params.hpp>
 #include <d2vr/renderer.hpp>
 #include <d2vr/transfer_function.hpp>
 
@@ -26,6 +27,13 @@ std::array<double, 3> vec3(const char* where, const py::handle& h) {
     const auto v = h.cast<std::vector<double>>();
     if (v.size() != 3) throw_error<ShapeError>(where, ": expected 3 coordinates (x, y, z), got ", v.size());
     return {v[0], v[1], v[2]};
+}
+
+// A row-major 4x4 matrix as a (4, 4) array.
+py::array_t<double> matrix_array(const std::array<double, 16>& mat) {
+    py::array_t<double> a({4, 4});
+    std::copy(mat.begin(), mat.end(), a.mutable_data());
+    return a;
 }
 
 template <std::size_t N>
@@ -139,6 +147,35 @@ std::string camera_repr(const Camera& c) {
 }  // namespace
 
 void bind_render(py::module_& m) {
+    py::class_<PreviewParams>(m, "PreviewParams",
+                              "The slice preview's per-draw uniform block: fields in data space (mm); "
+                              "glsl_struct() declares it, pack() gives its std140 floats.")
+        .def(py::init<>())
+        .def_readwrite("mvp", &PreviewParams::mvp, "data (mm) -> clip, row-major 4x4 flattened (16)")
+        .def_readwrite("box_lo", &PreviewParams::box_lo)
+        .def_readwrite("box_hi", &PreviewParams::box_hi)
+        .def_readwrite("eye", &PreviewParams::eye)
+        .def_readwrite("perspective", &PreviewParams::perspective)
+        .def_readwrite("view_dir", &PreviewParams::view_dir)
+        .def_readwrite("slice_spacing_mm", &PreviewParams::slice_spacing_mm)
+        .def_readwrite("light", &PreviewParams::light)
+        .def_readwrite("iso_value", &PreviewParams::iso_value)
+        .def_readwrite("detector", &PreviewParams::detector, "cols, rows, apron_u, apron_v")
+        .def_readwrite("table", &PreviewParams::table, "pitch, rows_padded, weight scale, K")
+        .def_readwrite("views", &PreviewParams::views, "first view, stride, views summed, unused")
+        .def_readwrite("tf", &PreviewParams::tf, "DVR: vmin, vmax, entries, (index scale, by pack()); MIP: window lo, hi")
+        .def_readwrite("surface_color", &PreviewParams::surface_color)
+        .def_readwrite("shade", &PreviewParams::shade)
+        .def_readwrite("shading", &PreviewParams::shading, "ambient, diffuse, specular, shininess")
+        .def_readwrite("grid_size", &PreviewParams::grid_size, "GRID: nx, ny, nz; PROJ: finite-difference steps (mm)")
+        .def_static("glsl_struct", &PreviewParams::glsl_struct)
+        .def("pack", [](const PreviewParams& p) {
+            const std::vector<float> v = p.pack();
+            py::array_t<float> a(v.size());
+            std::copy(v.begin(), v.end(), a.mutable_data());
+            return a;
+        }, "The block's std140 floats (float32).");
+
     // ---- Camera
     py::class_<Camera>(m, "Camera",
                        "Blender-compatible camera: matrix_world (4x4, camera -> world), lens/sensor/fit/shift "
@@ -156,9 +193,7 @@ void bind_render(py::module_& m) {
         .def_property(
             "matrix_world",
             [](const Camera& c) {
-                py::array_t<double> a({4, 4});
-                std::copy(c.matrix_world.begin(), c.matrix_world.end(), a.mutable_data());
-                return a;
+                return matrix_array(c.matrix_world);
             },
             [](Camera& c, const py::object& o) { c.matrix_world = matrix4(o); }, "4x4 camera -> world (row-major)")
         .def_readwrite("lens_mm", &Camera::lens_mm)
@@ -190,6 +225,10 @@ void bind_render(py::module_& m) {
                 return py::make_tuple(ip.x, ip.y, ip.depth_mm, ip.in_front);
             },
             py::arg("point"), "World point -> (x, y, depth_mm, in_front), image coordinates from the top-left.")
+        .def_property_readonly(
+            "view_matrix", [](const Camera& c) { return matrix_array(c.view_matrix()); }, "4x4 world -> view (rigid, looking down -Z), row-major.")
+        .def_property_readonly(
+            "projection_matrix", [](const Camera& c) { return matrix_array(c.projection_matrix()); }, "4x4 view -> clip (OpenGL; the pixel grid of ray() and project()), row-major.")
         .def_property_readonly("location", &Camera::location)
         .def_property_readonly("forward", &Camera::forward)
         .def_static(

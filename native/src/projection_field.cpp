@@ -592,8 +592,9 @@ bool ProjectionField::clip_ray(const std::array<double, 3>& o, const std::array<
         t1 = std::min(t1, tb);
         return t0 <= t1;
     };
-    // Shrink by a relative hair so float rounding at the very edge cannot flag a sample as missed.
-    const double eps_u = 1e-4, eps_v = 1e-4;
+    // Shrink by a relative hair so float rounding at the very edge cannot flag a sample as missed
+    // (the margin is shaders/d2vr_kernels.glsl's, shared with the GLSL preview).
+    const double eps_u = D2VR_CLIP_MARGIN, eps_v = D2VR_CLIP_MARGIN;
     for (const ViewMatrix& m : m_matrices) {
         const DetectorLine l = project_line(AffineView<double>(m), o, d);
         if (!slab(l.u0, l.du, eps_u * m_cols, m_cols * (1.0 - eps_u))) return false;

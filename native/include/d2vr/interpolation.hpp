@@ -4,6 +4,8 @@
 // Sample positions s are in "index space": sample k sits at s = k (a pixel centre at u = k + 0.5
 // has s = u - 0.5). Each kernel gives the integer base index and tap weights (and their
 // derivatives with respect to s) for its support.
+#include <d2vr/shared_kernels.hpp>
+
 #include <cmath>
 #include <string>
 
@@ -38,28 +40,18 @@ inline void kernel_weights(float f, float* w, float* dw) {
         w[1] = f;
         if (dw) { dw[0] = -1.0f; dw[1] = 1.0f; }
     } else if constexpr (I == Interpolation::catmull_rom) {
-        const float f2 = f * f, f3 = f2 * f;
-        w[0] = 0.5f * (-f3 + 2.0f * f2 - f);
-        w[1] = 0.5f * (3.0f * f3 - 5.0f * f2 + 2.0f);
-        w[2] = 0.5f * (-3.0f * f3 + 4.0f * f2 + f);
-        w[3] = 0.5f * (f3 - f2);
+        const glslf::vec4 a = glslf::d2vr_catmull_rom_weights(f);
+        w[0] = a.x, w[1] = a.y, w[2] = a.z, w[3] = a.w;
         if (dw) {
-            dw[0] = 0.5f * (-3.0f * f2 + 4.0f * f - 1.0f);
-            dw[1] = 0.5f * (9.0f * f2 - 10.0f * f);
-            dw[2] = 0.5f * (-9.0f * f2 + 8.0f * f + 1.0f);
-            dw[3] = 0.5f * (3.0f * f2 - 2.0f * f);
+            const glslf::vec4 b = glslf::d2vr_catmull_rom_derivatives(f);
+            dw[0] = b.x, dw[1] = b.y, dw[2] = b.z, dw[3] = b.w;
         }
     } else {  // cubic B-spline
-        const float g = 1.0f - f, f2 = f * f, f3 = f2 * f;
-        w[0] = g * g * g / 6.0f;
-        w[1] = (3.0f * f3 - 6.0f * f2 + 4.0f) / 6.0f;
-        w[2] = (-3.0f * f3 + 3.0f * f2 + 3.0f * f + 1.0f) / 6.0f;
-        w[3] = f3 / 6.0f;
+        const glslf::vec4 a = glslf::d2vr_bspline_weights(f);
+        w[0] = a.x, w[1] = a.y, w[2] = a.z, w[3] = a.w;
         if (dw) {
-            dw[0] = -0.5f * g * g;
-            dw[1] = 1.5f * f2 - 2.0f * f;
-            dw[2] = -1.5f * f2 + f + 0.5f;
-            dw[3] = 0.5f * f2;
+            const glslf::vec4 b = glslf::d2vr_bspline_derivatives(f);
+            dw[0] = b.x, dw[1] = b.y, dw[2] = b.z, dw[3] = b.w;
         }
     }
 }
