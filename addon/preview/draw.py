@@ -7,8 +7,11 @@ Interaction: while the view moves (its matrices differ from the last draw) the p
 subset of the views (every n-th, weights rescaled; Object.d2vr.preview_orbit_views), and a timer
 asks for one more draw shortly after, which is at full quality since the view is then still.
 A still view is refined over several redraws: each draws the next slices (back to front) into
-the kept image, as many as fit in about REFINE_BUDGET_S, and asks for the next redraw, so a
-change of mode or setting never blocks Blender for the whole image (seconds on software GL).
+the kept image, as many as fit in the step's budget, and asks for the next redraw, so a change of
+mode or setting never blocks Blender for the whole image (seconds on software GL). The budget is
+REFINE_BUDGET_S, or half the time the rest of the window took between two steps when that is
+longer (software GL redraws a window in 1-3 s): the preview then takes at most a third of the UI
+thread and finishes in a few steps instead of many.
 An unchanged view and unchanged settings reuse the last image (Blender redraws the viewport for
 many reasons). Data loads on first draw if needed (e.g. after reopening a file); a problem
 (moved source, a failing shader) is shown in the panel instead of a traceback on every redraw.
@@ -37,6 +40,8 @@ QUALITY = {  # slice spacing (x the render step, half a detector pixel), resolut
 IDLE_S = 0.3
 #: GPU time one redraw of a still view may spend on slices (the rest wait for the next redraw).
 REFINE_BUDGET_S = 0.1
+#: The most a step may take when the window's own redraws are slow.
+REFINE_BUDGET_MAX_S = 1.0
 
 _resources: dict[str, Resources] = {}
 _offscreens: dict[tuple, dict] = {}  # (region pointer, uid) -> {"off", "size", "signature"}
@@ -101,11 +106,17 @@ def _schedule_idle_redraw(delay: float = IDLE_S) -> None:
         bpy.app.timers.register(_tag_redraw, first_interval=delay)
 
 
-def next_chunk(chunk: int, seconds: float, remaining: int) -> int:
-    """Slices for the next refinement step: the last step's rate scaled to REFINE_BUDGET_S, at
-    most doubling (a fast step may have been measured too short), at least one slice."""
+def refine_budget(others_s: float) -> float:
+    """Seconds of slices per refinement step, given how long the rest of the window took since
+    the last step: REFINE_BUDGET_S, or half of that time if longer, at most REFINE_BUDGET_MAX_S."""
+    return min(REFINE_BUDGET_MAX_S, max(REFINE_BUDGET_S, 0.5 * max(0.0, others_s)))
+
+
+def next_chunk(chunk: int, seconds: float, remaining: int, budget: float = REFINE_BUDGET_S) -> int:
+    """Slices for the next refinement step: the last step's rate scaled to the budget, at most
+    doubling (a fast step may have been measured too short), at least one slice."""
     if seconds > 0:
-        chunk = int(chunk * min(2.0, REFINE_BUDGET_S / seconds))
+        chunk = int(chunk * min(2.0, budget / seconds))
     else:
         chunk *= 2
     return max(1, min(chunk, remaining))
@@ -263,12 +274,15 @@ def draw_object(obj, region, rv3d, moving: bool) -> None:
             drawn = renderer.draw_slices(res, view, s, lo, hi, first=slot["done"], count=count,
                                          geometry=slot["geometry"])
             fb.read_color(0, 0, 1, 1, 4, 0, "FLOAT")  # waits for the GPU: the step's real time
-        dt = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        dt = t1 - t0
+        others = t0 - slot["step_end"] if slot["done"] > 0 and slot.get("step_end") else 0.0
         slot["done"] += drawn
         slot["seconds"] += dt
+        slot["step_end"] = t1
         slot["finished"] = slot["done"] >= n
         if not slot["finished"]:
-            slot["chunk"] = next_chunk(drawn, dt, n - slot["done"])
+            slot["chunk"] = next_chunk(drawn, dt, n - slot["done"], refine_budget(others))
             _schedule_idle_redraw(0.0)
         frames_drawn += 1
         views = len(range(0, res.meta.get("views", 0), s.view_stride)) if s.source == "PROJ" else 0

@@ -207,6 +207,15 @@ def screenshot(name: str, window=None) -> None:
     results["screenshots"].append(path)
 
 
+def preview_refined(obj, limit_s: float = 30.0):
+    """A wait condition: the viewport preview of obj has drawn all its slices (it refines a still
+    view over several redraws), or limit_s passed; the screenshots show the finished picture."""
+    from d2vr_blender.preview import draw
+
+    deadline = time.perf_counter() + limit_s
+    return lambda: "refining" not in draw.status_text(obj) or time.perf_counter() > deadline
+
+
 def jobs_running() -> bool:
     from d2vr_blender import jobs
 
@@ -305,6 +314,7 @@ def steps():
     yield from click_d2vr_tab(win, area)
     redraw_all()
     yield 3.0
+    yield preview_refined(obj)
     screenshot("first_picture.png")
 
     for mode in ("MIP", "DRR", "ISO", "DVR"):
@@ -312,6 +322,7 @@ def steps():
         obj.d2vr.mode = mode
         redraw_all()
         yield 2.0
+        yield preview_refined(obj)
         screenshot(f"mode_{mode.lower()}.png")
 
     # Render image as a job (a size that takes a few seconds here), into an Image Editor.

@@ -284,3 +284,9 @@ def test_refinement_steps_follow_the_time_budget():
     assert draw.next_chunk(10, b * 100, 1000) == 1  # never below one slice
     assert draw.next_chunk(10, b / 4, 3) == 3  # never past the last slice
     assert draw.next_chunk(10, 0.0, 1000) == 20
+    assert draw.next_chunk(10, 0.5, 1000, budget=0.5) == 10
+    # The budget: REFINE_BUDGET_S while the rest of the window is quick; half of its time when it
+    # is slow (software GL), so the preview takes at most a third of the UI thread; capped.
+    assert draw.refine_budget(0.016) == b
+    assert draw.refine_budget(1.5) == 0.75
+    assert draw.refine_budget(10.0) == draw.REFINE_BUDGET_MAX_S

@@ -176,7 +176,7 @@ def test_render_properties_has_the_engines_panel(scene):
     cls = panels.RENDER_PT_d2vr
     assert cls.bl_space_type == "PROPERTIES" and cls.bl_context == "render" and cls.COMPAT_ENGINES == {"D2VR"}
     assert hasattr(bpy.types, "RENDER_PT_d2vr")
-    scene.render.engine = "BLENDER_EEVEE"
+    scene.render.engine = "BLENDER_WORKBENCH"  # in every Blender (EEVEE is BLENDER_EEVEE_NEXT in 4.2-4.5)
     assert not cls.poll(bpy.context)
     scene.render.engine = "D2VR"
     assert cls.poll(bpy.context)
