@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Per-object, in-memory data of D2VR objects: the projection set, its field, grids, octrees.
+"""Per-object, in-memory data of D2VR objects: the projection set, its field, grids.
 
 Nothing here is stored in the .blend: after reopening a file the data is re-made from the
 object's source (a file path or a phantom description) on first use. Each entry remembers the
 settings it was made with (a key); when a property changes, the next request sees a different
-key and rebuilds only what depends on it (load -> field -> grid/octree). ``generation`` grows
+key and rebuilds only what depends on it (load -> field -> grid; a field's octrees live in its
+render context, made by d2vr.render, and go with it). ``generation`` grows
 whenever the field changes, so the GPU preview knows when to upload again.
 """
 from __future__ import annotations
@@ -31,7 +32,6 @@ class Entry:
     field_key: tuple | None = None
     field: Any = None
     grids: dict = dc_field(default_factory=dict)    # (key) -> GridField
-    octrees: dict = dc_field(default_factory=dict)  # (field id, depth) -> MinMaxOctree
     generation: int = 0
     stats: dict = dc_field(default_factory=dict)    # last render / reconstruction numbers
 
@@ -175,7 +175,6 @@ def projection_set(obj, progress=None):
         e.set, e.report, e.set_key = s, report, key
         e.field = e.field_key = None
         e.grids.clear()
-        e.octrees.clear()
         e.generation += 1
     return e.set, e.report
 
@@ -196,7 +195,6 @@ def field(obj, progress=None):
         e.field = d2vr.ProjectionField(s, **opts)
         e.field_key = key
         e.grids.clear()
-        e.octrees.clear()
         e.generation += 1
     return e.field
 
@@ -247,12 +245,10 @@ def install(obj, req: FieldRequest, result) -> None:
     e = entry(obj)
     if e.set is not s:
         e.set, e.report, e.set_key = s, report, req.set_key
-        e.octrees.clear()
         e.grids.clear()
     if e.field is not fld:
         e.field, e.field_key = fld, req.field_key
         e.grids.clear()
-        e.octrees.clear()
         e.generation += 1
 
 
@@ -281,19 +277,6 @@ def grid(obj, size: int, interpolation: str = "linear", progress=None):
                                        progress=progress)
         e.grids[key] = g
     return g
-
-
-def octree(obj, fld, depth: int):
-    """A min-max octree of `fld` (the object's field or one of its grids), cached."""
-    d2vr = native.module()
-    if not d2vr.MinMaxOctree.supports(fld):
-        return None
-    e = entry(obj)
-    key = (id(fld), int(depth))
-    t = e.octrees.get(key)
-    if t is None:
-        t = e.octrees[key] = d2vr.MinMaxOctree.build(fld, int(depth))
-    return t
 
 
 def bounds(obj) -> tuple[tuple, tuple] | None:

@@ -50,17 +50,14 @@ def render_object(obj, cam, progress=None, cancel=None, source: str = "D2VR", gr
     """Renders one D2VR object through a d2vr.Camera given in its data space.
 
     Returns (rgba (H, W, 4) float32 premultiplied, rows top-down, stats dict) — plus depth when
-    return_depth. The octree is built once per field and depth and reused.
+    return_depth. render() builds the octree it culls with once per field (the field's render
+    context keeps it) and reuses it for later frames.
     """
     d2vr = native.module()
     fld = field_for(obj, source, grid_size)
     st = settings(obj, fld)
-    tree = None
-    if obj.d2vr.use_culling and st.mode in ("iso", "dvr", "mip"):
-        depth = int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(fld)
-        tree = cache.octree(obj, fld, depth)
     t0 = time.perf_counter()
-    out = d2vr.render(fld, cam, st, progress=progress, cancel=cancel, octree=tree, return_depth=return_depth)
+    out = d2vr.render(fld, cam, st, progress=progress, cancel=cancel, return_depth=return_depth)
     stats = out[-1]
     stats["wall_seconds"] = time.perf_counter() - t0
     cache.entry(obj).stats["render"] = stats

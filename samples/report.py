@@ -180,26 +180,24 @@ def image_errors(img: np.ndarray, ref: np.ndarray, keep: np.ndarray | None = Non
             "img_dssim": float(max(1.0 - ssim, 1e-6))}
 
 
-def render_timed(field, cam, s, repeats: int, octree=None):
-    """(rgba, stats, best wall seconds of the render call)."""
-    best, img, st = math.inf, None, None
+def render_timed(field, cam, s, repeats: int):
+    """(rgba, stats, best wall seconds of the render call, octree build seconds).
+
+    The octree is render()'s own (its depth rule, kept by the field's render context): the field's
+    octrees are dropped first so this configuration's build is timed once (the "octree build"
+    stage of the first call) and left out of the render time of every call.
+    """
+    field.render_context.clear()
+    best, img, st, t_octree = math.inf, None, None, 0.0
     for _ in range(repeats):
         t = now()
-        img, st = d2vr.render(field, cam, s, octree=octree)
-        best = min(best, now() - t)
-    return img, st, best
-
-
-def octree_for(field, cam, s):
-    """The octree render() would build (its depth rule: the field's automatic depth, limited to
-    about 4 leaves per pixel), built and timed here so that it is counted once."""
-    depth = d2vr.MinMaxOctree.automatic_depth(field)
-    rays = cam.resolution_x * cam.resolution_y
-    while depth > 1 and 8 ** depth > 4 * rays:
-        depth -= 1
-    t = now()
-    tree = d2vr.MinMaxOctree.build(field, depth)
-    return tree, now() - t
+        img, st = d2vr.render(field, cam, s)
+        wall = now() - t
+        build = st["stages"]["octree build"]
+        if not build["skipped"]:
+            t_octree = build["seconds"]
+        best = min(best, wall - (0.0 if build["skipped"] else build["seconds"]))
+    return img, st, best, t_octree
 
 
 def data_errors(field, truth, pts, gradients: bool) -> dict:
@@ -266,8 +264,7 @@ def sweep(cfg: dict, seed: int, log) -> tuple[list[dict], dict]:
                         ref, keep = gt_cache[key]
                         for octree in (True, False):
                             s = settings(name, mode, step, octree)
-                            tree, t_oct = octree_for(f, cam, s) if octree else (None, 0.0)
-                            img, st, t_render = render_timed(f, cam, s, cfg["repeats"], tree)
+                            img, st, t_render, t_oct = render_timed(f, cam, s, cfg["repeats"])
                             setup = t_filter + (t_derivs if mode == "iso" else 0.0) + t_recon
                             row = dict(base, mode=mode, method=method, interpolation=interp, gradient=grad, N=N,
                                        step_mm=step, step_texels=step / texel, octree=octree,
@@ -312,8 +309,7 @@ def savu(cfg: dict, folder: str, log) -> dict:
     for label, fld in (("d2vr", f), ("grid", g)):
         s = d2vr.RenderSettings(mode="dvr", transfer=tf, step_mm=0.5 * min(pset.geometry.du_mm, pset.geometry.dv_mm),
                                 culling="on")
-        tree, t_oct = octree_for(fld, cam, s)
-        img, st, t_render = render_timed(fld, cam, s, cfg["repeats"], tree)
+        img, st, t_render, t_oct = render_timed(fld, cam, s, cfg["repeats"])
         imgs[label] = img
         out[f"{label}_t_octree"] = t_oct
         out[f"{label}_t_render"] = t_render
@@ -532,7 +528,6 @@ def main(argv=None) -> int:
     cfg = dict(TINY if args.tiny else QUICK if args.quick else FULL, out=out, quick=args.quick or args.tiny)
     log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, flush=True))
     t0 = now()
-    d2vr.clear_octree_cache()
     rows, extra = sweep(cfg, args.seed, log)
     savu_res = savu(cfg, args.savu, log)
     summary = write_outputs(out, cfg, rows, extra, savu_res, now() - t0)

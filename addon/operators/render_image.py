@@ -5,7 +5,8 @@
 Resolution: the scene's resolution times its percentage, capped by Scene.d2vr.render_max_px.
 Camera: the scene camera if it sees the object (camera.sees), else a camera framing the box
 (the first picture's view). Everything that reads bpy (camera, settings, field) happens before
-the job starts; the worker builds the octree if needed and calls d2vr.render (GIL released).
+the job starts; the worker calls d2vr.render (GIL released), which builds the octree it needs
+once per field and reuses it.
 """
 from __future__ import annotations
 
@@ -29,35 +30,20 @@ def data_camera(context, obj, resolution=None):
         "a framing camera (the scene has none)"
 
 
-def render_work(fld, cam, settings, octree_key, octree, depth: int | None):
-    """The job: build the octree if it is missing (depth given), then render (no bpy)."""
+def render_work(fld, cam, settings):
+    """The job: render (no bpy); the octree, if the scene culls, is render()'s (kept per field)."""
     d2vr = native.module()
 
     def work(job: jobs.Job):
-        tree = octree
-        if tree is None and depth is not None:
-            job.stage = "empty-space octree"
-            tree = d2vr.MinMaxOctree.build(fld, depth, progress=job.sub_progress(0.0, 0.1))
-            job.check()
         job.stage = "rendering"
-        rgba, stats = d2vr.render(fld, cam, settings, progress=job.sub_progress(0.1 if depth is not None else 0.0, 1.0),
-                                  cancel=job.flag, octree=tree)
-        return rgba, stats, octree_key, tree
+        return d2vr.render(fld, cam, settings, progress=job.sub_progress(0.0, 1.0), cancel=job.flag)
     return work
 
 
 def prepare_render(obj, cam, source: str = "D2VR"):
     """(work, field) of a render of obj through cam: what the job needs, read on the main thread."""
-    d2vr = native.module()
     fld = rendering.field_for(obj, source)
-    st = rendering.settings(obj, fld)
-    tree, depth, key = None, None, None
-    if obj.d2vr.use_culling and st.mode in ("iso", "dvr", "mip") and d2vr.MinMaxOctree.supports(fld):
-        d = int(obj.d2vr.octree_depth) or d2vr.MinMaxOctree.automatic_depth(fld)
-        key = (id(fld), int(d))
-        tree = cache.entry(obj).octrees.get(key)
-        depth = None if tree is not None else int(d)
-    return render_work(fld, cam, st, key, tree, depth), fld
+    return render_work(fld, cam, rendering.settings(obj, fld)), fld
 
 
 class D2VR_OT_render_active(jobs.JobOperator, OnActiveVolume, bpy.types.Operator):
@@ -93,11 +79,9 @@ class D2VR_OT_render_active(jobs.JobOperator, OnActiveVolume, bpy.types.Operator
         return self.run_job(context, cache.uid(obj), f"render of {obj.name}", work, obj.name, use_job=self.use_job)
 
     def finish(self, context, job):
-        rgba, stats, key, tree = job.outcome()
+        rgba, stats = job.outcome()
         obj = bpy.data.objects.get(self._obj_name)
         e = cache.entry(obj)
-        if key is not None and tree is not None:
-            e.octrees.setdefault(key, tree)
         stats["wall_seconds"] = job.seconds()
         e.stats["render"] = stats
         img = images.to_image(self.image_name, rgba)

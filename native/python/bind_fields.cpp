@@ -65,7 +65,8 @@ void bind_fields(py::module_& m) {
         .value("catmull_rom", Interpolation::catmull_rom)
         .value("bspline", Interpolation::bspline);
 
-    py::class_<Field, std::shared_ptr<Field>>(m, "Field", "A scalar field sampled in batches (world mm).")
+    py::class_<Field, std::shared_ptr<Field>>(m, "Field", "A scalar field sampled in batches (world mm).",
+                                              py::dynamic_attr())  // holds its render_context
         .def("values", &sample_values, py::arg("points"), "f at (N, 3) points -> (N,); NaN outside the domain.")
         .def("gradients", &sample_gradients, py::arg("points"), "grad f at (N, 3) points -> (N, 3).")
         .def_property_readonly("bounds",

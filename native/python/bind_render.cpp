@@ -1,6 +1,6 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
-// Binding of the renderer: Camera, TransferFunction, RenderSettings, MinMaxOctree, CancelFlag,
-// render(), write_image()/read_image(). Enumerations are strings in Python ("iso", "ortho",
+// Binding of the renderer: Camera, TransferFunction, RenderSettings, MinMaxOctree, RenderContext
+// (Field.render_context), CancelFlag, render(), write_image()/read_image(). Enumerations are strings in Python ("iso", "ortho",
 // "auto", ...), parsed by the C++ parsers so the error messages list the accepted values.
 // render() releases the GIL; the progress callback (and a Python cancel object) take it back.
 #include "bindings.hpp"
@@ -9,14 +9,13 @@
 #include <d2vr/image_io.hpp>
 #include <d2vr/minmax_octree.hpp>
 #include <d2vr/preview_params.hpp>
+#include <d2vr/render_context.hpp>
 #include <d2vr/renderer.hpp>
 #include <d2vr/transfer_function.hpp>
 
 #include <algorithm>
 #include <atomic>
-#include <chrono>
 #include <memory>
-#include <mutex>
 
 namespace d2vr::python {
 
@@ -108,35 +107,15 @@ py::dict stats_to_dict(const RenderStats& s) {
     return d;
 }
 
-// Octrees built by render() for Python callers, reused while their field lives (fields are
-// immutable), so the build is paid once per field and depth, not once per frame.
-struct CachedOctree {
-    std::weak_ptr<Field> field;
-    int depth;
-    std::shared_ptr<MinMaxOctree> tree;
-};
-std::mutex g_cache_mutex;
-std::vector<CachedOctree> g_cache;
-constexpr std::size_t kCacheSize = 4;
-
-std::shared_ptr<MinMaxOctree> cached_octree(const std::shared_ptr<Field>& field, int depth, bool& built,
-                                            const ProgressCallback& progress) {
-    {
-        std::lock_guard<std::mutex> lock(g_cache_mutex);
-        g_cache.erase(std::remove_if(g_cache.begin(), g_cache.end(), [](const CachedOctree& e) { return e.field.expired(); }),
-                      g_cache.end());
-        for (const auto& e : g_cache)
-            if (e.depth == depth && !e.field.owner_before(field) && !field.owner_before(e.field)) {
-                built = false;
-                return e.tree;
-            }
-    }
-    auto tree = std::make_shared<MinMaxOctree>(MinMaxOctree::build(*field, depth, progress));
-    built = true;
-    std::lock_guard<std::mutex> lock(g_cache_mutex);
-    if (g_cache.size() >= kCacheSize) g_cache.erase(g_cache.begin());
-    g_cache.push_back({field, depth, tree});
-    return tree;
+// The render context of a field object: kept in the object's __dict__ (Field has dynamic
+// attributes), so its octrees live exactly as long as the field and every render of the field
+// reuses them (fields are immutable).
+std::shared_ptr<RenderContext> context_of(const py::object& field_obj) {
+    py::dict d = field_obj.attr("__dict__");
+    if (d.contains("_render_context")) return d["_render_context"].cast<std::shared_ptr<RenderContext>>();
+    auto ctx = std::make_shared<RenderContext>(std::shared_ptr<const Field>(field_obj.cast<std::shared_ptr<Field>>()));
+    d["_render_context"] = py::cast(ctx);
+    return ctx;
 }
 
 std::string camera_repr(const Camera& c) {
@@ -412,6 +391,24 @@ void bind_render(py::module_& m) {
             },
             py::arg("level"), "(lo, hi) arrays [z][y][x] of a level; empty nodes have lo = inf > hi = -inf.");
 
+    // ---- RenderContext (one per Field object: Field.render_context)
+    py::class_<RenderContext, std::shared_ptr<RenderContext>>(
+        m, "RenderContext",
+        "What the renders of one field share: its min-max octrees (one per depth, built by the first render "
+        "that culls) and its gradient preparation. Every Field has one (Field.render_context); render() uses it.")
+        .def_property_readonly("octree_depths", &RenderContext::octree_depths, "depths of the octrees held")
+        .def(
+            "octree_depth",
+            [](const RenderContext& c, const Camera& camera, const RenderSettings& settings) {
+                return c.octree_depth(camera, settings);
+            },
+            py::arg("camera"), py::arg("settings"), "The octree depth render() uses for this scene.")
+        .def("clear", &RenderContext::clear, "Drop the octrees held (the next culling render builds again).");
+    py::reinterpret_borrow<py::class_<Field, std::shared_ptr<Field>>>(m.attr("Field"))
+        .def_property_readonly(
+            "render_context", [](const py::object& self) { return context_of(self); },
+            "The RenderContext render() uses for this field (made on first use, kept with the field).");
+
     // ---- CancelFlag
     py::class_<CancelFlag>(m, "CancelFlag", "A flag render() polls once per tile without the GIL.")
         .def(py::init<>())
@@ -422,9 +419,13 @@ void bind_render(py::module_& m) {
     // ---- render
     m.def(
         "render",
-        [](std::shared_ptr<Field> field, const Camera& camera_obj, py::object settings_obj, py::object progress,
+        [](py::object field_obj, const Camera& camera_obj, py::object settings_obj, py::object progress,
            py::object cancel, std::shared_ptr<MinMaxOctree> octree, bool return_depth) -> py::object {
-            if (!field) throw_error<InvalidArgument>("render: field is None; expected a d2vr.Field");
+            if (field_obj.is_none()) throw_error<InvalidArgument>("render: field is None; expected a d2vr.Field");
+            if (!py::isinstance<Field>(field_obj))
+                throw_error<InvalidArgument>("render: field must be a d2vr.Field; got ",
+                                             std::string(py::str(py::type::of(field_obj))));
+            const std::shared_ptr<RenderContext> context = context_of(field_obj);
             // Copies: another Python thread may change the Camera while the GIL is released.
             const Camera camera = camera_obj;
             const RenderSettings settings = settings_obj.is_none() ? RenderSettings{} : settings_obj.cast<RenderSettings>();
@@ -462,30 +463,10 @@ void bind_render(py::module_& m) {
             }
             RenderStats stats;
             RenderImage img;
-            bool built = false;
-            double build_s = 0.0;
-            bool from_cache = false;
             // Ctrl-C cancels (checked every 0.1 s on the main thread, see run_interruptible).
             run_interruptible([&](const std::atomic<bool>& interrupted) {
-                const ProgressCallback progress_cb = interruptible(cb, interrupted);
-                if (!octree && culling_skip_reason(*field, settings).empty()) {
-                    const auto t0 = std::chrono::steady_clock::now();
-                    octree = cached_octree(field, render_octree_depth(*field, camera, settings), built,
-                                           interruptible({}, interrupted));
-                    build_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-                    from_cache = true;
-                }
-                img = render(*field, camera, settings, &stats, progress_cb, flag.get(), octree.get());
+                img = render(*context, camera, settings, &stats, interruptible(cb, interrupted), flag.get(), octree.get());
             });
-            if (from_cache)
-                for (auto& stg : stats.stages)
-                    if (stg.name == "octree build") {
-                        stg.seconds = built ? build_s : 0.0;
-                        stg.skipped = !built;
-                        stg.note = (built ? "built depth " : "cached from an earlier render, depth ") +
-                                   std::to_string(octree->depth()) + ", " + std::to_string(octree->node_count()) + " nodes";
-                        stats.total_seconds += stg.seconds;
-                    }
             const auto h = py::ssize_t(img.height), w = py::ssize_t(img.width);
             py::array_t<float> rgba = own(std::move(img.rgba), {h, w, 4});
             py::dict st = stats_to_dict(stats);
@@ -501,14 +482,6 @@ void bind_render(py::module_& m) {
         "callable. Raises d2vr.Cancelled when cancelled.");
 
     m.def("default_step_mm", &default_step_mm, py::arg("field"), "The step render() uses for step_mm = 0.");
-    m.def(
-        "clear_octree_cache",
-        [] {
-            std::lock_guard<std::mutex> lock(g_cache_mutex);
-            g_cache.clear();
-        },
-        "Drop the octrees render() keeps for the fields it has seen.");
-
     // ---- images
     m.def(
         "image_bits", [](const py::object& path, int bits) { return image_bits(fs_path(path), bits); },

@@ -20,8 +20,9 @@
 // Where: the tiles, rays, rounds and octree walk are the generic TileWalker (tile_walker.hpp); what
 // a mode does with its samples is its integrator, a template policy of the walker (iso_, dvr_,
 // mip_, drr_integrator.hpp, each with its own per-ray state); Blinn-Phong is shading.hpp, compiled
-// from the GLSL preview's source. This file: names, validation, what a scene needs, the octree
-// decision, statistics.
+// from the GLSL preview's source. This file: names, validation, what a scene needs, whether a
+// scene can cull (culling_skip_reason), statistics; the octree and the gradient tables come from
+// the field's RenderContext (render_context.cpp: depth, build once, reuse).
 #include "drr_integrator.hpp"
 #include "dvr_integrator.hpp"
 #include "iso_integrator.hpp"
@@ -159,21 +160,16 @@ std::string culling_skip_reason(const Field& field, const RenderSettings& settin
     return {};
 }
 
-int render_octree_depth(const Field& field, const Camera& camera, const RenderSettings& settings) {
-    if (settings.octree_depth > 0) return settings.octree_depth;
-    // A leaf costs a K-view range query (~0.8 ns per view measured), a sample K gathers (~2.3 ns
-    // per view): keeping the leaves below 32 per ray bounds the build by ~10 samples per pixel,
-    // a small part of any frame (Marschner-Lobb 256^2: depth 7 builds in 0.2 s, the frame without
-    // the octree takes 0.76 s, with it 0.21 s).
-    const double rays = double(camera.resolution_x) * double(camera.resolution_y);
-    int depth = MinMaxOctree::automatic_depth(field);
-    while (depth > 1 && std::ldexp(1.0, 3 * depth) > 32.0 * rays) --depth;
-    return depth;
+RenderImage render(const Field& field, const Camera& camera, const RenderSettings& settings, RenderStats* stats,
+                   const ProgressCallback& progress, const std::atomic<bool>* cancel, const MinMaxOctree* octree) {
+    RenderContext context(field);
+    return render(context, camera, settings, stats, progress, cancel, octree);
 }
 
-RenderImage render(const Field& field, const Camera& camera, const RenderSettings& settings, RenderStats* stats_out,
+RenderImage render(RenderContext& context, const Camera& camera, const RenderSettings& settings, RenderStats* stats_out,
                    const ProgressCallback& progress, const std::atomic<bool>* cancel, const MinMaxOctree* octree) {
     const auto t_start = Clock::now();
+    const Field& field = context.field();
     camera.validate();
     settings.validate();
     RenderStats st;
@@ -198,9 +194,7 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     const bool shade_dvr = mode == RenderMode::dvr && settings.dvr_shade;
     const bool need_gradients = shade_iso || shade_dvr;
     if (need_gradients) {
-        const auto t = Clock::now();
-        const GradientPreparation prep = field.prepare_gradients();
-        st.stages.push_back({"derivative projections", prep.skipped ? 0.0 : seconds_since(t), prep.skipped, prep.note});
+        st.stages.push_back(context.prepare_gradients());
     } else {
         const std::string why = mode == RenderMode::isosurface ? "unshaded iso"
                                 : mode == RenderMode::dvr      ? "unshaded dvr"
@@ -211,34 +205,33 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
     if (mode == RenderMode::mip || mode == RenderMode::drr)
         st.skipped.push_back("transfer function: not needed (" + to_string(mode) + ")");
 
-    // Octree only where culling can pay.
+    // Octree only where culling can pay: the context decides and builds (or reuses) it; an octree
+    // given by the caller replaces the context's.
+    std::shared_ptr<const MinMaxOctree> held;
     const MinMaxOctree* tree = nullptr;
-    MinMaxOctree built = MinMaxOctree(Aabb{{0, 0, 0}, {1, 1, 1}}, 0, {0.0f}, {0.0f});
-    std::string no_tree = culling_skip_reason(field, settings, octree != nullptr);
-    if (octree && !octree->built_for(field))
-        throw_error<InvalidArgument>("render: octree was built for field '", octree->field_name(),
-                                     "'; expected the octree of this field '", field.name(),
-                                     "' (its bounds would cull the wrong samples). Build one with "
-                                     "MinMaxOctree.build(field) or leave octree unset");
-    if (no_tree.empty()) {
-        if (octree) {
-            tree = octree;
-            st.stages.push_back({"octree build", 0.0, true, "given by the caller"});
-        } else {
-            const auto t = Clock::now();
-            built = MinMaxOctree::build(field, render_octree_depth(field, camera, settings));
-            tree = &built;
-            st.stages.push_back({"octree build", seconds_since(t), false,
-                                 "depth " + std::to_string(built.depth()) + ", " + std::to_string(built.node_count()) +
-                                     " nodes"});
-        }
-    }
-    if (!tree) {
-        st.skipped.push_back("octree: " + no_tree);
-        st.stages.push_back({"octree build", 0.0, true, no_tree});
+    StageStats tree_stage{"octree build", 0.0, true, ""};
+    std::string no_tree;
+    if (octree) {
+        if (!octree->built_for(field))
+            throw_error<InvalidArgument>("render: octree was built for field '", octree->field_name(),
+                                         "'; expected the octree of this field '", field.name(),
+                                         "' (its bounds would cull the wrong samples). Build one with "
+                                         "MinMaxOctree.build(field) or leave octree unset");
+        no_tree = culling_skip_reason(field, settings, true);
+        if (no_tree.empty()) tree = octree;
+        tree_stage.note = no_tree.empty() ? std::string("given by the caller") : no_tree;
     } else {
-        st.octree_depth = tree->depth();
+        RenderContext::OctreeUse use = context.octree_for(camera, settings, cancel);
+        held = std::move(use.tree);
+        tree = held.get();
+        tree_stage = std::move(use.stage);
+        no_tree = std::move(use.skip_reason);
     }
+    st.stages.push_back(std::move(tree_stage));
+    if (!tree)
+        st.skipped.push_back("octree: " + no_tree);
+    else
+        st.octree_depth = tree->depth();
 
     detail::TileContext c{};
     c.field = &field;

@@ -28,8 +28,9 @@ def test_render_job_on_a_worker_thread_gives_the_synchronous_pixels(scene):
 
     obj = framed(scene)
     cam = camera.from_blender(scene.camera, scene, obj)
-    want, _ = rendering.render_object(obj, cam)
-    cache.entry(obj).octrees.clear()  # the job builds the octree itself
+    cache.field(obj).render_context.clear()  # earlier renders of the scene set-up built one
+    want, st = rendering.render_object(obj, cam)
+    assert not st["stages"]["octree build"]["skipped"]
     work, _ = render_image.prepare_render(obj, cam)
     job = jobs.Job("render", cache.uid(obj), "render", work)
     ticks = []
@@ -38,9 +39,10 @@ def test_render_job_on_a_worker_thread_gives_the_synchronous_pixels(scene):
     while t.is_alive():  # the main thread keeps running while the native render works
         ticks.append(job.progress)
         t.join(0.001)
-    rgba, stats, key, tree = job.outcome()
+    rgba, stats = job.outcome()
     np.testing.assert_array_equal(rgba, want)
-    assert tree is not None and job.progress == pytest.approx(1.0)
+    # The add-on builds no octree: the job's render reuses the one the first render built.
+    assert "cached" in stats["stages"]["octree build"]["note"] and job.progress == pytest.approx(1.0)
 
 
 def test_a_cancelled_job_reports_info_not_error(scene, monkeypatch):

@@ -106,13 +106,18 @@ def test_unshaded_mip_never_makes_gradients():
 
 def test_octree_is_cached_per_field_and_culling_keeps_the_image(gauss_field):
     _, field = gauss_field
-    d2vr.clear_octree_cache()
+    field.render_context.clear()
     cam = camera_for(field, 24)
     s = d2vr.RenderSettings(mode="iso", iso_value=0.5)
     a, st1 = d2vr.render(field, cam, s)
     b, st2 = d2vr.render(field, cam, s)
     assert not st1["stages"]["octree build"]["skipped"]
+    assert "built depth" in st1["stages"]["octree build"]["note"]
     assert "cached" in st2["stages"]["octree build"]["note"]
+    assert st2["stages"]["octree build"]["seconds"] == 0.0
+    # The cache is the field's: its context holds the one octree, at the depth render() picked.
+    assert field.render_context.octree_depths == [st1["octree_depth"]]
+    assert field.render_context.octree_depth(cam, s) == st1["octree_depth"]
     s.culling = "off"
     c, st3 = d2vr.render(field, cam, s)
     assert np.array_equal(a, b) and np.array_equal(a, c)
@@ -123,6 +128,28 @@ def test_octree_is_cached_per_field_and_culling_keeps_the_image(gauss_field):
     s.culling = "on"
     d, _ = d2vr.render(field, cam, s, octree=tree)
     assert np.array_equal(a, d)
+
+
+def test_render_context_lives_with_its_field_object():
+    """Each field object has its own context (a second field of the same data builds its own
+    octree), and dropping the field drops its octrees (no global cache keeps them)."""
+    import gc
+    import weakref
+
+    blob = d2vr.Gaussian([0.0, 0.0, 0.0], 0.3)
+    phantom = d2vr.GaussianPhantom([blob], [-1, -1, -1], [1, 1, 1])
+    scan = d2vr.scan(phantom, d2vr.uniform_geometry(12, 10, 12, 1.0, -1.0, 1.0), 10, 12)
+    f1, f2 = d2vr.ProjectionField(scan), d2vr.ProjectionField(scan)
+    cam = camera_for(f1, 12)
+    s = d2vr.RenderSettings(mode="iso", iso_value=0.3)
+    _, st1 = d2vr.render(f1, cam, s)
+    _, st2 = d2vr.render(f2, cam, s)
+    assert not st1["stages"]["octree build"]["skipped"] and not st2["stages"]["octree build"]["skipped"]
+    assert f1.render_context is f1.render_context
+    ctx = weakref.ref(f1.render_context)
+    del f1
+    gc.collect()
+    assert ctx() is None
 
 
 def test_iso_depth_output(gauss_field):

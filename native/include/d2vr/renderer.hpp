@@ -22,11 +22,13 @@
 // *_integrator.hpp; docs/rendering_model.md).
 // Demand-driven: gradients (and ProjectionField's derivative projections) only when shading, the
 // octree only when the mode can cull (iso, dvr, mip) and the field supports it, and RenderStats
-// lists what was skipped and why.
+// lists what was skipped and why. Both come from the field's RenderContext (render_context.hpp),
+// which builds them once and reuses them for later frames.
 #include <d2vr/camera.hpp>
 #include <d2vr/field.hpp>
 #include <d2vr/minmax_octree.hpp>
 #include <d2vr/progress.hpp>
+#include <d2vr/render_context.hpp>
 #include <d2vr/render_stats.hpp>
 #include <d2vr/transfer_function.hpp>
 
@@ -109,10 +111,16 @@ struct RenderImage {
     std::vector<float> depth;
 };
 
-/// Renders `field` through `camera`. `octree` (optional) is reused instead of building one (it must
-/// be the octree of this field). `progress` gets the fraction of tiles done (return false to
-/// cancel); `cancel` is polled once per tile. Throws Cancelled on cancellation; any exception of
-/// the field or the callback propagates. `stats` (optional) is filled.
+/// Renders `context.field()` through `camera`, with the octree and gradient tables of `context`
+/// (built there on first use and reused by later renders of the same context; its stages go into
+/// the stats unchanged). `octree` (optional, for tests and benchmarks) is used instead of the
+/// context's (it must be the octree of this field). `progress` gets the fraction of tiles done
+/// (return false to cancel); `cancel` is polled once per tile and during an octree build. Throws Cancelled on cancellation; any exception of the field or the callback
+/// propagates. `stats` (optional) is filled.
+RenderImage render(RenderContext& context, const Camera& camera, const RenderSettings& settings,
+                   RenderStats* stats = nullptr, const ProgressCallback& progress = {},
+                   const std::atomic<bool>* cancel = nullptr, const MinMaxOctree* octree = nullptr);
+/// The same with a context made for this call only (nothing is kept for the next frame).
 RenderImage render(const Field& field, const Camera& camera, const RenderSettings& settings,
                    RenderStats* stats = nullptr, const ProgressCallback& progress = {},
                    const std::atomic<bool>* cancel = nullptr, const MinMaxOctree* octree = nullptr);
@@ -120,12 +128,8 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
 /// The step render() uses for step_mm = 0 (half a texel, or 1/256 of the box diagonal).
 double default_step_mm(const Field& field);
 
-/// Why render() would not cull this scene ("disabled", "not useful for drr ...", "not available
+/// Why render() would not cull this scene (RenderContext::octree_for asks it) ("disabled", "not useful for drr ...", "not available
 /// for <field>"), or "" when it would use an octree (given one, `have_octree`, or built). Throws
 /// InvalidArgument for culling = on with a field that has no octree and none given.
 std::string culling_skip_reason(const Field& field, const RenderSettings& settings, bool have_octree = false);
-/// The octree depth render() builds for this scene: settings.octree_depth, or the field's
-/// automatic depth limited to 32 leaves per pixel (so building costs ~10 samples a pixel).
-int render_octree_depth(const Field& field, const Camera& camera, const RenderSettings& settings);
-
 }  // namespace d2vr

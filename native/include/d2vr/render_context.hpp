@@ -1,0 +1,77 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// What renders of one field share: the acceleration structures (min-max octrees, one per depth,
+// built on first use) and the gradient preparation (Field::prepare_gradients, timed once), with
+// the one octree decision (whether a scene culls, at which depth). render() asks its context and
+// reports the stages the context gives, unchanged. A context made per render call caches nothing
+// beyond that call; one kept with a field (the Python binding keeps one per Field object) makes
+// every later frame reuse the octree. Thread-safe: renders of one field may share its context.
+#include <d2vr/field.hpp>
+#include <d2vr/minmax_octree.hpp>
+#include <d2vr/progress.hpp>
+#include <d2vr/render_stats.hpp>
+
+#include <atomic>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+namespace d2vr {
+
+struct Camera;
+struct RenderSettings;
+
+/// The per-field render state: octrees by depth and the gradient preparation.
+class RenderContext {
+public:
+    /// A context of `field`, which must outlive it.
+    explicit RenderContext(const Field& field);
+    /// A context that shares (keeps alive) `field`; InvalidArgument if null.
+    explicit RenderContext(std::shared_ptr<const Field> field);
+    RenderContext(const RenderContext&) = delete;
+    RenderContext& operator=(const RenderContext&) = delete;
+
+    const Field& field() const { return *m_field; }
+
+    /// The octree depth for this scene (the one rule): settings.octree_depth, or the field's
+    /// automatic depth limited to 32 leaves per pixel (so building costs ~10 samples a pixel).
+    int octree_depth(const Camera& camera, const RenderSettings& settings) const;
+
+    /// The octree a render of this scene culls with and its "octree build" stage.
+    struct OctreeUse {
+        std::shared_ptr<const MinMaxOctree> tree;  ///< null: no culling (`skip_reason` says why)
+        StageStats stage;
+        std::string skip_reason;
+    };
+    /// Decides whether the scene culls (culling_skip_reason) and at which depth (octree_depth),
+    /// and gives the octree of that depth: built here on first use (stage timed, note "built
+    /// depth D, N nodes") or reused (stage skipped, note "cached from an earlier render, ...").
+    /// `cancel` (optional) is polled during a build (Cancelled). Throws InvalidArgument for
+    /// culling = on with a field that has no octree.
+    OctreeUse octree_for(const Camera& camera, const RenderSettings& settings, const std::atomic<bool>* cancel = nullptr);
+
+    /// The octree of `depth` (1..MinMaxOctree::kMaxDepth; 0 = automatic_depth), built on first
+    /// use; `built` (optional) says whether this call built it. InvalidArgument for fields
+    /// MinMaxOctree::supports refuses.
+    std::shared_ptr<const MinMaxOctree> octree(int depth, bool* built = nullptr, const ProgressCallback& progress = {});
+
+    /// Makes the field's gradient tables (Field::prepare_gradients: ProjectionField's derivative
+    /// projections) and gives the "derivative projections" stage: timed when it made something,
+    /// skipped with the field's note when there was nothing to make (already present, or direct).
+    StageStats prepare_gradients();
+
+    /// The depths of the octrees held, ascending.
+    std::vector<int> octree_depths() const;
+    /// Drops the octrees held (the field keeps its gradient tables).
+    void clear();
+
+private:
+    std::shared_ptr<const Field> m_keep;  ///< null when the caller guarantees the lifetime
+    const Field* m_field;
+    mutable std::mutex m_mutex;  ///< guards m_octrees; held during a build (same depth built once)
+    std::map<int, std::shared_ptr<const MinMaxOctree>> m_octrees;
+};
+
+}  // namespace d2vr

@@ -1,0 +1,96 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// RenderContext: the octree decision (whether, which depth, build or reuse) and the gradient
+// preparation of one field, for every render of it (see render_context.hpp).
+#include <d2vr/error.hpp>
+#include <d2vr/render_context.hpp>
+#include <d2vr/renderer.hpp>
+
+#include <chrono>
+#include <cmath>
+
+namespace d2vr {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+std::string describe(const MinMaxOctree& tree) {
+    return "depth " + std::to_string(tree.depth()) + ", " + std::to_string(tree.node_count()) + " nodes";
+}
+
+}  // namespace
+
+RenderContext::RenderContext(const Field& field) : m_field(&field) {}
+
+RenderContext::RenderContext(std::shared_ptr<const Field> field) : m_keep(std::move(field)), m_field(m_keep.get()) {
+    if (!m_field) throw_error<InvalidArgument>("RenderContext: field is null; expected a field");
+}
+
+int RenderContext::octree_depth(const Camera& camera, const RenderSettings& settings) const {
+    if (settings.octree_depth > 0) return settings.octree_depth;
+    // A leaf costs a K-view range query (~0.8 ns per view measured), a sample K gathers (~2.3 ns
+    // per view): keeping the leaves below 32 per ray bounds the build by ~10 samples per pixel,
+    // a small part of any frame (Marschner-Lobb 256^2: depth 7 builds in 0.2 s, the frame without
+    // the octree takes 0.76 s, with it 0.21 s).
+    const double rays = double(camera.resolution_x) * double(camera.resolution_y);
+    int depth = MinMaxOctree::automatic_depth(*m_field);
+    while (depth > 1 && std::ldexp(1.0, 3 * depth) > 32.0 * rays) --depth;
+    return depth;
+}
+
+std::shared_ptr<const MinMaxOctree> RenderContext::octree(int depth, bool* built, const ProgressCallback& progress) {
+    if (depth == 0) depth = MinMaxOctree::automatic_depth(*m_field);
+    if (built) *built = false;
+    // Held during the build: a second render asking for the same depth waits for it instead of
+    // building it again (a build is parallel itself, so little is lost for other depths).
+    std::lock_guard<std::mutex> lock(m_mutex);
+    auto it = m_octrees.find(depth);
+    if (it != m_octrees.end()) return it->second;
+    auto tree = std::make_shared<const MinMaxOctree>(MinMaxOctree::build(*m_field, depth, progress));
+    m_octrees.emplace(depth, tree);
+    if (built) *built = true;
+    return tree;
+}
+
+RenderContext::OctreeUse RenderContext::octree_for(const Camera& camera, const RenderSettings& settings,
+                                                   const std::atomic<bool>* cancel) {
+    OctreeUse use;
+    use.stage.name = "octree build";
+    use.skip_reason = culling_skip_reason(*m_field, settings);
+    if (!use.skip_reason.empty()) {
+        use.stage.skipped = true;
+        use.stage.note = use.skip_reason;
+        return use;
+    }
+    // The build stays cancellable by the flag; `progress` is kept for the tiles (one call per tile
+    // is its contract), so a callback cancels from the first tile on.
+    const ProgressCallback poll = [cancel](double) { return !(cancel && cancel->load()); };
+    const auto t = Clock::now();
+    bool built = false;
+    use.tree = octree(octree_depth(camera, settings), &built, poll);
+    use.stage.seconds = built ? seconds_since(t) : 0.0;
+    use.stage.skipped = !built;
+    use.stage.note = (built ? "built " : "cached from an earlier render, ") + describe(*use.tree);
+    return use;
+}
+
+StageStats RenderContext::prepare_gradients() {
+    const auto t = Clock::now();
+    const GradientPreparation prep = m_field->prepare_gradients();
+    return {"derivative projections", prep.skipped ? 0.0 : seconds_since(t), prep.skipped, prep.note};
+}
+
+std::vector<int> RenderContext::octree_depths() const {
+    std::lock_guard<std::mutex> lock(m_mutex);
+    std::vector<int> d;
+    for (const auto& e : m_octrees) d.push_back(e.first);
+    return d;
+}
+
+void RenderContext::clear() {
+    std::lock_guard<std::mutex> lock(m_mutex);
+    m_octrees.clear();
+}
+
+}  // namespace d2vr

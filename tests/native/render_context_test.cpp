@@ -1,0 +1,105 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// RenderContext: one octree decision and build per field, reused by later renders, shared safely
+// between threads; the images are those of a per-call context, bit for bit.
+#include <d2vr/phantom.hpp>
+#include <d2vr/projection_field.hpp>
+#include <d2vr/render_context.hpp>
+#include <d2vr/renderer.hpp>
+#include <d2vr/scanner.hpp>
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <thread>
+#include <vector>
+
+using namespace d2vr;
+
+namespace {
+
+const ProjectionSet& blob_scan() {
+    static const ProjectionSet set = [] {
+        ScanOptions so;
+        so.rows = 16;
+        so.cols = 20;
+        const GaussianPhantom gp({Gaussian{{0.2, 0.0, 0.1}, 0.3, 1.0}}, Aabb{{-1, -1, -1}, {1, 1, 1}});
+        return scan(gp, uniform_geometry(20, 16, 20, 1.0, -1.0, 1.0), so);
+    }();
+    return set;
+}
+
+RenderSettings iso() {
+    RenderSettings s;
+    s.mode = RenderMode::isosurface;
+    s.iso_value = 0.4;
+    s.culling = CullingPolicy::on;
+    return s;
+}
+
+}  // namespace
+
+TEST(RenderContext, BuildsTheOctreeOnceAndLaterRendersReuseIt) {
+    const ProjectionField f(blob_scan(), {});
+    const Camera cam = Camera::frame_box(f.bounds(), 0.6, 0.4, 20, 16, CameraType::perspective);
+    RenderContext ctx(f);
+    RenderStats a, b, per_call;
+    const RenderImage first = render(ctx, cam, iso(), &a);
+    const RenderImage second = render(ctx, cam, iso(), &b);
+    const RenderImage fresh = render(f, cam, iso(), &per_call);
+    EXPECT_FALSE(a.stage("octree build")->skipped);
+    EXPECT_EQ(a.stage("octree build")->note.rfind("built depth ", 0), 0u) << a.stage("octree build")->note;
+    EXPECT_TRUE(b.stage("octree build")->skipped);
+    EXPECT_EQ(b.stage("octree build")->seconds, 0.0);
+    EXPECT_NE(b.stage("octree build")->note.find("cached"), std::string::npos);
+    // A per-call context keeps nothing: that render built its own.
+    EXPECT_FALSE(per_call.stage("octree build")->skipped);
+    EXPECT_EQ(ctx.octree_depths(), std::vector<int>{a.octree_depth});
+    EXPECT_EQ(a.octree_depth, ctx.octree_depth(cam, iso()));
+    EXPECT_EQ(first.rgba, second.rgba);
+    EXPECT_EQ(first.rgba, fresh.rgba);
+    ctx.clear();
+    EXPECT_TRUE(ctx.octree_depths().empty());
+}
+
+TEST(RenderContext, DepthRuleLimitsLeavesPerPixelAndHonoursTheSetting) {
+    const ProjectionField f(blob_scan(), {});
+    const RenderContext ctx(f);
+    RenderSettings s = iso();
+    Camera tiny = Camera::frame_box(f.bounds(), 0.6, 0.4, 2, 2, CameraType::perspective);
+    // 4 rays: at most 32 * 4 = 128 leaves, so depth 2 (64 leaves), not 3 (512).
+    EXPECT_EQ(ctx.octree_depth(tiny, s), std::min(2, MinMaxOctree::automatic_depth(f)));
+    s.octree_depth = 4;
+    EXPECT_EQ(ctx.octree_depth(tiny, s), 4);
+}
+
+TEST(RenderContext, ConcurrentRendersShareOneBuild) {
+    const ProjectionField f(blob_scan(), {});
+    const Camera cam = Camera::frame_box(f.bounds(), 0.6, 0.4, 16, 16, CameraType::orthographic);
+    RenderContext ctx(f);
+    std::vector<RenderStats> st(4);
+    std::vector<RenderImage> img(4);
+    std::vector<std::thread> threads;
+    for (std::size_t k = 0; k < st.size(); ++k)
+        threads.emplace_back([&, k] { img[k] = render(ctx, cam, iso(), &st[k]); });
+    for (auto& t : threads) t.join();
+    int builds = 0;
+    for (std::size_t k = 0; k < st.size(); ++k) {
+        builds += st[k].stage("octree build")->skipped ? 0 : 1;
+        EXPECT_EQ(img[k].rgba, img[0].rgba);
+    }
+    EXPECT_EQ(builds, 1);
+    EXPECT_EQ(ctx.octree_depths().size(), 1u);
+}
+
+TEST(RenderContext, SkippedScenesBuildNothingAndSayWhy) {
+    const ProjectionField f(blob_scan(), {});
+    const Camera cam = Camera::frame_box(f.bounds(), 0.6, 0.4, 8, 8, CameraType::orthographic);
+    RenderContext ctx(f);
+    RenderSettings s;
+    s.mode = RenderMode::mip;  // auto culling: not used for mip
+    RenderStats st;
+    render(ctx, cam, s, &st);
+    EXPECT_TRUE(st.stage("octree build")->skipped);
+    EXPECT_NE(st.stage("octree build")->note.find("not used for mip"), std::string::npos);
+    EXPECT_TRUE(ctx.octree_depths().empty());
+}
