@@ -128,8 +128,10 @@ RenderImage render(const Field& field, const Camera& camera, const RenderSetting
 /// The step render() uses for step_mm = 0 (half a texel, or 1/256 of the box diagonal).
 double default_step_mm(const Field& field);
 
-/// Why render() would not cull this scene (RenderContext::octree_for asks it) ("disabled", "not useful for drr ...", "not available
+/// Why render() would not cull this scene ("disabled", "not useful for drr ...", "not available
 /// for <field>"), or "" when it would use an octree (given one, `have_octree`, or built). Throws
-/// InvalidArgument for culling = on with a field that has no octree and none given.
+/// InvalidArgument for culling = on with a field that has no octree and none given. The one
+/// culling rule: RenderContext::octree_for asks it.
 std::string culling_skip_reason(const Field& field, const RenderSettings& settings, bool have_octree = false);
+
 }  // namespace d2vr
