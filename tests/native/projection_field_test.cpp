@@ -4,10 +4,13 @@
 #include <d2vr/metrics.hpp>
 #include <d2vr/phantom.hpp>
 #include <d2vr/projection_field.hpp>
+#include <d2vr/projection_model.hpp>
+#include <d2vr/shared_kernels.hpp>
 #include <d2vr/scanner.hpp>
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -290,6 +293,53 @@ TEST(ProjectionField, ClippedRaysStayInsideTheDomain) {
             ASSERT_TRUE(std::isfinite(v)) << "ray " << r << " t " << t;
         }
     }
+}
+
+// clip_ray bounds several views at once (vector lanes); it must give t0, t1 bit for bit as the
+// plain loop, one view's slabs after another (project_line, then max / min of the crossings), so
+// that images do not change: the sample grid starts at t0. 30 views (not a multiple of the lane
+// count), rays from all sides, axis-aligned ones (a1 == 0 inside and outside the slab) and misses.
+TEST(ProjectionField, ClipRayMatchesViewByViewSlabs) {
+    const auto s = scan_blobs(30, 16);
+    const auto f = make_field(s, d2vr::Interpolation::linear);
+    const double U = double(f.cols()), V = double(f.rows()), eps = D2VR_CLIP_MARGIN;
+    auto reference = [&](const std::array<double, 3>& o, const std::array<double, 3>& d, double& t0, double& t1) {
+        if (!d2vr::clip_ray_to_box(f.bounds(), o, d, t0, t1)) return false;
+        auto slab = [&](double a0, double a1, double lo, double hi) {
+            if (a1 == 0.0) return a0 >= lo && a0 <= hi;
+            double ta = (lo - a0) / a1, tb = (hi - a0) / a1;
+            if (ta > tb) std::swap(ta, tb);
+            t0 = std::max(t0, ta);
+            t1 = std::min(t1, tb);
+            return t0 <= t1;
+        };
+        for (const d2vr::ViewMatrix& m : f.matrices()) {
+            const d2vr::DetectorLine l = d2vr::project_line(d2vr::AffineView<double>(m), o, d);
+            if (!slab(l.u0, l.du, eps * U, U * (1.0 - eps)) || !slab(l.v0, l.dv, eps * V, V * (1.0 - eps))) return false;
+        }
+        return true;
+    };
+    std::mt19937_64 rng(15);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    int hits = 0, misses = 0;
+    for (int r = 0; r < 4000; ++r) {
+        std::array<double, 3> o{3.0 * u(rng), 3.0 * u(rng), 3.0 * u(rng)}, d{u(rng), u(rng), u(rng)};
+        if (r % 4 == 1) d = {0.0, 0.0, r % 8 == 1 ? 1.0 : -1.0};  // du == 0 in every view
+        if (r % 4 == 2) d[2] = 0.0, o[2] = r % 8 == 2 ? 0.3 : 1.5;  // dv == 0, inside or above the rows
+        if (r % 4 == 3) o = {1.2 * u(rng), 1.2 * u(rng), 0.9 * u(rng)};  // starts inside the box
+        double a0 = -10, a1 = 10, b0 = -10, b1 = 10;
+        const bool want = reference(o, d, a0, a1), got = f.clip_ray(o, d, b0, b1);
+        ASSERT_EQ(got, want) << "ray " << r;
+        if (!want) {
+            ++misses;
+            continue;
+        }
+        ++hits;
+        ASSERT_EQ(b0, a0) << "ray " << r;
+        ASSERT_EQ(b1, a1) << "ray " << r;
+    }
+    EXPECT_GT(hits, 500);
+    EXPECT_GT(misses, 500);
 }
 
 TEST(ProjectionField, RejectsTooSmallApron) {
