@@ -156,10 +156,10 @@ class D2VR_PT_reconstruction(_D2VRPanel, bpy.types.Panel):
         col = split(layout.column())
         col.prop(p, "filter")
         col.prop(p, "cutoff")
-        col.prop(p, "interpolation")
+        col.prop(p, "interpolation", text="Kernel")  # "Interpolation" is cut off at the default width
         col.prop(p, "gradient")
         col.prop(p, "step_mm")
-        col.column(heading="Empty space").prop(p, "use_culling", text="Skip")
+        col.prop(p, "use_culling", text="Skip empty space")  # beside the box: not cut off
         sub = col.column()
         sub.active = p.use_culling
         sub.prop(p, "octree_depth", text="Octree")
