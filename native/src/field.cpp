@@ -39,6 +39,16 @@ std::array<float, 2> Field::range_over(const Aabb&) const {
                                  "GridField, or one that overrides range_over)");
 }
 
+std::array<float, 2> Field::range_over_as_one_cell(const Aabb& box) const {
+    CellLattice one;
+    one.box = box;
+    one.n = 1;
+    one.h = box.size();
+    float lo, hi;
+    range_over_cells(one, &lo, &hi);
+    return {lo, hi};
+}
+
 void Field::range_over_cells(const CellLattice& cells, float* lo, float* hi, const ProgressCallback& progress) const {
     const std::size_t n = cells.n;
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n * n), [&](const tbb::blocked_range<std::size_t>& r) {

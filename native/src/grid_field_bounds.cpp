@@ -174,13 +174,7 @@ void GridField::range_over_cells(const CellLattice& cells, float* lo, float* hi,
 std::array<float, 2> GridField::range_over(const Aabb& box) const {
     for (int a = 0; a < 3; ++a)  // no point of the box inside the grid: empty
         if (box.hi[a] < m_box.lo[a] || box.lo[a] > m_box.hi[a]) return {kInf, -kInf};
-    CellLattice one;
-    one.box = box;
-    one.n = 1;
-    one.h = box.size();
-    float lo, hi;
-    range_over_cells(one, &lo, &hi);
-    return {lo, hi};
+    return range_over_as_one_cell(box);
 }
 
 }  // namespace d2vr

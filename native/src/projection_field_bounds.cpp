@@ -499,13 +499,7 @@ void ProjectionField::range_over_cells(const CellLattice& cells, float* lo, floa
 }
 
 std::array<float, 2> ProjectionField::range_over(const Aabb& box) const {
-    CellLattice one;
-    one.box = box;
-    one.n = 1;
-    one.h = box.size();
-    float lo, hi;
-    range_over_cells(one, &lo, &hi);
-    return {lo, hi};
+    return range_over_as_one_cell(box);
 }
 
 }  // namespace d2vr

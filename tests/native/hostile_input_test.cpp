@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // Meaningless input at the C++ boundary (issue 13): another field's octree, NaN settings and
 // voxels, tiny and degenerate framing boxes, and the octree depth of a one-row set.
+#include "test_util.hpp"
 #include <d2vr/camera.hpp>
 #include <d2vr/error.hpp>
 #include <d2vr/grid_field.hpp>
@@ -30,16 +31,9 @@ ProjectionSet blob_scan(std::size_t views, std::size_t rows, std::size_t cols, d
     return scan(blob, uniform_geometry(views, rows, cols, 1.0, z_lo, z_hi), o);
 }
 
-std::string message_of(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const std::exception& e) {
-        return e.what();
-    }
-    return "";
-}
-
 }  // namespace
+
+using d2vr_test::message_of;
 
 TEST(HostileInput, RenderRefusesTheOctreeOfAnotherField) {
     const ProjectionSet set = blob_scan(24, 16, 24, -1.0, 1.0);

@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // The memory budget (error.hpp): cgroup files read from a fake tree, the smallest source wins, the
 // ProjectionField build checks the sum of what it will hold once.
+#include "test_util.hpp"
 #include <d2vr/error.hpp>
 #include <d2vr/projection_field.hpp>
 #include <d2vr/scanner.hpp>
@@ -50,16 +51,9 @@ struct LimitGuard {
     }
 };
 
-std::string message_of(const std::function<void()>& f) {
-    try {
-        f();
-    } catch (const std::exception& e) {
-        return e.what();
-    }
-    return "";
-}
-
 }  // namespace
+
+using d2vr_test::message_of;
 
 TEST(MemoryBudget, CgroupV2LimitOfTheOwnCgroupLessItsUsage) {
     FakeRoot r;

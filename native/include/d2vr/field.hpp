@@ -101,6 +101,11 @@ public:
     /// default builds the float points and calls `values`.
     virtual void values_on_slice(double z, std::size_t nx, std::size_t ny, double x0, double dx, double y0,
                                  double dy, float* out) const;
+
+protected:
+    /// range_over for a field whose bulk range_over_cells is the real algorithm: the box as a
+    /// lattice of one cell (its own range_over override calls this).
+    std::array<float, 2> range_over_as_one_cell(const Aabb& box) const;
 };
 
 /// Clips the ray o + t d to the box; narrows [t0, t1]; false if it misses (slab method).
