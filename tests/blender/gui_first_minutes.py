@@ -325,9 +325,12 @@ def steps():
         yield preview_refined(obj)
         screenshot(f"mode_{mode.lower()}.png")
 
-    # Render image as a job (a size that takes a few seconds here), into an Image Editor.
+    # Render image as a job (a size that takes a few seconds here), into an Image Editor. The
+    # phantom renders about 3x faster than the Savu stack: full size (capped at 1024 px), so the
+    # job still lasts several window redraws and the ticks during it mean something.
     scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 1280, 720, 50
+    percent = 50 if results["data"] == "savu_image_test" else 100
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 1280, 720, percent
     set_phase("render job")
     t0 = time.perf_counter()
     with override():
