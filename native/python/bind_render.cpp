@@ -95,6 +95,9 @@ py::object stats_to_dict(const RenderStats& s) {
     d["total_seconds"] = s.total_seconds;
     d["rays"] = s.rays;
     d["rays_in_domain"] = s.rays_in_domain;
+    d["pixels_interpolated"] = s.pixels_interpolated;
+    d["blocks"] = s.blocks;
+    d["blocks_refined"] = s.blocks_refined;
     d["samples"] = s.samples;
     d["refinement_samples"] = s.refinement_samples;
     d["gradient_evaluations"] = s.gradient_evaluations;
@@ -378,6 +381,10 @@ void bind_render(py::module_& m) {
         .def_readwrite("octree_depth", &RenderSettings::octree_depth, "0 = automatic")
         .def_readwrite("tile_size", &RenderSettings::tile_size)
         .def_readwrite("samples_per_batch", &RenderSettings::samples_per_batch)
+        .def_readwrite("pixel_stride", &RenderSettings::pixel_stride,
+                       "cast every pixel_stride-th pixel; refine blocks whose corners differ (1 = every pixel)")
+        .def_readwrite("refine_threshold", &RenderSettings::refine_threshold,
+                       "pixel_stride > 1: refine a block whose corners differ by more than this (RGBA); < 0: never")
         .def_property(
             "background", [](const RenderSettings& s) { return s.background; },
             [](RenderSettings& s, const py::object& v) { s.background = floats<4>("RenderSettings.background", v); },

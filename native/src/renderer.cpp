@@ -27,6 +27,7 @@
 #include "dvr_integrator.hpp"
 #include "iso_integrator.hpp"
 #include "mip_integrator.hpp"
+#include "pixel_lattice.hpp"
 #include "tile_walker.hpp"
 
 #include <d2vr/error.hpp>
@@ -60,6 +61,10 @@ void RenderSettings::validate() const {
         throw_error<InvalidArgument>(w, ": early_termination must be in (0, 1]; got ", early_termination);
     if (tile_size < 1 || tile_size > 1024)
         throw_error<InvalidArgument>(w, ": tile_size must be in 1..1024; got ", tile_size);
+    if (pixel_stride < 1 || pixel_stride > 64)
+        throw_error<InvalidArgument>(w, ": pixel_stride must be in 1..64 (1 = every pixel); got ", pixel_stride);
+    if (std::isnan(refine_threshold))
+        throw_error<InvalidArgument>(w, ": refine_threshold must be a number (< 0: never refine); got NaN");
     if (samples_per_batch < 1 || samples_per_batch > 4096)
         throw_error<InvalidArgument>(w, ": samples_per_batch must be in 1..4096; got ", samples_per_batch);
     if (octree_depth < 0 || octree_depth > MinMaxOctree::kMaxDepth)
@@ -252,18 +257,51 @@ RenderImage render_impl(RenderContext& context, const Camera& camera, const Rend
     img.height = H;
     img.rgba.assign(W * H * 4, 0.0f);
     if (with_depth) img.depth.assign(W * H, std::numeric_limits<float>::infinity());
-    const std::size_t ntiles = ((W + ts - 1) / ts) * ((H + ts - 1) / ts);
     const auto t_render = Clock::now();
+    auto render_rects = [&](const std::vector<detail::TileRect>& tiles, const ProgressCallback& report) {
+        switch (mode) {
+            case RenderMode::isosurface: return detail::render_rects<detail::IsoIntegrator>(c, img, tiles, report, cancel);
+            case RenderMode::dvr: return detail::render_rects<detail::DvrIntegrator>(c, img, tiles, report, cancel);
+            case RenderMode::mip: return detail::render_rects<detail::MipIntegrator>(c, img, tiles, report, cancel);
+            case RenderMode::drr: return detail::render_rects<detail::DrrIntegrator>(c, img, tiles, report, cancel);
+        }
+        return detail::Counters{};
+    };
     detail::Counters total;
-    switch (mode) {
-        case RenderMode::isosurface: total = detail::render_tiles<detail::IsoIntegrator>(c, img, progress, cancel); break;
-        case RenderMode::dvr: total = detail::render_tiles<detail::DvrIntegrator>(c, img, progress, cancel); break;
-        case RenderMode::mip: total = detail::render_tiles<detail::MipIntegrator>(c, img, progress, cancel); break;
-        case RenderMode::drr: total = detail::render_tiles<detail::DrrIntegrator>(c, img, progress, cancel); break;
+    std::size_t ntiles = 0;
+    std::string render_note;
+    if (settings.pixel_stride <= 1) {
+        const std::vector<detail::TileRect> tiles = detail::image_tiles(W, H, ts);
+        ntiles = tiles.size();
+        total = render_rects(tiles, progress);
+        render_note = std::to_string(ntiles) + " tiles of " + std::to_string(ts) + "x" + std::to_string(ts);
+        st.rays = std::uint64_t(W) * H;
+    } else {
+        // The lattice reports progress up to its share of the pixels cast, the refinement the rest.
+        detail::PixelLattice lattice(W, H, settings.pixel_stride);
+        const std::vector<detail::TileRect> coarse = lattice.lattice_tiles(ts);
+        const double share = std::min(0.5, 2.0 / double(settings.pixel_stride * settings.pixel_stride));
+        auto scaled = [&](double lo, double hi) -> ProgressCallback {
+            if (!progress) return {};
+            return [&progress, lo, hi](double f) { return progress(lo + (hi - lo) * f); };
+        };
+        total = render_rects(coarse, scaled(0.0, share));
+        const std::vector<detail::TileRect> fine = lattice.refine_tiles(img, settings.refine_threshold, ts * ts);
+        if (!fine.empty()) total.add(render_rects(fine, scaled(share, 1.0)));
+        else if (progress && !progress(1.0)) throw_error<Cancelled>("render: cancelled by the progress callback after the lattice");
+        lattice.interpolate(img);
+        ntiles = coarse.size() + fine.size();
+        st.rays = lattice.lattice_pixels() + lattice.pixels_refined();
+        st.pixels_interpolated = lattice.pixels_interpolated();
+        st.blocks = lattice.blocks();
+        st.blocks_refined = lattice.blocks_refined();
+        render_note = "pixel stride " + std::to_string(settings.pixel_stride) + ": " +
+                      std::to_string(lattice.lattice_pixels()) + " lattice pixels, " +
+                      std::to_string(lattice.blocks_refined()) + " of " + std::to_string(lattice.blocks()) +
+                      " blocks refined (" + std::to_string(lattice.pixels_refined()) + " pixels), " +
+                      std::to_string(lattice.pixels_interpolated()) + " interpolated";
     }
-    st.stages.push_back({"render", seconds_since(t_render), false,
-                         std::to_string(ntiles) + " tiles of " + std::to_string(ts) + "x" + std::to_string(ts)});
-    st.rays = std::uint64_t(W) * H;
+    st.stages.push_back({"render", seconds_since(t_render), false, render_note});
     st.rays_in_domain = total.in_domain;
     st.samples = total.samples;
     st.refinement_samples = total.refine;
@@ -295,6 +333,10 @@ PartialImage render_partial(RenderContext& context, const Camera& camera, const 
     if (std::isnan(segment.z0) || std::isnan(segment.z1) || !(segment.z0 < segment.z1))
         throw_error<InvalidArgument>("render_partial: segment [", segment.z0, ", ", segment.z1,
                                      ") mm; expected z0 < z1 (infinite ends allowed)");
+    if (settings.pixel_stride != 1)
+        throw_error<InvalidArgument>("render_partial: RenderSettings.pixel_stride is ", settings.pixel_stride,
+                                     "; expected 1 (a segment's partial image is composited pixel by pixel, so "
+                                     "every pixel must be cast)");
     const SegmentSpec spec{&lattice, segment};
     RenderImage img = render_impl(context, camera, settings, stats, progress, cancel, nullptr, &spec);
     PartialImage p;

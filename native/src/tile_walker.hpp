@@ -91,10 +91,15 @@ struct TileContext {
     std::int64_t before = 0, after = 0;
 };
 
-/// A tile's pixels [x0, x0 + w) x [y0, y0 + h) of an image `width` wide.
+/// A tile's pixels [x0, x0 + w) x [y0, y0 + h) of an image `width` wide, or, with `list`, the w x h
+/// pixel indices list[x0 ...] (row-major: a sparse pixel lattice, or the pixels a coarse pass left
+/// to refine; pixel_lattice.hpp).
 struct TileRect {
     std::size_t x0, y0, w, h, width;
-    std::size_t pixel(std::size_t i, std::size_t j) const { return (y0 + j) * width + (x0 + i); }
+    const std::uint32_t* list = nullptr;
+    std::size_t pixel(std::size_t i, std::size_t j) const {
+        return list ? std::size_t(list[x0 + j * w + i]) : (y0 + j) * width + (x0 + i);
+    }
 };
 
 enum class Phase : std::uint8_t { all, walk, done };
@@ -214,7 +219,10 @@ public:
         const std::size_t nr = t.w * t.h;
         std::vector<Ray> rays(nr);
         for (std::size_t j = 0; j < t.h; ++j)
-            for (std::size_t i = 0; i < t.w; ++i) setup_ray(rays[j * t.w + i], t.x0 + i, t.y0 + j);
+            for (std::size_t i = 0; i < t.w; ++i) {
+                const std::size_t p = t.pixel(i, j);
+                setup_ray(rays[j * t.w + i], p % t.width, p / t.width);
+            }
 
         const std::size_t max_req = m_c.s->samples_per_batch;
         Batch& b = m_b;
@@ -401,13 +409,12 @@ private:
     Batch m_b;
 };
 
-/// Renders every tile of the image with integrator I on TBB: the cancel flag is polled and the
-/// progress callback called (in order, rising to 1) once per tile. Returns the summed counters.
+/// Renders `tiles` with integrator I on TBB: the cancel flag is polled and the progress callback
+/// called (in order, rising to 1) once per tile. Returns the summed counters.
 template <class I>
-Counters render_tiles(const TileContext& c, RenderImage& img, const ProgressCallback& progress,
-                      const std::atomic<bool>* cancel) {
-    const std::size_t W = c.width, H = c.height, ts = c.s->tile_size;
-    const std::size_t ntx = (W + ts - 1) / ts, nty = (H + ts - 1) / ts, ntiles = ntx * nty;
+Counters render_rects(const TileContext& c, RenderImage& img, const std::vector<TileRect>& tiles,
+                      const ProgressCallback& progress, const std::atomic<bool>* cancel) {
+    const std::size_t ntiles = tiles.size();
     std::atomic<std::size_t> done{0};
     std::atomic<bool> stop{false};
     std::mutex mtx;
@@ -418,12 +425,9 @@ Counters render_tiles(const TileContext& c, RenderImage& img, const ProgressCall
                 stop = true;
                 throw_error<Cancelled>("render: cancelled after ", done.load(), " of ", ntiles, " tiles");
             }
-            const std::size_t tx = tile % ntx, ty = tile / ntx;
-            const std::size_t x0 = tx * ts, y0 = ty * ts, x1 = std::min(W, x0 + ts), y1 = std::min(H, y0 + ts);
             Counters cnt;
             TileWalker<I> tw(c, cnt);
-            tw.render(TileRect{x0, y0, x1 - x0, y1 - y0, W}, img.rgba.data(),
-                      img.depth.empty() ? nullptr : img.depth.data());
+            tw.render(tiles[tile], img.rgba.data(), img.depth.empty() ? nullptr : img.depth.data());
             // Count under the lock that orders the callbacks, so the fractions reported rise
             // monotonically and the last one is 1 (counted outside it, a tile finishing just
             // before the last could report after it).
@@ -440,6 +444,14 @@ Counters render_tiles(const TileContext& c, RenderImage& img, const ProgressCall
         }
     });
     return total;
+}
+
+/// The image's tile_size^2 tiles, row-major.
+inline std::vector<TileRect> image_tiles(std::size_t W, std::size_t H, std::size_t ts) {
+    std::vector<TileRect> tiles;
+    for (std::size_t y0 = 0; y0 < H; y0 += ts)
+        for (std::size_t x0 = 0; x0 < W; x0 += ts) tiles.push_back({x0, y0, std::min(ts, W - x0), std::min(ts, H - y0), W});
+    return tiles;
 }
 
 }  // namespace d2vr::detail

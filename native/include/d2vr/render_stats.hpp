@@ -23,7 +23,10 @@ struct RenderStats {
     std::vector<std::string> skipped;  ///< e.g. "gradients: not needed (mip)", "octree: disabled"
 
     double total_seconds = 0.0;
-    std::uint64_t rays = 0;                  ///< pixels rendered
+    std::uint64_t rays = 0;                  ///< pixels whose ray was cast
+    std::uint64_t pixels_interpolated = 0;   ///< pixel_stride > 1: pixels interpolated, not cast
+    std::uint64_t blocks = 0;                ///< pixel_stride > 1: lattice blocks
+    std::uint64_t blocks_refined = 0;        ///< of which cast in full (corners differed)
     std::uint64_t rays_in_domain = 0;        ///< rays that met the field's domain
     std::uint64_t samples = 0;               ///< value evaluations (marching + refinement)
     std::uint64_t refinement_samples = 0;    ///< of which iso refinement

@@ -121,6 +121,13 @@ struct RenderSettings {
     std::size_t tile_size = 16;      ///< pixels per tile side
     std::size_t samples_per_batch = 64;  ///< largest per-ray request of one wavefront round
 
+    // interaction (pixel_lattice.hpp): rays on every pixel_stride-th pixel (and the last row and
+    // column); a block whose four corners differ by more than refine_threshold in some channel of
+    // the premultiplied RGBA image (1/255 = one 8-bit level) is cast in full, the others'
+    // pixels are interpolated from their corners. < 0: refine none. 1 = every pixel (exact).
+    std::size_t pixel_stride = 1;
+    double refine_threshold = 1.0 / 64.0;
+
     std::array<float, 4> background{0.0f, 0.0f, 0.0f, 0.0f};  ///< composited under (premultiplied)
 
     /// Throws InvalidArgument naming the first bad setting.

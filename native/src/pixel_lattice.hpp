@@ -1,0 +1,47 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+// Pixel-stride rendering (RenderSettings::pixel_stride > 1): rays are cast on a lattice of every
+// s-th pixel (plus the last row and column, so every block has four corners); a block whose four
+// corners differ by more than RenderSettings::refine_threshold in some RGBA channel (premultiplied,
+// so a hit next to a miss always differs by its alpha) is then cast in full, and the pixels of the
+// other blocks are the bilinear interpolation of their corners. Lattice and refined pixels are the
+// full render's pixels exactly (the same rays); only interpolated pixels differ, where the image
+// varies less than the threshold across the block (or a detail lies wholly inside a block: the
+// stride bounds the size of what can be missed).
+#include "tile_walker.hpp"
+
+#include <cstdint>
+#include <vector>
+
+namespace d2vr::detail {
+
+class PixelLattice {
+public:
+    PixelLattice(std::size_t width, std::size_t height, std::size_t stride);
+
+    /// The lattice pixels, in tiles of tile_size^2 lattice points (their lists live in *this).
+    std::vector<TileRect> lattice_tiles(std::size_t tile_size);
+    /// After the lattice pixels are rendered into `img`: the other pixels of every block to refine,
+    /// in chunks of `chunk` (lists in *this). threshold < 0: refine none.
+    std::vector<TileRect> refine_tiles(const RenderImage& img, double threshold, std::size_t chunk);
+    /// Fills the pixels of the blocks not refined from their corners (rgba, and depth if present).
+    void interpolate(RenderImage& img) const;
+
+    std::size_t lattice_pixels() const { return m_nx * m_ny; }
+    std::size_t blocks() const { return m_bx * m_by; }
+    std::size_t blocks_refined() const { return m_blocks_refined; }
+    std::size_t pixels_refined() const { return m_refine.size(); }
+    std::size_t pixels_interpolated() const { return m_w * m_h - lattice_pixels() - pixels_refined(); }
+
+private:
+    // Block (a, b) spans columns m_xs[a] .. m_xs[a + 1] and rows m_ys[b] .. m_ys[b + 1] (corners
+    // included); it owns its non-lattice pixels x in [xs[a], xs[a + 1]) (the last block column
+    // also xs[a + 1]), y alike.
+    std::size_t x_end(std::size_t a) const { return a + 2 == m_xs.size() ? m_xs[a + 1] + 1 : m_xs[a + 1]; }
+    std::size_t y_end(std::size_t b) const { return b + 2 == m_ys.size() ? m_ys[b + 1] + 1 : m_ys[b + 1]; }
+    std::size_t m_w, m_h, m_nx, m_ny, m_bx, m_by, m_blocks_refined = 0;  // m_nx, m_ny: distinct lattice columns, rows
+    std::vector<std::uint32_t> m_xs, m_ys, m_lattice, m_refine;
+    std::vector<unsigned char> m_refined;  // per block
+};
+
+}  // namespace d2vr::detail
