@@ -4,6 +4,9 @@ scene camera through the native renderer, with Blender's progress bar, Esc/cance
 Result. Every visible D2VR object is rendered (rendering.render_scene); other objects are not.
 The Render Result holds the native image unchanged (premultiplied linear RGBA, flipped to
 Blender's bottom-up rows), so it equals d2vr.render for the same camera pixel for pixel.
+Renders of COARSE_MIN_PIXELS and more first show a coarse image (every 4th pixel cast, the rest
+interpolated: RenderSettings.pixel_stride) while the full one renders (Scene.d2vr.coarse_first);
+Scene.d2vr.pixel_stride > 1 makes the final image a draft (refined where neighbours differ).
 """
 from __future__ import annotations
 
@@ -12,6 +15,25 @@ import numpy as np
 import bpy
 
 from . import camera, native, rendering
+
+
+# The coarse first image: from 256^2 pixels (below, the full render is about as quick to come), given
+# this share of the progress bar (its rays are about 1/16 of the full render's).
+COARSE_MIN_PIXELS = 256 * 256
+COARSE_SHARE = 0.08
+
+
+def _write_result(result, image) -> None:
+    """Puts a top-down (H, W, 4) image into the Render Result's Combined pass."""
+    pixels = np.ascontiguousarray(np.flipud(image), dtype=np.float32).reshape(-1, 4)
+    layer = result.layers[0].passes["Combined"]
+    # foreach_set copies the buffer in one go: assigning the (N, 4) array to `rect` walks it
+    # element by element (69 ms at 256^2, 2.25 s at 1920x1080 in Blender 3.4, against 5 and
+    # 44 ms; tests/bench/blender_result_copy.py).
+    try:
+        layer.rect.foreach_set(pixels.ravel())
+    except (AttributeError, TypeError):  # a Blender whose rect array lacks foreach_set
+        layer.rect = pixels
 
 
 class D2VRRenderEngine(bpy.types.RenderEngine):
@@ -28,7 +50,14 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
             self.report({"WARNING"}, "D2VR: render region (border) is ignored; rendering the whole frame")
         result = self.begin_result(0, 0, rx, ry)
         try:
-            image = self._render_image(depsgraph, scene, (rx, ry))
+            draft = rendering.scene_draft(scene)
+            coarse = scene.d2vr.coarse_first and rx * ry >= COARSE_MIN_PIXELS and (draft is None or draft[0] < 4)
+            image = self._render_image(depsgraph, scene, (rx, ry), (4, -1.0), (0.0, COARSE_SHARE)) if coarse else 0
+            if image is not None:  # None: cancelled during the coarse image
+                if coarse:
+                    _write_result(result, image)
+                    self.update_result(result)
+                image = self._render_image(depsgraph, scene, (rx, ry), draft, (COARSE_SHARE if coarse else 0.0, 1.0))
         except Exception as e:  # noqa: BLE001 - user errors reported, others re-raised after end_result
             self.end_result(result, cancel=True)
             if native.is_user_error(e):
@@ -39,18 +68,10 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
         if image is None:  # cancelled
             self.end_result(result, cancel=True)
             return
-        pixels = np.ascontiguousarray(np.flipud(image), dtype=np.float32).reshape(-1, 4)
-        layer = result.layers[0].passes["Combined"]
-        # foreach_set copies the buffer in one go: assigning the (N, 4) array to `rect` walks it
-        # element by element (69 ms at 256^2, 2.25 s at 1920x1080 in Blender 3.4, against 5 and
-        # 44 ms; tests/bench/blender_result_copy.py).
-        try:
-            layer.rect.foreach_set(pixels.ravel())
-        except (AttributeError, TypeError):  # a Blender whose rect array lacks foreach_set
-            layer.rect = pixels
+        _write_result(result, image)
         self.end_result(result)
 
-    def _render_image(self, depsgraph, scene, resolution):
+    def _render_image(self, depsgraph, scene, resolution, draft=None, span=(0.0, 1.0)):
         d2vr = native.module()
         cam_obj = scene.camera
         if cam_obj is None:
@@ -58,7 +79,7 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
         cancel = d2vr.CancelFlag()
 
         def progress(f):
-            self.update_progress(float(f))
+            self.update_progress(span[0] + (span[1] - span[0]) * float(f))
             if self.test_break():
                 cancel.set()
                 return False
@@ -70,7 +91,7 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
         self.update_stats("D2VR", f"{len(objs)} object(s), {resolution[0]}x{resolution[1]}")
         try:
             image, stats = rendering.render_scene(scene, cam_obj, resolution, progress=progress, cancel=cancel,
-                                                  objects=objs, depsgraph=depsgraph)
+                                                  objects=objs, depsgraph=depsgraph, draft=draft)
         except d2vr.Cancelled:
             return None
         total = sum(s["total_seconds"] for s in stats)

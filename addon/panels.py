@@ -235,7 +235,13 @@ class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):
         layout.prop(p, "vdb_resolution")
         layout.operator("d2vr.export_vdb", icon="EXPORT")
         layout.prop(context.scene.d2vr, "compare_samples")
-        layout.prop(context.scene.d2vr, "render_max_px")
+        sd = context.scene.d2vr
+        layout.prop(sd, "render_max_px")
+        layout.prop(sd, "coarse_first")
+        layout.prop(sd, "pixel_stride")
+        sub = layout.column()
+        sub.active = sd.pixel_stride > 1
+        sub.prop(sd, "refine_threshold")
         layout.operator("d2vr.compare", icon="IMAGE_REFERENCE")
         if context.scene.d2vr.last_compare:
             box = layout.box()
@@ -259,7 +265,13 @@ class RENDER_PT_d2vr(bpy.types.Panel):
 
     def draw(self, context):
         layout = split(self.layout)
-        layout.prop(context.scene.d2vr, "render_max_px")
+        sd = context.scene.d2vr
+        layout.prop(sd, "render_max_px")
+        layout.prop(sd, "coarse_first")
+        layout.prop(sd, "pixel_stride")
+        sub = layout.column()
+        sub.active = sd.pixel_stride > 1
+        sub.prop(sd, "refine_threshold")
         obj = active_volume(context)
         if obj is None:
             layout.label(text="Select a D2VR object for its sampling settings")

@@ -196,6 +196,16 @@ class D2VR_PG_scene(bpy.types.PropertyGroup):
                                description="Render image and Compare render at the scene's resolution times its "
                                            "percentage, scaled down so the longer side is at most this (0: no cap). "
                                            "F12 renders the full size")
+    coarse_first: BoolProperty(name="Coarse image first", default=True,
+                               description="F12 shows an image from every 4th pixel (about 1/16 of the rays) "
+                                           "before the full render, for renders of 256 x 256 pixels and more")
+    pixel_stride: IntProperty(name="Pixel stride", default=1, min=1, max=16,
+                              description="Draft renders: cast every n-th pixel, cast in full only the blocks whose "
+                                          "corners differ by more than the threshold and interpolate the rest "
+                                          "(1: every pixel, the exact image)")
+    refine_threshold: FloatProperty(name="Refine threshold", default=1.0 / 64.0, min=0.0, max=1.0, precision=4,
+                                    description="Pixel stride > 1: a block whose corners differ by more than this "
+                                                "in some RGBA channel is cast in full (1/255 is one 8-bit level)")
 
 
 classes = (D2VR_PG_object, D2VR_PG_scene)

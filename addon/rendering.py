@@ -46,16 +46,19 @@ def field_for(obj, source: str = "D2VR", grid_size: int | None = None, progress=
 
 
 def render_object(obj, cam, progress=None, cancel=None, source: str = "D2VR", grid_size: int | None = None,
-                  return_depth: bool = False):
+                  return_depth: bool = False, draft: tuple[int, float] | None = None):
     """Renders one D2VR object through a d2vr.Camera given in its data space.
 
     Returns (rgba (H, W, 4) float32 premultiplied, rows top-down, stats dict) — plus depth when
     return_depth. render() builds the octree it culls with once per field (the field's render
-    context keeps it) and reuses it for later frames.
+    context keeps it) and reuses it for later frames. draft = (pixel_stride, refine_threshold):
+    a pixel-stride render (RenderSettings.pixel_stride; threshold < 0 refines nothing).
     """
     d2vr = native.module()
     fld = field_for(obj, source, grid_size)
     st = settings(obj, fld)
+    if draft is not None:
+        st.pixel_stride, st.refine_threshold = int(draft[0]), float(draft[1])
     t0 = time.perf_counter()
     out = d2vr.render(fld, cam, st, progress=progress, cancel=cancel, return_depth=return_depth)
     stats = out[-1]
@@ -75,8 +78,16 @@ def visible_objects(scene, view_layer=None) -> list:
     return objs
 
 
-def render_scene(scene, cam_obj=None, resolution=None, progress=None, cancel=None, objects=None, depsgraph=None):
+def scene_draft(scene) -> tuple[int, float] | None:
+    """The scene's draft setting (Scene.d2vr.pixel_stride, refine_threshold), or None for exact."""
+    sd = scene.d2vr
+    return (int(sd.pixel_stride), float(sd.refine_threshold)) if sd.pixel_stride > 1 else None
+
+
+def render_scene(scene, cam_obj=None, resolution=None, progress=None, cancel=None, objects=None, depsgraph=None,
+                 draft: tuple[int, float] | None = None):
     """Renders every visible D2VR object of `scene` through its camera; composites them.
+    draft: as render_object's (the same for every object).
 
     With a depsgraph (the render engine's), the evaluated camera and objects are used, so
     animation (turntables, animated properties) renders as it plays. Objects are composited front
@@ -110,7 +121,7 @@ def render_scene(scene, cam_obj=None, resolution=None, progress=None, cancel=Non
         if progress is not None:
             def sub(f, k=k):
                 return progress((k + f) / n)
-        rgba, stats = render_object(o, cam, progress=sub, cancel=cancel)
+        rgba, stats = render_object(o, cam, progress=sub, cancel=cancel, draft=draft)
         stats["object"] = o.name
         image += (1.0 - image[..., 3:4]) * rgba
         all_stats.append(stats)

@@ -51,6 +51,11 @@ def parse_args(argv=None):
     ap.add_argument("--zoom", type=float, default=1.0, help="> 1 frames a smaller part of the volume (default 1)")
     ap.add_argument("--step", type=float, default=0.0, help="ray step in mm (default half a texel)")
     ap.add_argument("--culling", choices=d2vr.enum_names("CullingPolicy"), default="auto", help="min-max octree")
+    ap.add_argument("--pixel-stride", type=int, default=1, help="draft: cast every N-th pixel, refine where "
+                    "neighbours differ, interpolate the rest (default 1: every pixel, exact)")
+    ap.add_argument("--refine-threshold", type=float, default=1.0 / 64.0,
+                    help="--pixel-stride > 1: refine blocks whose corners differ by more than this (RGBA; "
+                    "< 0: never; default 1/64)")
     # Sort-last z-slabs (d2vr.distributed): in this process, on a LocalCluster, or on a scheduler.
     ap.add_argument("--slabs", type=int, default=0, help="render in N z-slabs, composited (default: 1 field; "
                     "with --workers/--scheduler: 2 per worker)")
@@ -85,6 +90,10 @@ def run(args) -> int:
     bar = (lambda label: None) if args.quiet else render_cli.ProgressBar
     extra = {}
     slabbed = bool(args.slabs or args.workers or args.scheduler)
+    if slabbed and args.pixel_stride != 1:
+        print("render.py: --pixel-stride applies to a single-field render, not to --slabs/--workers/--scheduler "
+              "(slab images are composited pixel by pixel)", file=sys.stderr)
+        return 2
     source = None  # slabs: what the tasks read their rows from
     if args.set and slabbed and _parallel_set_on_disk(args.set):
         # Never loaded whole: each slab task loads its own rows (d2vr.distributed.FileSource).
@@ -135,6 +144,7 @@ def run(args) -> int:
     camera = d2vr.Camera.frame_box(flo, fhi, math.radians(args.azimuth), math.radians(args.elevation), w, h,
                                    args.camera, 50.0, 1.05)
     settings = d2vr.RenderSettings(mode=args.mode, step_mm=args.step, culling=args.culling)
+    settings.pixel_stride, settings.refine_threshold = args.pixel_stride, args.refine_threshold
     vmin, vmax = render_cli.value_range(field)
     if args.mode == "iso":
         settings.iso_value = args.iso if args.iso is not None else (0.5 if phantom is not None and args.phantom == "ml"

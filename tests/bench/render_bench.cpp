@@ -117,6 +117,40 @@ void BM_D2vrDrr(benchmark::State& s) { run(s, *scene().d2vr, nullptr, RenderMode
 void BM_GridIso(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.get(), RenderMode::isosurface); }
 void BM_GridDvr(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.get(), RenderMode::dvr); }
 
+// Pixel-stride frames (RenderSettings.pixel_stride, octree on): args mode (0 iso, 1 DVR, 2 MIP),
+// stride, 1 / refine_threshold (0: refine none). Counters: the frame, the share of pixels cast, and
+// the error against the full frame (RMS and max over pixels and RGBA channels).
+void BM_D2vrStride(benchmark::State& state) {
+    const RenderMode modes[3] = {RenderMode::isosurface, RenderMode::dvr, RenderMode::mip};
+    const RenderMode mode = modes[state.range(0)];
+    RenderSettings s = settings_for(mode, true);
+    const RenderImage full = render(*scene().d2vr, scene().camera, s, nullptr, {}, nullptr, scene().d2vr_tree.get());
+    s.pixel_stride = std::size_t(state.range(1));
+    s.refine_threshold = state.range(2) > 0 ? 1.0 / double(state.range(2)) : -1.0;
+    RenderStats st;
+    RenderImage img;
+    double render_s = 0;
+    const double cpu0 = process_cpu_s();
+    for (auto _ : state) {
+        img = render(*scene().d2vr, scene().camera, s, &st, {}, nullptr, scene().d2vr_tree.get());
+        benchmark::DoNotOptimize(img.rgba.data());
+        render_s += st.stage("render")->seconds;
+    }
+    double sq = 0, mx = 0;
+    for (std::size_t k = 0; k < img.rgba.size(); ++k) {
+        const double d = std::abs(double(img.rgba[k]) - double(full.rgba[k]));
+        sq += d * d;
+        mx = std::max(mx, d);
+    }
+    const double n = double(state.iterations());
+    state.counters["frame_s"] = render_s / n;
+    state.counters["cpu_s"] = (process_cpu_s() - cpu0) / n;
+    state.counters["cast"] = double(st.rays) / double(img.width * img.height);
+    state.counters["rms"] = std::sqrt(sq / double(img.rgba.size()));
+    state.counters["max_err"] = mx;
+    state.counters["samples"] = double(st.samples);
+}
+
 // Isosurface frame time against the octree depth (the tree is built before the timing).
 void BM_D2vrIsoDepth(benchmark::State& state) {
     const int depth = int(state.range(0));
@@ -232,6 +266,8 @@ BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMilli
 BENCHMARK(BM_D2vrDrr)->ArgName("octree")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_GridDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrStride)->ArgNames({"mode", "stride", "inv_threshold"})->ArgsProduct({{0, 1, 2}, {2}, {64, 16}})
+    ->Args({0, 4, 0})->Args({1, 4, 0})->Args({2, 4, 0})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrIsoDepth)->ArgName("depth")->Arg(5)->Arg(6)->Arg(7)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_ProjectionFieldBuild)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);

@@ -57,6 +57,47 @@ def test_f12_render_result_equals_native_render(scene, tmp_path):
     np.testing.assert_array_equal(d2vr.read_image(path), native_image(scene, obj))
 
 
+def test_large_renders_show_a_coarse_image_first_and_end_exact(scene, tmp_path, monkeypatch):
+    """From engine.COARSE_MIN_PIXELS on, F12 first puts a coarse image (every 4th pixel cast) into
+    the Render Result, then the full one: the final image is still the native render exactly."""
+    from d2vr_blender import engine
+
+    written = []
+    real = engine._write_result
+    monkeypatch.setattr(engine, "_write_result", lambda result, image: (written.append(image.copy()), real(result, image)))
+    obj = framed_scene(scene, "ISO", w=256, h=256)
+    got = render_to_array(scene, str(tmp_path / "big.exr"))
+    want = native_image(scene, obj)
+    np.testing.assert_array_equal(got, want)
+    assert len(written) == 2
+    coarse, final = written
+    np.testing.assert_array_equal(coarse[::4, ::4], want[::4, ::4])  # the coarse image's cast pixels
+    assert not np.array_equal(coarse, final)
+    written.clear()
+    scene.d2vr.coarse_first = False
+    render_to_array(scene, str(tmp_path / "big2.exr"))
+    assert len(written) == 1
+    written.clear()
+    scene.d2vr.coarse_first = True
+    set_resolution(scene, 64, 64)  # small: no coarse image
+    render_to_array(scene, str(tmp_path / "small.exr"))
+    assert len(written) == 1
+
+
+def test_draft_pixel_stride_renders_what_the_native_draft_renders(scene, tmp_path):
+    from d2vr_blender import camera, rendering
+
+    obj = framed_scene(scene, "MIP", w=48, h=40)
+    scene.d2vr.pixel_stride = 3
+    scene.d2vr.refine_threshold = 0.05
+    got = render_to_array(scene, str(tmp_path / "draft.exr"))
+    cam = camera.from_blender(scene.camera, scene, obj)
+    want, stats = rendering.render_object(obj, cam, draft=(3, 0.05))
+    np.testing.assert_array_equal(got, want)
+    assert stats["pixels_interpolated"] > 0
+    assert not np.array_equal(want, native_image(scene, obj))  # a draft, not the exact image
+
+
 def test_engine_matches_samples_render_py(scene, tmp_path, d2vr):
     """The same scan and camera as `samples/render.py --phantom ml --views 24 --detector 24 --mode iso`.
 

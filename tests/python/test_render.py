@@ -286,3 +286,26 @@ def test_preview_params_block_layout_is_the_packing():
     assert np.allclose(b[offset["shading"]:offset["shading"] + 4], [0.15, 0.75, 0.25, 32.0])
     assert list(b[offset["grid_size"]:offset["grid_size"] + 4]) == [4, 5, 6, 0]
     assert b[offset["tf"] + 3] == np.float32(255.0 / 0.3)
+
+
+def test_pixel_stride_casts_a_lattice_and_reports_what_it_interpolated(gauss_field):
+    _, field = gauss_field
+    cam = camera_for(field, size=33)
+    s = d2vr.RenderSettings(mode="mip")
+    full, st_full = d2vr.render(field, cam, s)
+    assert st_full["pixels_interpolated"] == 0 and st_full["rays"] == 33 * 33
+    s.pixel_stride = 4
+    s.refine_threshold = -1.0  # no refinement: the lattice (every 4th pixel and the last) only
+    coarse, st = d2vr.render(field, cam, s)
+    assert coarse.shape == full.shape
+    assert st["rays"] == 9 * 9 and st["rays"] + st["pixels_interpolated"] == 33 * 33
+    assert st["blocks"] == 64 and st["blocks_refined"] == 0
+    np.testing.assert_array_equal(coarse[::4, ::4], full[::4, ::4])  # the lattice is cast exactly
+    s.refine_threshold = 1.0 / 64
+    fine, st = d2vr.render(field, cam, s)
+    assert 0 < st["blocks_refined"] < st["blocks"]
+    assert np.abs(fine - full).max() <= np.abs(coarse - full).max()
+    assert "pixel stride 4" in st["stages"]["render"]["note"]
+    with pytest.raises(d2vr.InvalidArgument, match="pixel_stride must be in 1..64"):
+        s.pixel_stride = 0
+        d2vr.render(field, cam, s)
