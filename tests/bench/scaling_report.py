@@ -197,7 +197,7 @@ def build_field(d2vr, pset, repeats):
 
 
 PEAK_CHILD = r"""
-import sys, numpy as np, d2vr
+import ctypes, sys, numpy as np, d2vr
 k, d, storage = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 def kb(key):
     for line in open('/proc/self/status'):
@@ -211,6 +211,9 @@ del data
 # The process's own first-build costs (threads, FFT plans, code pages) made before the mark is reset.
 d2vr.ProjectionField(d2vr.ProjectionSet(np.full((4, 8, d), 0.5, np.float32), d2vr.uniform_geometry(4, 8, d, 1.1, -1.1, 1.1)),
                      interpolation='linear', storage=storage)
+# Freed temporaries (numpy's, the warm-up's) stay in malloc's heap and a build would reuse them
+# unseen: hand them back first.
+ctypes.CDLL('libc.so.6').malloc_trim(0)
 rss = kb('VmRSS')
 try:
     open('/proc/self/clear_refs', 'w').write('5')
