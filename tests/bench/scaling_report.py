@@ -72,6 +72,18 @@ def fit_power_law(xs, ys) -> tuple[float, float]:
     return e, math.exp(my - e * mx)
 
 
+def fit_affine(xs, ys) -> tuple[float, float]:
+    """Least-squares fit of y = a + b x: returns (a, b) (the K sweep's fixed and per-view parts)."""
+    if len(xs) != len(ys) or len(xs) < 2:
+        raise ValueError(f"fit_affine: need >= 2 points of equal count; got {len(xs)} x and {len(ys)} y")
+    mx, my = statistics.fmean(xs), statistics.fmean(ys)
+    sxx = sum((x - mx) ** 2 for x in xs)
+    if sxx == 0:
+        raise ValueError(f"fit_affine: every x is the same ({xs[0]}); expected at least two values")
+    b = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx
+    return my - b * mx, b
+
+
 def overtake_frame(grid_once: float, grid_frame: float, d2vr_once: float, d2vr_frame: float):
     """First frame N >= 1 of an orbit from which grid_once + N grid_frame < d2vr_once + N d2vr_frame
     holds for every later frame; None if the grid never stays ahead (its frame is not cheaper)."""
@@ -353,6 +365,15 @@ def analyse(res) -> dict:
                     "samples": fit_power_law(xs, [r["modes"][m]["samples"] for r in rows])[0],
                     "lookups": fit_power_law(xs, [r["modes"][m]["lookups"] for r in rows])[0]}
         out["exponents"][sweep] = e
+        if sweep == "K":
+            # Frame time = fixed part (rays, octree walk, compositing) + K x per-view part (look-ups).
+            cfg = res["config"]
+            base = next(r for r in rows if r["K"] == cfg["base_K"])
+            out["K_affine"] = {}
+            for m in MODES:
+                a, b = fit_affine(xs, [r["modes"][m]["render_s"] for r in rows])
+                out["K_affine"][m] = {"fixed_s": a, "per_view_s": b,
+                                      "fixed_fraction_at_base": a / base["modes"][m]["render_s"]}
     cfg = res["config"]
     for sweep, sel, xk in (("K", lambda o: o["detector"] == cfg["base_detector"], "K"),
                            ("detector", lambda o: o["K"] == cfg["base_K"], "detector")):
@@ -382,15 +403,25 @@ def markdown(res, an) -> str:
     L.append(f"Load average {res['load'][0]:.2f} at start, {res['load'][1]:.2f} at end; {res['wall_s']:.0f} s; "
              f"medians of {cfg['repeats']} renders.")
     L.append("")
-    L.append("| sweep | iso | DVR | MIP | look-ups (iso / DVR / MIP) |")
-    L.append("|---|---|---|---|---|")
+    L.append("Exponents e of time ~ parameter^e (least squares over the sweep); look-ups: the same for the "
+             "frame's projection look-ups; per look-up: the difference (time per look-up).")
+    L.append("")
+    L.append("| sweep | iso | DVR | MIP | look-ups (iso / DVR / MIP) | per look-up (iso / DVR / MIP) |")
+    L.append("|---|---|---|---|---|---|")
     for sweep, label in SWEEPS:
         if sweep not in an["exponents"]:
             continue
         e = an["exponents"][sweep]
         xs, _ = sweep_rows(res, sweep)
         L.append(f"| {label}, {min(xs)}..{max(xs)} | " + " | ".join(f"{e[m]['time']:.2f}" for m in MODES) + " | " +
-                 " / ".join(f"{e[m]['lookups']:.2f}" for m in MODES) + " |")
+                 " / ".join(f"{e[m]['lookups']:.2f}" for m in MODES) + " | " +
+                 " / ".join(f"{e[m]['time'] - e[m]['lookups']:.2f}" for m in MODES) + " |")
+    if "K_affine" in an:
+        L.append("")
+        L.append("Against K, time = a + b K (least squares): " + "; ".join(
+            f"{m} a = {v['fixed_s'] * 1e3:.0f} ms + {v['per_view_s'] * 1e3:.2f} ms per view "
+            f"(a is {100 * v['fixed_fraction_at_base']:.0f} % of the K = {cfg['base_K']} frame)"
+            for m, v in an["K_affine"].items()) + ".")
     L.append("")
     L.append("| K | detector | image | step | iso s | DVR s | MIP s | iso / DVR / MIP look-ups per s (1e9) |")
     L.append("|---|---|---|---|---|---|---|---|")
@@ -401,8 +432,8 @@ def markdown(res, an) -> str:
                  " / ".join(f"{md[m]['lookups_per_s'] / 1e9:.2f}" for m in MODES) + " |")
     L.append("")
     L.append("| K | detector | field build s | octree build s (depth) | first iso render's one-time s (depth) | "
-             "MiB per view float32 / float16 | peak RSS / raw float32 / float16 |")
-    L.append("|---|---|---|---|---|---|---|")
+             "MiB per view float32 / float16 | octree MiB | peak RSS / raw float32 / float16 |")
+    L.append("|---|---|---|---|---|---|---|---|")
     mem = {(m["K"], m["detector"]): m for m in res["memory"]}
     fmt = lambda v: "n/a" if v is None else f"{v:.2f}"
     for o in sorted(res["one_time"], key=lambda o: (o["detector"], o["K"])):
@@ -410,6 +441,7 @@ def markdown(res, an) -> str:
         L.append(f"| {o['K']} | {o['detector']}² | {o['field_build_s']:.3f} | {o['octree_build_s']:.3f} "
                  f"({o['octree_depth']}) | {o['first_render_one_time_s']:.3f} ({o['first_render_octree_depth']}) | "
                  f"{m['per_view_float32'] / 2**20:.4f} / {m['per_view_float16'] / 2**20:.4f} | "
+                 f"{m['octree_bytes'] / 2**20:.1f} | "
                  f"{fmt(m.get('peak_ratio_float32'))} / {fmt(m.get('peak_ratio_float16'))} |")
     ot = an["one_time_exponents"]
     L.append("")

@@ -74,3 +74,12 @@ def test_overtake_frame_agrees_with_the_totals_it_describes(sr):
         n = sr.overtake_frame(g_once, g_f, d_once, d_f)
         assert g_once + n * g_f < d_once + n * d_f
         assert n == 1 or not (g_once + (n - 1) * g_f < d_once + (n - 1) * d_f)
+
+
+def test_affine_fit_splits_a_fixed_part_from_a_per_view_part(sr):
+    ks = [32, 64, 128, 256]
+    a, b = sr.fit_affine(ks, [0.05 + 0.00125 * k for k in ks])
+    assert abs(a - 0.05) < 1e-12
+    assert abs(b - 0.00125) < 1e-12
+    with pytest.raises(ValueError, match="same"):
+        sr.fit_affine([3, 3], [1.0, 2.0])
