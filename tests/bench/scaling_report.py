@@ -42,7 +42,6 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 
 MODES = ("iso", "dvr", "mip")
@@ -325,7 +324,7 @@ def measure(d2vr, cfg, exact, log) -> dict:
             "base_one_time": base, "wall_s": time.perf_counter() - t_start}
 
 
-def add_peaks(res, cfg, log):
+def add_peaks(res, log):
     for m in res["memory"]:
         for storage in ("float32", "float16"):
             m[f"peak_ratio_{storage}"] = peak_ratio(m["K"], m["detector"], storage)
@@ -484,7 +483,7 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()[0]
     res = measure(d2vr, cfg, args.exact_scans, log)
     if not args.no_peak:
-        add_peaks(res, cfg, log)
+        add_peaks(res, log)
     res["load"] = [load0, os.getloadavg()[0]]
     res["cpus"] = os.cpu_count()
     an = analyse(res)
@@ -492,6 +491,7 @@ def main(argv=None) -> int:
     text = markdown(res, an)
     print(text, end="")
     if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         d2vr.write_text(args.json, json.dumps(res, indent=1) + "\n")
     return 0
 
