@@ -52,12 +52,13 @@ std::vector<TileRect> PixelLattice::lattice_tiles(std::size_t ts) {
     return tiles;
 }
 
-std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double threshold, std::size_t chunk) {
+std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double threshold, std::size_t ts) {
     m_refine.clear();
     m_blocks_refined = 0;
     std::fill(m_refined.begin(), m_refined.end(), 0);
     if (threshold < 0) return {};
     const float* c = img.rgba.data();
+    std::vector<unsigned char> cast(m_w * m_h, 0);  // the pixels to cast now
     for (std::size_t b = 0; b < m_by; ++b)
         for (std::size_t a = 0; a < m_bx; ++a) {
             const std::size_t corner[4] = {std::size_t(m_ys[b]) * m_w + m_xs[a], std::size_t(m_ys[b]) * m_w + m_xs[a + 1],
@@ -78,12 +79,21 @@ std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double 
             for (std::size_t y = m_ys[b]; y < y_end(b); ++y)
                 for (std::size_t x = m_xs[a]; x < x_end(a); ++x) {
                     const bool on_lattice = (x == m_xs[a] || x == m_xs[a + 1]) && (y == m_ys[b] || y == m_ys[b + 1]);
-                    if (!on_lattice) m_refine.push_back(std::uint32_t(y * m_w + x));
+                    if (!on_lattice) cast[y * m_w + x] = 1;
                 }
         }
+    // One tile per ts x ts square of the image holding such pixels: its rays stay as coherent as a
+    // full render's (a list in block order scatters them over the image: 20-30 % slower per ray).
     std::vector<TileRect> tiles;
-    for (std::size_t first = 0; first < m_refine.size(); first += chunk)
-        tiles.push_back({first, 0, std::min(chunk, m_refine.size() - first), 1, m_w, m_refine.data()});
+    for (std::size_t y0 = 0; y0 < m_h; y0 += ts)
+        for (std::size_t x0 = 0; x0 < m_w; x0 += ts) {
+            const std::size_t first = m_refine.size();
+            for (std::size_t y = y0; y < std::min(m_h, y0 + ts); ++y)
+                for (std::size_t x = x0; x < std::min(m_w, x0 + ts); ++x)
+                    if (cast[y * m_w + x]) m_refine.push_back(std::uint32_t(y * m_w + x));
+            if (m_refine.size() > first) tiles.push_back({first, 0, m_refine.size() - first, 1, m_w, nullptr});
+        }
+    for (TileRect& t : tiles) t.list = m_refine.data();
     return tiles;
 }
 

@@ -22,8 +22,8 @@ public:
     /// The lattice pixels, in tiles of tile_size^2 lattice points (their lists live in *this).
     std::vector<TileRect> lattice_tiles(std::size_t tile_size);
     /// After the lattice pixels are rendered into `img`: the other pixels of every block to refine,
-    /// in chunks of `chunk` (lists in *this). threshold < 0: refine none.
-    std::vector<TileRect> refine_tiles(const RenderImage& img, double threshold, std::size_t chunk);
+    /// one tile per tile_size^2 square of the image (lists in *this). threshold < 0: refine none.
+    std::vector<TileRect> refine_tiles(const RenderImage& img, double threshold, std::size_t tile_size);
     /// Fills the pixels of the blocks not refined from their corners (rgba, and depth if present).
     void interpolate(RenderImage& img) const;
 

@@ -286,7 +286,7 @@ RenderImage render_impl(RenderContext& context, const Camera& camera, const Rend
             return [&progress, lo, hi](double f) { return progress(lo + (hi - lo) * f); };
         };
         total = render_rects(coarse, scaled(0.0, share));
-        const std::vector<detail::TileRect> fine = lattice.refine_tiles(img, settings.refine_threshold, ts * ts);
+        const std::vector<detail::TileRect> fine = lattice.refine_tiles(img, settings.refine_threshold, ts);
         if (!fine.empty()) total.add(render_rects(fine, scaled(share, 1.0)));
         else if (progress && !progress(1.0)) throw_error<Cancelled>("render: cancelled by the progress callback after the lattice");
         lattice.interpolate(img);
