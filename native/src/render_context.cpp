@@ -35,7 +35,14 @@ int RenderContext::octree_depth(const Camera& camera, const RenderSettings& sett
     // a small part of any frame (Marschner-Lobb 256^2: depth 7 builds in 0.2 s, the frame without
     // the octree takes 0.76 s, with it 0.21 s).
     // Fields whose leaves cost more to bound (cone beam) scale the leaf count down alike.
-    const double rays = double(camera.resolution_x) * double(camera.resolution_y);
+    // The rays the render casts: a pixel-stride image that refines nothing casts one per lattice
+    // point (a coarse first image then gets the shallow tree it can pay for; the full frames
+    // after it build their own); one that refines may cast any share, so it is sized as a full one.
+    double rays = double(camera.resolution_x) * double(camera.resolution_y);
+    if (settings.pixel_stride > 1 && settings.refine_threshold < 0) {
+        const double s = double(settings.pixel_stride);
+        rays = (std::ceil(double(camera.resolution_x) / s) + 1) * (std::ceil(double(camera.resolution_y) / s) + 1);
+    }
     const double leaf_cost = std::max(m_field->octree_leaf_cost(), 1e-3);
     const double budget = 32.0 * rays * double(1 + m_reusing_renders.load());
     const int finest = MinMaxOctree::automatic_depth(*m_field);

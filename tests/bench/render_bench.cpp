@@ -202,10 +202,14 @@ void BM_ProjectionFieldBuild(benchmark::State& state) {
 
 // The first isosurface image from the scan (issue 15's target: <= 0.25 s on two cores): the
 // field, its octree (the RenderContext's choice of depth) and one frame, every one-time cost in.
+// Arg: pixel stride of the first image (1: the full image; 4: the coarse image the Blender engine
+// shows first, every 4th pixel cast, nothing refined, its octree sized for those rays).
 void BM_FirstIsoImage(benchmark::State& state) {
     ProjectionFieldOptions po;
     po.interpolation = Interpolation::linear;
-    const RenderSettings s = settings_for(RenderMode::isosurface, true);
+    RenderSettings s = settings_for(RenderMode::isosurface, true);
+    s.pixel_stride = std::size_t(state.range(0));
+    s.refine_threshold = -1.0;
     double field_s = 0, octree_s = 0, frame_s = 0;
     const double cpu0 = process_cpu_s();
     for (auto _ : state) {
@@ -271,7 +275,7 @@ BENCHMARK(BM_D2vrStride)->ArgNames({"mode", "stride", "inv_threshold"})->ArgsPro
 BENCHMARK(BM_D2vrIsoDepth)->ArgName("depth")->Arg(5)->Arg(6)->Arg(7)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_ProjectionFieldBuild)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK(BM_FirstIsoImage)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
+BENCHMARK(BM_FirstIsoImage)->ArgName("stride")->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
 BENCHMARK(BM_OctreeWalkIso)->Unit(benchmark::kMillisecond)->Iterations(2);
 BENCHMARK(BM_OctreeBuildGrid)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 

@@ -70,6 +70,15 @@ TEST(RenderContext, DepthRuleLimitsLeavesPerPixelAndHonoursTheSetting) {
     EXPECT_EQ(ctx.octree_depth(tiny, s), std::min(2, MinMaxOctree::automatic_depth(f)));
     s.octree_depth = 4;
     EXPECT_EQ(ctx.octree_depth(tiny, s), 4);
+    // A coarse image (stride 8, nothing refined) of 15 x 15 pixels casts a 3 x 3 lattice: 9 rays,
+    // 288 leaves, depth 2; refining it may cast all 225 rays: 7200 leaves, depth 4.
+    Camera small = Camera::frame_box(f.bounds(), 0.6, 0.4, 15, 15, CameraType::perspective);
+    s.octree_depth = 0;
+    s.pixel_stride = 8;
+    s.refine_threshold = -1.0;
+    EXPECT_EQ(ctx.octree_depth(small, s), std::min(2, MinMaxOctree::automatic_depth(f)));
+    s.refine_threshold = 0.01;
+    EXPECT_EQ(ctx.octree_depth(small, s), std::min(4, MinMaxOctree::automatic_depth(f)));
 }
 
 TEST(RenderContext, ConcurrentRendersShareOneBuild) {
