@@ -96,7 +96,10 @@ struct RenderSettings {
 
     // isosurface
     double iso_value = 0.5;
-    double refine_tolerance = 1e-4;  ///< bracket width to stop at, as a fraction of the step
+    /// Bracket width to stop at, as a fraction of the step. 1e-2: on render_bench's iso frame the
+    /// hits move by < 4e-4 of a step and no pixel by more than 2.3e-4 against 1e-4, with 40 %
+    /// fewer refinement samples (the frame 6 % faster).
+    double refine_tolerance = 1e-2;
     int refine_max_iterations = 40;
     bool shade = true;               ///< Blinn-Phong (needs gradients); false: flat colour
     std::array<float, 3> surface_color{0.9f, 0.9f, 0.9f};

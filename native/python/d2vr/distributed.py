@@ -53,7 +53,7 @@ _CAMERA = ("type", "matrix_world", "lens_mm", "sensor_width_mm", "sensor_height_
 _SHADING = ("ambient", "diffuse", "specular", "shininess", "light_camera")
 _SETTINGS = ("mode", "step_mm", "iso_value", "refine_tolerance", "refine_max_iterations", "shade", "surface_color",
              "shading", "transfer", "dvr_shade", "early_termination", "preintegrated", "value_window", "culling",
-             "octree_depth", "tile_size", "samples_per_batch", "background")
+             "octree_depth", "tile_size", "samples_per_batch", "pixel_stride", "refine_threshold", "background")
 
 
 def _tf_from_state(table, vmin, vmax):
