@@ -235,13 +235,7 @@ class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):
         layout.prop(p, "vdb_resolution")
         layout.operator("d2vr.export_vdb", icon="EXPORT")
         layout.prop(context.scene.d2vr, "compare_samples")
-        sd = context.scene.d2vr
-        layout.prop(sd, "render_max_px")
-        layout.prop(sd, "coarse_first")
-        layout.prop(sd, "pixel_stride")
-        sub = layout.column()
-        sub.active = sd.pixel_stride > 1
-        sub.prop(sd, "refine_threshold")
+        layout.prop(context.scene.d2vr, "render_max_px")
         layout.operator("d2vr.compare", icon="IMAGE_REFERENCE")
         if context.scene.d2vr.last_compare:
             box = layout.box()
@@ -251,7 +245,7 @@ class D2VR_PT_grid(_D2VRPanel, bpy.types.Panel):
 
 class RENDER_PT_d2vr(bpy.types.Panel):
     """Render Properties of the D2VR engine (as other engines add theirs): the sampling of the
-    active D2VR object and the image size cap of Render image."""
+    active D2VR object, the image size cap of Render image, the coarse first image and drafts."""
 
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
