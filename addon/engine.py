@@ -17,9 +17,10 @@ import bpy
 from . import camera, native, rendering
 
 
-# The coarse first image: from 256^2 pixels (below, the full render is about as quick to come), given
-# this share of the progress bar (its rays are about 1/16 of the full render's).
-COARSE_MIN_PIXELS = 256 * 256
+# The coarse first image: from 512^2 pixels, where a full frame takes a second or more on two cores
+# (below, the full image comes about as soon, and a 256^2 frame costs what it did: no extra work),
+# given this share of the progress bar (its rays are about 1/16 of the full render's).
+COARSE_MIN_PIXELS = 512 * 512
 COARSE_SHARE = 0.08
 
 

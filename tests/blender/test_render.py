@@ -65,7 +65,7 @@ def test_large_renders_show_a_coarse_image_first_and_end_exact(scene, tmp_path, 
     written = []
     real = engine._write_result
     monkeypatch.setattr(engine, "_write_result", lambda result, image: (written.append(image.copy()), real(result, image)))
-    obj = framed_scene(scene, "ISO", w=256, h=256)
+    obj = framed_scene(scene, "ISO", w=512, h=512)
     got = render_to_array(scene, str(tmp_path / "big.exr"))
     want = native_image(scene, obj)
     np.testing.assert_array_equal(got, want)
@@ -79,7 +79,7 @@ def test_large_renders_show_a_coarse_image_first_and_end_exact(scene, tmp_path, 
     assert len(written) == 1
     written.clear()
     scene.d2vr.coarse_first = True
-    set_resolution(scene, 64, 64)  # small: no coarse image
+    set_resolution(scene, 256, 256)  # below COARSE_MIN_PIXELS: no coarse image
     render_to_array(scene, str(tmp_path / "small.exr"))
     assert len(written) == 1
 
