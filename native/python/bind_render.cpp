@@ -98,6 +98,7 @@ py::object stats_to_dict(const RenderStats& s) {
     d["pixels_interpolated"] = s.pixels_interpolated;
     d["blocks"] = s.blocks;
     d["blocks_refined"] = s.blocks_refined;
+    d["pixels_recast"] = s.pixels_recast;
     d["samples"] = s.samples;
     d["refinement_samples"] = s.refinement_samples;
     d["gradient_evaluations"] = s.gradient_evaluations;

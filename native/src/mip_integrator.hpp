@@ -3,7 +3,9 @@
 // Maximum intensity projection integrator (a TileWalker policy): the largest finite sample along
 // the ray; rgb = that value (through value_window if set), alpha = 1 where the ray met the domain.
 // With the octree (culling = on), a node is skipped when nothing in it can raise the maximum found
-// so far.
+// so far, or the ray's floor (TileContext::mip_floor, a seeded render): then the ray's maximum is
+// exact if it beats the floor (every skipped node held values <= floor < maximum), and otherwise
+// the pixel is flagged for a cast without floor (TileContext::mip_redo).
 #include "tile_walker.hpp"
 
 namespace d2vr::detail {
@@ -12,6 +14,7 @@ class MipIntegrator : public IntegratorDefaults {
 public:
     struct State {
         float vmax = -std::numeric_limits<float>::infinity();
+        float floor = -std::numeric_limits<float>::infinity();
         bool any = false;
     };
     using Ray = TileRay<State>;
@@ -19,8 +22,16 @@ public:
 
     explicit MipIntegrator(const TileContext& c) : m_c(c) {}
 
+    void start(Ray& r, std::size_t pixel) {
+        if (m_c.mip_floor) r.s.floor = m_c.mip_floor[pixel];
+        if (m_c.mip_start && m_c.mip_start[pixel] > -std::numeric_limits<float>::infinity()) {
+            r.s.vmax = m_c.mip_start[pixel];
+            r.s.any = true;
+        }
+    }
+
     bool walk(Ray& r, OctreeRayWalker::Node& node, Counters& cnt) {
-        const float m = r.s.vmax;
+        const float m = std::max(r.s.vmax, r.s.floor);
         return r.walker.next([m](float lo, float hi) { return !(lo <= hi) || hi <= m; }, node, cnt.visited);
     }
 
@@ -47,7 +58,11 @@ public:
                     depth[t.pixel(i, j)] = float(rays[j * t.w + i].t_key);
                     continue;
                 }
-                write_value_pixel(rgba + 4 * t.pixel(i, j), s.any, double(s.vmax), *m_c.s);
+                const std::size_t p = t.pixel(i, j);
+                if (m_c.mip_value) m_c.mip_value[p] = s.any ? s.vmax : -std::numeric_limits<float>::infinity();
+                if (m_c.mip_redo && s.floor > -std::numeric_limits<float>::infinity() && !(s.any && s.vmax > s.floor))
+                    m_c.mip_redo[p] = 1;
+                write_value_pixel(rgba + 4 * p, s.any, double(s.vmax), *m_c.s);
             }
     }
 

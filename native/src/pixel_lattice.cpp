@@ -13,8 +13,9 @@ namespace {
 
 std::vector<std::uint32_t> lattice_coords(std::size_t n, std::size_t s) {
     std::vector<std::uint32_t> c;
+    c.reserve(n / s + 2);
     for (std::size_t x = 0; x < n; x += s) c.push_back(std::uint32_t(x));
-    if (c.back() != n - 1) c.push_back(std::uint32_t(n - 1));
+    if (c.empty() || c.back() + 1 != n) c.push_back(std::uint32_t(n > 0 ? n - 1 : 0));
     return c;
 }
 
@@ -28,8 +29,8 @@ PixelLattice::PixelLattice(std::size_t width, std::size_t height, std::size_t st
     m_ny = m_ys.size();
     m_bx = std::max<std::size_t>(m_xs.size() - 1, 1);
     m_by = std::max<std::size_t>(m_ys.size() - 1, 1);
-    if (m_xs.size() == 1) m_xs.push_back(0);
-    if (m_ys.size() == 1) m_ys.push_back(0);
+    if (m_xs.size() == 1) m_xs.assign(2, 0u);
+    if (m_ys.size() == 1) m_ys.assign(2, 0u);
     m_refined.assign(m_bx * m_by, 0);
 }
 
@@ -54,7 +55,7 @@ std::vector<TileRect> PixelLattice::lattice_tiles(std::size_t ts) {
 
 std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double threshold, std::size_t ts) {
     m_refine.clear();
-    m_blocks_refined = 0;
+    m_blocks_refined = m_pixels_refined = 0;
     std::fill(m_refined.begin(), m_refined.end(), 0);
     if (threshold < 0) return {};
     const float* c = img.rgba.data();
@@ -79,11 +80,16 @@ std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double 
             for (std::size_t y = m_ys[b]; y < y_end(b); ++y)
                 for (std::size_t x = m_xs[a]; x < x_end(a); ++x) {
                     const bool on_lattice = (x == m_xs[a] || x == m_xs[a + 1]) && (y == m_ys[b] || y == m_ys[b + 1]);
-                    if (!on_lattice) cast[y * m_w + x] = 1;
+                    if (!on_lattice) cast[y * m_w + x] = 1, ++m_pixels_refined;
                 }
         }
+    return tiles_of(cast.data(), ts);
+}
+
+std::vector<TileRect> PixelLattice::tiles_of(const unsigned char* cast, std::size_t ts) {
     // One tile per ts x ts square of the image holding such pixels: its rays stay as coherent as a
     // full render's (a list in block order scatters them over the image: 20-30 % slower per ray).
+    m_refine.clear();
     std::vector<TileRect> tiles;
     for (std::size_t y0 = 0; y0 < m_h; y0 += ts)
         for (std::size_t x0 = 0; x0 < m_w; x0 += ts) {
@@ -95,6 +101,37 @@ std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double 
         }
     for (TileRect& t : tiles) t.list = m_refine.data();
     return tiles;
+}
+
+std::vector<TileRect> PixelLattice::rest_tiles(std::size_t ts) {
+    std::vector<unsigned char> cast(m_w * m_h, 1);
+    for (std::size_t y : m_ys)
+        for (std::size_t x : m_xs) cast[y * m_w + x] = 0;
+    std::fill(m_refined.begin(), m_refined.end(), 1);
+    m_blocks_refined = blocks();
+    m_pixels_refined = m_w * m_h - lattice_pixels();
+    return tiles_of(cast.data(), ts);
+}
+
+void PixelLattice::mark_lattice(unsigned char* mask, unsigned char v) const {
+    for (std::size_t y : m_ys)
+        for (std::size_t x : m_xs) mask[y * m_w + x] = v;
+}
+
+std::vector<TileRect> PixelLattice::mask_tiles(const unsigned char* mask, std::size_t ts) {
+    return tiles_of(mask, ts);
+}
+
+void PixelLattice::corner_minimum(const float* value, float* out) const {
+    for (std::size_t b = 0; b < m_by; ++b)
+        for (std::size_t a = 0; a < m_bx; ++a) {
+            const std::size_t xa = m_xs[a], xb = m_xs[a + 1], ya = m_ys[b], yb = m_ys[b + 1];
+            const float m = std::min(std::min(value[ya * m_w + xa], value[ya * m_w + xb]),
+                                     std::min(value[yb * m_w + xa], value[yb * m_w + xb]));
+            for (std::size_t y = ya; y < y_end(b); ++y)
+                for (std::size_t x = xa; x < x_end(a); ++x)
+                    if (!((x == xa || x == xb) && (y == ya || y == yb))) out[y * m_w + x] = m;
+        }
 }
 
 void PixelLattice::interpolate(RenderImage& img) const {

@@ -24,13 +24,22 @@ public:
     /// After the lattice pixels are rendered into `img`: the other pixels of every block to refine,
     /// one tile per tile_size^2 square of the image (lists in *this). threshold < 0: refine none.
     std::vector<TileRect> refine_tiles(const RenderImage& img, double threshold, std::size_t tile_size);
+    /// Sets mask[p] = v at the lattice pixels.
+    void mark_lattice(unsigned char* mask, unsigned char v) const;
+    /// Every pixel not on the lattice, one tile per tile_size^2 square (lists in *this).
+    std::vector<TileRect> rest_tiles(std::size_t tile_size);
+    /// The pixels with mask[p] != 0, one tile per tile_size^2 square (lists in *this).
+    std::vector<TileRect> mask_tiles(const unsigned char* mask, std::size_t tile_size);
+    /// Per pixel off the lattice: the smallest of its block's four corner values (value[p] at the
+    /// lattice pixels; a seeded MIP's floors).
+    void corner_minimum(const float* value, float* out) const;
     /// Fills the pixels of the blocks not refined from their corners (rgba, and depth if present).
     void interpolate(RenderImage& img) const;
 
     std::size_t lattice_pixels() const { return m_nx * m_ny; }
     std::size_t blocks() const { return m_bx * m_by; }
     std::size_t blocks_refined() const { return m_blocks_refined; }
-    std::size_t pixels_refined() const { return m_refine.size(); }
+    std::size_t pixels_refined() const { return m_pixels_refined; }
     std::size_t pixels_interpolated() const { return m_w * m_h - lattice_pixels() - pixels_refined(); }
 
 private:
@@ -39,7 +48,9 @@ private:
     // also xs[a + 1]), y alike.
     std::size_t x_end(std::size_t a) const { return a + 2 == m_xs.size() ? m_xs[a + 1] + 1 : m_xs[a + 1]; }
     std::size_t y_end(std::size_t b) const { return b + 2 == m_ys.size() ? m_ys[b + 1] + 1 : m_ys[b + 1]; }
-    std::size_t m_w, m_h, m_nx, m_ny, m_bx, m_by, m_blocks_refined = 0;  // m_nx, m_ny: distinct lattice columns, rows
+    std::size_t m_w, m_h, m_nx, m_ny, m_bx, m_by, m_blocks_refined = 0, m_pixels_refined = 0;  // m_nx, m_ny: distinct lattice columns, rows
+    // The pixels with cast[p], in tile_size^2 squares of the image, into m_refine.
+    std::vector<TileRect> tiles_of(const unsigned char* cast, std::size_t tile_size);
     std::vector<std::uint32_t> m_xs, m_ys, m_lattice, m_refine;
     std::vector<unsigned char> m_refined;  // per block
 };

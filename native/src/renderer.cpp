@@ -27,7 +27,7 @@
 #include "dvr_integrator.hpp"
 #include "iso_integrator.hpp"
 #include "mip_integrator.hpp"
-#include "pixel_lattice.hpp"
+#include "pixel_passes.hpp"
 #include "tile_walker.hpp"
 
 #include <d2vr/error.hpp>
@@ -249,7 +249,7 @@ RenderImage render_impl(RenderContext& context, const Camera& camera, const Rend
         c.after = mode == RenderMode::isosurface ? 1 : 0;
         c.before = mode == RenderMode::drr || (mode == RenderMode::dvr && settings.preintegrated) ? 1 : 0;
     }
-    const std::size_t W = c.width, H = c.height, ts = settings.tile_size;
+    const std::size_t W = c.width, H = c.height;
     const bool with_depth = mode == RenderMode::isosurface || seg;
     check_allocation("render", double(W) * double(H) * 4.0 * sizeof(float) * (with_depth ? 1.25 : 1.0));
     RenderImage img;
@@ -267,40 +267,16 @@ RenderImage render_impl(RenderContext& context, const Camera& camera, const Rend
         }
         return detail::Counters{};
     };
-    detail::Counters total;
-    std::size_t ntiles = 0;
-    std::string render_note;
-    if (settings.pixel_stride <= 1) {
-        const std::vector<detail::TileRect> tiles = detail::image_tiles(W, H, ts);
-        ntiles = tiles.size();
-        total = render_rects(tiles, progress);
-        render_note = std::to_string(ntiles) + " tiles of " + std::to_string(ts) + "x" + std::to_string(ts);
-        st.rays = std::uint64_t(W) * H;
-    } else {
-        // The lattice reports progress up to its share of the pixels cast, the refinement the rest.
-        detail::PixelLattice lattice(W, H, settings.pixel_stride);
-        const std::vector<detail::TileRect> coarse = lattice.lattice_tiles(ts);
-        const double share = std::min(0.5, 2.0 / double(settings.pixel_stride * settings.pixel_stride));
-        auto scaled = [&](double lo, double hi) -> ProgressCallback {
-            if (!progress) return {};
-            return [&progress, lo, hi](double f) { return progress(lo + (hi - lo) * f); };
-        };
-        total = render_rects(coarse, scaled(0.0, share));
-        const std::vector<detail::TileRect> fine = lattice.refine_tiles(img, settings.refine_threshold, ts);
-        if (!fine.empty()) total.add(render_rects(fine, scaled(share, 1.0)));
-        else if (progress && !progress(1.0)) throw_error<Cancelled>("render: cancelled by the progress callback after the lattice");
-        lattice.interpolate(img);
-        ntiles = coarse.size() + fine.size();
-        st.rays = lattice.lattice_pixels() + lattice.pixels_refined();
-        st.pixels_interpolated = lattice.pixels_interpolated();
-        st.blocks = lattice.blocks();
-        st.blocks_refined = lattice.blocks_refined();
-        render_note = "pixel stride " + std::to_string(settings.pixel_stride) + ": " +
-                      std::to_string(lattice.lattice_pixels()) + " lattice pixels, " +
-                      std::to_string(lattice.blocks_refined()) + " of " + std::to_string(lattice.blocks()) +
-                      " blocks refined (" + std::to_string(lattice.pixels_refined()) + " pixels), " +
-                      std::to_string(lattice.pixels_interpolated()) + " interpolated";
-    }
+    const bool seed_mip = mode == RenderMode::mip && tree && !seg;
+    const detail::PixelPasses passes = detail::render_pixel_passes(c, img, settings, seed_mip, render_rects, progress);
+    const detail::Counters& total = passes.total;
+    const std::size_t ntiles = passes.tiles;
+    const std::string& render_note = passes.note;
+    st.rays = passes.rays;
+    st.pixels_interpolated = passes.interpolated;
+    st.blocks = passes.blocks;
+    st.blocks_refined = passes.blocks_refined;
+    st.pixels_recast = passes.recast;
     st.stages.push_back({"render", seconds_since(t_render), false, render_note});
     st.rays_in_domain = total.in_domain;
     st.samples = total.samples;

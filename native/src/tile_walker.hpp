@@ -89,6 +89,15 @@ struct TileContext {
     double seg_z0 = 0, seg_z1 = 0;
     bool seg_closed_top = false, partial = false;
     std::int64_t before = 0, after = 0;
+    // Seeded MIP (mip_seeding.hpp), per pixel of the image: the maximum each ray found (out,
+    // -inf where none), a floor below which nodes are culled from the start (in, -inf: none), and
+    // whether the floor was not beaten, so the pixel must be cast again without it (out).
+    // A ray cast again starts from the maximum its first cast found (mip_start, a sample of the
+    // ray, so culling below it is exact as in any walk).
+    float* mip_value = nullptr;
+    const float* mip_floor = nullptr;
+    const float* mip_start = nullptr;
+    unsigned char* mip_redo = nullptr;
 };
 
 /// A tile's pixels [x0, x0 + w) x [y0, y0 + h) of an image `width` wide, or, with `list`, the w x h
@@ -183,6 +192,9 @@ inline void write_dvr_pixel(float* px, const float* C, float T, const RenderSett
 
 /// Integrator-independent defaults for the hooks most modes do not need.
 struct IntegratorDefaults {
+    /// Called once per ray after its set-up, with its pixel (index in the image).
+    template <class Ray>
+    void start(Ray&, std::size_t) {}
     template <class Ray>
     void culled(Ray&, std::uint32_t, const OctreeRayWalker::Node&, std::int64_t ka, std::int64_t kb, Batch&,
                 std::size_t&, Counters& cnt) {
@@ -304,6 +316,7 @@ private:
         } else {
             r.phase = Phase::all;
         }
+        m_i.start(r, j * m_c.width + i);
     }
 
     // The samples whose z lies in the segment: [ka, kb) of [0, n) (z is monotonic along the ray,

@@ -4,6 +4,7 @@
 // corners, blocks are refined exactly where their corners differ by more than the threshold, and
 // the stats count what was cast. Checked against the full render, recomputed here independently.
 #include <d2vr/error.hpp>
+#include <d2vr/grid_field.hpp>
 #include <d2vr/phantom.hpp>
 #include <d2vr/projection_field.hpp>
 #include <d2vr/renderer.hpp>
@@ -14,6 +15,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <tuple>
 #include <vector>
 
 using namespace d2vr;
@@ -90,8 +92,9 @@ void check_against_full(const RenderImage& full, const RenderImage& img, const R
         for (int c = 0; c < 4; ++c)
             ASSERT_EQ(img.rgba[4 * p + c], full.rgba[4 * p + c]) << what << " cast pixel " << p % W << "," << p / W;
     }
-    EXPECT_EQ(st.rays, xs.size() * ys.size() + refined_pixels) << what;
-    EXPECT_EQ(st.rays + st.pixels_interpolated, W * H) << what;
+    // A seeded MIP (culling with an octree) casts some rays twice (pixel_passes.hpp).
+    EXPECT_EQ(st.rays, xs.size() * ys.size() + refined_pixels + st.pixels_recast) << what;
+    EXPECT_EQ(st.rays + st.pixels_interpolated, W * H + st.pixels_recast) << what;
     EXPECT_EQ(st.blocks, (xs.size() - 1) * (ys.size() - 1)) << what;
     EXPECT_EQ(st.blocks_refined, refined) << what;
 }
@@ -140,7 +143,7 @@ TEST(PixelStride, OnePixelWideImagesAndStrideOneAreExact) {
         RenderStats st;
         const RenderImage img = render(field, cam, s, &st);
         ASSERT_EQ(img.rgba.size(), full.rgba.size());
-        EXPECT_EQ(st.rays + st.pixels_interpolated, w * h);
+        EXPECT_EQ(st.rays + st.pixels_interpolated, w * h + st.pixels_recast);
         s.refine_threshold = 0.0;  // refine every block whose corners differ at all
         const RenderImage fine = render(field, cam, s, &st);
         for (std::size_t p = 0; p < w * h; ++p)
@@ -171,7 +174,10 @@ TEST(PixelStride, ProgressRisesToOneAcrossBothPasses) {
     RenderSettings s = settings_for(RenderMode::isosurface);
     s.pixel_stride = 3;
     s.tile_size = 4;
-    for (double thr : {-1.0, 0.0}) {
+    for (auto [mode, stride, thr] : {std::tuple{RenderMode::isosurface, 3, -1.0}, {RenderMode::isosurface, 3, 0.0},
+                                     {RenderMode::mip, 3, 0.0}, {RenderMode::mip, 1, 0.0}}) {
+        s.mode = mode;
+        s.pixel_stride = std::size_t(stride);
         s.refine_threshold = thr;
         std::vector<double> seen;
         render(field, cam, s, nullptr, [&](double f) {
@@ -182,7 +188,71 @@ TEST(PixelStride, ProgressRisesToOneAcrossBothPasses) {
         for (std::size_t k = 1; k < seen.size(); ++k) EXPECT_GT(seen[k], seen[k - 1]);
         EXPECT_DOUBLE_EQ(seen.back(), 1.0);
     }
+    s.mode = RenderMode::isosurface;
+    s.pixel_stride = 3;
     s.refine_threshold = 0.0;
     int calls = 0;
     EXPECT_THROW(render(field, cam, s, nullptr, [&](double) { return ++calls < 3; }), Cancelled);
+}
+
+// Seeded MIP (pixel_passes.hpp): with an octree, rays start from their lattice neighbours' maxima
+// as floors; the image must be the render without octree (nothing seeded, nothing culled) bit for
+// bit, also where rays had to be cast again, and in drafts.
+TEST(MipSeeding, ImageIsTheUnseededRenderBitForBit) {
+    const ProjectionField field = blob_field();
+    const GridField grid = GridField::reconstruct(field, {20, 20, 20}, field.bounds());
+    std::uint64_t recast = 0, seeded_samples = 0, plain_samples = 0;
+    for (const Field* f : {static_cast<const Field*>(&field), static_cast<const Field*>(&grid)})
+        for (int view = 0; view < 4; ++view)
+            for (std::size_t stride : {1u, 2u}) {
+                const Camera cam = Camera::frame_box(kBox, 0.4 + 1.3 * view, 0.5 - 0.3 * view, 37, 29,
+                                                     view % 2 ? CameraType::orthographic : CameraType::perspective);
+                RenderSettings s = settings_for(RenderMode::mip);
+                s.pixel_stride = stride;
+                s.culling = CullingPolicy::off;
+                RenderStats plain, seeded;
+                const RenderImage want = render(*f, cam, s, &plain);
+                s.culling = CullingPolicy::on;
+                const RenderImage got = render(*f, cam, s, &seeded);
+                const std::string what = f->name() + " view " + std::to_string(view) + " stride " + std::to_string(stride);
+                ASSERT_EQ(got.rgba, want.rgba) << what;
+                EXPECT_NE(seeded.stage("render")->note.find("seeded MIP"), std::string::npos) << what;
+                EXPECT_EQ(plain.pixels_recast, 0u);
+                recast += seeded.pixels_recast;
+                seeded_samples += seeded.samples;
+                plain_samples += plain.samples;
+            }
+    EXPECT_GT(recast, 0u);  // the recast path ran (its image checked above)
+    EXPECT_LT(seeded_samples, plain_samples);
+}
+
+TEST(MipSeeding, RaysThatDoNotBeatTheirFloorAreCastAgain) {
+    // Bright voxel columns (1) under every 8th pixel, dim ones between (0.1 at the ends in z, 0.3
+    // in the middle): the seed rays find 1, so the rays between them start with floor 1, and the
+    // octree (a voxel a leaf) culls every dim leaf at once; they find nothing above the floor (at
+    // most a sample at the box's face, 0.1) and must be cast again to find 0.3.
+    const std::size_t n = 64;
+    std::vector<float> data(n * n * 4, 0.1f);
+    std::fill(data.begin() + std::ptrdiff_t(n * n), data.begin() + std::ptrdiff_t(3 * n * n), 0.3f);
+    for (std::size_t z = 0; z < 4; ++z)
+        for (std::size_t y = 7; y < n; y += 8)  // image row j looks down voxel row n - 1 - j
+            for (std::size_t x = 0; x < n; x += 8) data[(z * n + y) * n + x] = 1.0f;
+    const GridField grid(std::move(data), {n, n, 4}, Aabb{{0, 0, 0}, {64, 64, 4}});
+    Camera cam = Camera::look_at({32, 32, 10}, {32, 32, 0}, {0, 1, 0}, CameraType::orthographic);
+    cam.resolution_x = cam.resolution_y = n;
+    cam.ortho_scale = 64.0;  // pixel (i, j) looks down the centre of voxel column (i, n - 1 - j)
+    cam.clip_start_mm = 0.0;
+    cam.clip_end_mm = 100.0;
+    RenderSettings s = settings_for(RenderMode::mip);
+    s.culling = CullingPolicy::off;
+    const RenderImage want = render(grid, cam, s);
+    s.culling = CullingPolicy::on;
+    s.octree_depth = 6;
+    RenderStats st;
+    const RenderImage got = render(grid, cam, s, &st);
+    EXPECT_EQ(got.rgba, want.rgba);
+    EXPECT_GT(st.pixels_recast, n * n / 4) << st.stage("render")->note;  // most dim pixels
+    std::size_t dim = 0;
+    for (std::size_t p = 0; p < n * n; ++p) dim += std::abs(want.rgba[4 * p] - 0.3f) < 1e-6f;
+    EXPECT_GT(dim, n * n / 2);
 }

@@ -27,6 +27,7 @@ struct RenderStats {
     std::uint64_t pixels_interpolated = 0;   ///< pixel_stride > 1: pixels interpolated, not cast
     std::uint64_t blocks = 0;                ///< pixel_stride > 1: lattice blocks
     std::uint64_t blocks_refined = 0;        ///< of which cast in full (corners differed)
+    std::uint64_t pixels_recast = 0;         ///< MIP with an octree: rays cast again (seed not beaten)
     std::uint64_t rays_in_domain = 0;        ///< rays that met the field's domain
     std::uint64_t samples = 0;               ///< value evaluations (marching + refinement)
     std::uint64_t refinement_samples = 0;    ///< of which iso refinement
