@@ -108,10 +108,11 @@ std::string culling_skip_reason(const Field& field, const RenderSettings& settin
     const RenderMode mode = settings.mode;
     if (settings.culling == CullingPolicy::off) return "disabled";
     if (mode == RenderMode::drr) return "not useful for drr (every sample counts)";
-    // MIP culls a node only once the running maximum exceeds its upper bound, which on dense data
-    // comes late: measured on Marschner-Lobb the walk cost more than the 20% of samples it saved.
-    if (mode == RenderMode::mip && settings.culling == CullingPolicy::automatic)
-        return "not used for mip by default (culling = on enables it)";
+    // MIP culls with its seeds (pixel_passes.hpp): a node whose bound lies under the floor its
+    // neighbours' maxima give is skipped at once. Unseeded, the running maximum rose too late to
+    // pay for the walk (Marschner-Lobb: 1.13 s with the octree, 1.11 s without); seeded, the first
+    // frame with its octree build already costs less (ML 0.17 + 0.62 s against 1.11 s; Shepp-Logan
+    // 0.18 + 0.68 s against 1.03 s), so `auto` culls MIP too.
     if (mode == RenderMode::dvr) {
         const auto& t = settings.transfer.table();
         bool any_clear = false, any_opaque = false;

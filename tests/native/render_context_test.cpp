@@ -105,10 +105,10 @@ TEST(RenderContext, SkippedScenesBuildNothingAndSayWhy) {
     const Camera cam = Camera::frame_box(f.bounds(), 0.6, 0.4, 8, 8, CameraType::orthographic);
     RenderContext ctx(f);
     RenderSettings s;
-    s.mode = RenderMode::mip;  // auto culling: not used for mip
+    s.mode = RenderMode::drr;  // every sample counts: no octree
     RenderStats st;
     render(ctx, cam, s, &st);
     EXPECT_TRUE(st.stage("octree build")->skipped);
-    EXPECT_NE(st.stage("octree build")->note.find("not used for mip"), std::string::npos);
+    EXPECT_NE(st.stage("octree build")->note.find("not useful for drr"), std::string::npos);
     EXPECT_TRUE(ctx.octree_depths().empty());
 }

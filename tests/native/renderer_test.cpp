@@ -245,7 +245,7 @@ TEST(Renderer, MipFindsThePeakAndNeverEvaluatesGradients) {
     EXPECT_EQ(st.samples, f.m_values.load());
     EXPECT_TRUE(has_note(st, "gradients: not needed (mip)"));
     EXPECT_TRUE(has_note(st, "transfer function: not needed (mip)"));
-    EXPECT_TRUE(has_note(st, "octree: not used for mip"));
+    EXPECT_TRUE(has_note(st, "octree: not available for"));  // an analytic field: no bounds
 }
 
 TEST(Renderer, DrrOfGaussianMatchesExactLineIntegral) {

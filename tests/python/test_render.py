@@ -89,9 +89,7 @@ def test_render_shapes_dtypes_and_stats(gauss_field, mode):
         assert any("gradients: not needed" in x for x in stats["skipped"])
     if mode == "drr":
         assert any("octree: not useful" in x for x in stats["skipped"])
-    elif mode == "mip":
-        assert any("octree: not used for mip by default" in x for x in stats["skipped"])
-    else:
+    else:  # MIP culls under auto too (seeded: pixel_passes.hpp)
         assert stats["octree_depth"] > 0
 
 
