@@ -423,6 +423,20 @@ void bind_render(py::module_& m) {
             },
             py::arg("field"), py::arg("depth") = 0, py::arg("progress") = py::none(),
             "Build the octree of a ProjectionField or GridField (depth 0 = automatic_depth).")
+        .def(
+            "tightened",
+            [](const MinMaxOctree& t, const Field& field, py::object progress) {
+                auto cb = make_progress(progress);
+                std::shared_ptr<MinMaxOctree> out;
+                run_interruptible([&](const std::atomic<bool>& interrupted) {
+                    out = std::make_shared<MinMaxOctree>(t.tightened(field, interruptible(cb, interrupted)));
+                });
+                return out;
+            },
+            py::arg("field"), py::arg("progress") = py::none(),
+            "This octree with the field's first-order leaf bounds (linear parallel-beam ProjectionField;\n"
+            "the same leaves otherwise); RenderContext does this once kTightenAfter renders reused a tree.")
+        .def_property_readonly("tight", &MinMaxOctree::tight)
         .def_static("supports", &MinMaxOctree::supports, py::arg("field"))
         .def_static("automatic_depth", &MinMaxOctree::automatic_depth, py::arg("field"), py::arg("leaf_texels") = 0.0)
         .def_property_readonly("depth", &MinMaxOctree::depth)

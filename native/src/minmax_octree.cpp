@@ -179,6 +179,21 @@ MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCa
     return t;
 }
 
+MinMaxOctree MinMaxOctree::tightened(const Field& field, const ProgressCallback& progress) const {
+    const auto t_start = std::chrono::steady_clock::now();
+    if (!built_for(field) || m_signature.name.empty())
+        throw_error<InvalidArgument>("MinMaxOctree.tightened: the octree was built for field '", m_signature.name,
+                                     "', not for '", field.name(), "'; expected the field it bounds");
+    const std::size_t n = std::size_t(1) << m_depth;
+    std::vector<float> lo, hi;
+    level_bounds(m_depth, lo, hi);
+    field.tighten_cells(CellLattice::over(m_box, n), lo.data(), hi.data(), progress);
+    MinMaxOctree t(m_box, m_depth, std::move(lo), std::move(hi));
+    t.m_signature = m_signature;
+    t.m_tight = true;
+    t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    return t;
+}
 
 // ---------------------------------------------------------------------------------------------
 // Ray walk. For a node with ray interval [t0, t1] and centre planes c, the ray crosses the plane

@@ -433,6 +433,227 @@ void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, floa
     });
 }
 
+// First-order tightening of the bilinear slab bounds (parallel beam). The footprint bound above is
+// a sum over views of each view's own range, so it cannot see the cancellation between views:
+// on Marschner-Lobb its leaves are ~5x wider than f's true range. Around the leaf's centre c,
+// with q_i the bilinear interpolant of view i and (du_i, dv) = (u_i(x) - u_i(c), v(x) - v(c)):
+//   q_i(c + d) - q_i(c) = int_0^1 grad q_i(c + t d) . d dt,
+// and on the footprint rectangle (convex, so it holds the segment) dq_i/du lies in [a_i, A_i], the
+// range of the u-differences Q[r][k+1] - Q[r][k] over the texel intervals and rows it touches (in a
+// texel cell dq/du is a lerp of two such differences), dq_i/dv in [b_i, B_i] alike. With the
+// midpoints m_i, n_i and half-ranges p_i, s_i:
+//   f(x) = f(c) + g . (x - c) + r,  g = sum_i w_i (m_i du_i/dx, m_i du_i/dy, n_i dv/dz),
+//   |r| <= sum_i w_i (p_i eta_i + s_i h_v),  eta_i, h_v the footprint's half-widths (texels),
+// so f over the leaf lies in f(c) +- (|g| . H + R), H the leaf's widened half-size. g keeps the
+// views' cancellation (it is the gradient of a smooth field), but R is a sum of per-view slope
+// ranges, which the ramp filter's texel-scale ripple keeps large: on render_bench's scene
+// |g| . H = 0.032 and R = 0.11 against the footprint bound's width 0.32, so leaves come out 16 %
+// narrower on average (iso samples -19 %, DVR -10 %, MIP -21 %) for 4-5x the footprint bound's
+// cost. Hence an upgrade of a tree many renders reuse (tighten_cells, RenderContext), not the
+// first build. The leaf keeps the intersection with the footprint bound. Applied only where every view's footprint
+// lies inside its table (no clamped taps) and spans at most kMaxSpan texel intervals. Rounding:
+// the float table differences and lerps err by a few ulps of max|Q_i| per texel of footprint,
+// covered by kSumMargin + kRunMargin + 2^-21 (1 + eta + h_v) of sum_i w_i max|Q_i|.
+struct FirstOrderBilinear {
+    static constexpr std::size_t kSlabs = 16;
+    static constexpr double kMaxSpan = 4.0;  // texels: wider footprints do not pay (R grows as width^2)
+    // A slab group's per-view arrays (views x P x kSlabs x 5 floats) are held for all views; sets
+    // that would need more per thread are not tightened (K = 128 views: up to ~1170 columns).
+    static constexpr double kMaxGroupBytes = 48.0 * 1024 * 1024;
+    const Footprints& t;
+
+    // Whether the lattice's leaves are small enough for every view, and the arrays fit.
+    bool applies() const {
+        if (double(t.views) * double(t.P) * double(kSlabs) * 5.0 * sizeof(float) > kMaxGroupBytes) return false;
+        for (std::size_t i = 0; i < t.views; ++i) {
+            const AffineView<double> a(t.field.matrices()[i]);
+            if (eta(a) > kMaxSpan || hv(a) > kMaxSpan) return false;
+        }
+        return t.cells.n >= 2;
+    }
+    double half(int ax) const { return 0.5 * t.cells.h[std::size_t(ax)] + t.cells.widen[std::size_t(ax)]; }
+    double eta(const AffineView<double>& a) const {
+        return std::abs(a.u_x) * half(0) + std::abs(a.u_y) * half(1) + kPixelWiden;
+    }
+    double hv(const AffineView<double>& a) const { return std::abs(a.v_z) * half(2) + kPixelWiden; }
+
+    // Per group of G z-slabs: (1) every view's per-slab rows reduced to five 1-D arrays over the
+    // table's columns (the centre row's values, the u- and v-difference envelopes), kept for all
+    // views (views x P x G x 5 floats: a few MB, L3); (2) per lattice row of columns, the five sums
+    // over views (n x G x 5 doubles, L2) and the leaves. (Accumulating every column of the group
+    // view by view instead streams 10 MB of sums per view through memory: 8x slower. G = 8 / 16 /
+    // 32: 0.81 / 0.59 / 0.50 s on render_bench's octree; 16 keeps the arrays at 5.6 MB there.)
+    void tighten(float* lo, float* hi, const ProgressCallback& progress) const {
+        constexpr std::size_t G = kSlabs;
+        const std::size_t n = t.cells.n, nn = n * n, P = t.P, R = t.R, V = t.views;
+        const std::size_t groups = (n + G - 1) / G;
+        double mag = 0.0, span_max = 0.0;
+        {
+            std::vector<double> max_abs(V, 0.0);
+            tbb::parallel_for(std::size_t(0), V, [&](std::size_t i) {
+                const ViewTable tab = t.field.view_table(i);
+                float m = 0.0f;
+                for (std::size_t x = 0; x < R * P; ++x) m = std::max(m, std::abs(tab.q[x]));
+                max_abs[i] = double(m);
+            });
+            for (std::size_t i = 0; i < V; ++i) {
+                const AffineView<double> a(t.field.matrices()[i]);
+                mag += t.field.weights()[i] * max_abs[i];
+                span_max = std::max(span_max, eta(a) + hv(a));
+            }
+        }
+        const double mg = (kSumMargin + kRunMargin + 0x1p-21 * (1.0 + span_max)) * mag + 1e-30;
+        const double H[3] = {half(0), half(1), half(2)};
+        enum { kQ, kUlo, kUhi, kVlo, kVhi, kArrays };
+        // Groups in rounds of a few per thread, progress and cancellation between rounds on this
+        // thread (a leaf is written only once its group is done, so a cancelled call leaves
+        // every leaf conservative).
+        const std::size_t round = 4;
+        for (std::size_t g0 = 0; g0 < groups; g0 += round) {
+        tbb::parallel_for(g0, std::min(groups, g0 + round), [&](std::size_t grp) {
+            const std::size_t z0 = grp * G, g_count = std::min(G, n - z0);
+            bool slab_skip[G] = {};
+            for (std::size_t g = g_count; g < G; ++g) slab_skip[g] = true;  // padding
+            // (1) env[((i * kArrays + array) * P + c) * G + g]
+            std::vector<float> env(V * kArrays * P * G, 0.0f);
+            for (std::size_t i = 0; i < V; ++i) {
+                const AffineView<double> a(t.field.matrices()[i]);
+                const ViewTable tab = t.field.view_table(i);
+                const double hvv = hv(a);
+                float* e = env.data() + i * kArrays * P * G;
+                for (std::size_t g = 0; g < g_count; ++g) {
+                    if (slab_skip[g]) continue;
+                    const double zc = t.edge(2, z0 + g) + 0.5 * t.cells.h[2];
+                    const double tc = a.v_z_only(zc) - 0.5 + t.av, t_lo = tc - hvv, t_hi = tc + hvv;
+                    if (!(t_lo >= 0.0 && t_hi <= double(R - 1))) {  // taps clamped at the table's ends
+                        slab_skip[g] = true;
+                        continue;
+                    }
+                    const std::size_t r_lo = std::min(std::size_t(t_lo), R - 2), r_hi = std::min(std::size_t(t_hi), R - 2);
+                    const std::size_t rc = std::min(std::size_t(tc), R - 2);
+                    const float fr = float(tc - double(rc));
+                    const float* a0 = tab.q + rc * P;
+                    for (std::size_t c = 0; c < P; ++c) {
+                        e[(kQ * P + c) * G + g] = a0[c] + fr * (a0[c + P] - a0[c]);
+                        float ul = kInf, uh = -kInf, vl = kInf, vh = -kInf;
+                        for (std::size_t r = r_lo; r <= r_hi + 1; ++r) {
+                            const float* row = tab.q + r * P;
+                            if (c + 1 < P) {
+                                const float d = row[c + 1] - row[c];
+                                ul = std::min(ul, d);
+                                uh = std::max(uh, d);
+                            }
+                            if (r <= r_hi) {
+                                const float d = row[c + P] - row[c];
+                                vl = std::min(vl, d);
+                                vh = std::max(vh, d);
+                            }
+                        }
+                        e[(kUlo * P + c) * G + g] = ul;
+                        e[(kUhi * P + c) * G + g] = uh;
+                        e[(kVlo * P + c) * G + g] = vl;
+                        e[(kVhi * P + c) * G + g] = vh;
+                    }
+                }
+            }
+            bool any_slab = false;
+            for (std::size_t g = 0; g < g_count; ++g) any_slab = any_slab || !slab_skip[g];
+            if (!any_slab) return;
+            // (2) per lattice row iy: sums[(array * n + ix) * G + g]
+            std::vector<double> F(n * G), Gx(n * G), Gy(n * G), Gz(n * G), Rr(n * G);
+            std::vector<unsigned char> skip(n);
+            for (std::size_t iy = 0; iy < n; ++iy) {
+                bool any = false;
+                for (std::size_t ix = 0; ix < n; ++ix) {  // columns whose leaves are all empty need nothing
+                    bool col = false;
+                    for (std::size_t g = 0; g < g_count; ++g) {
+                        const std::size_t leaf = (z0 + g) * nn + iy * n + ix;
+                        col = col || lo[leaf] <= hi[leaf];
+                    }
+                    skip[ix] = col ? 0 : 1;
+                    any = any || col;
+                }
+                if (!any) continue;
+                std::fill(F.begin(), F.end(), 0.0);
+                std::fill(Gx.begin(), Gx.end(), 0.0);
+                std::fill(Gy.begin(), Gy.end(), 0.0);
+                std::fill(Gz.begin(), Gz.end(), 0.0);
+                std::fill(Rr.begin(), Rr.end(), 0.0);
+                const double yc = t.edge(1, iy) + 0.5 * t.cells.h[1];
+                for (std::size_t i = 0; i < V; ++i) {
+                    const AffineView<double> a(t.field.matrices()[i]);
+                    const double w = t.field.weights()[i], et = eta(a);
+                    const double gu_x = 0.5 * w * a.u_x, gu_y = 0.5 * w * a.u_y, gv_z = 0.5 * w * a.v_z;
+                    const double wr_u = 0.5 * w * et, wr_v = 0.5 * w * hv(a);
+                    const float* e = env.data() + i * kArrays * P * G;
+                    const float *eq = e + kQ * P * G, *eul = e + kUlo * P * G, *euh = e + kUhi * P * G,
+                                *evl = e + kVlo * P * G, *evh = e + kVhi * P * G;
+                    for (std::size_t ix = 0; ix < n; ++ix) {
+                        if (skip[ix]) continue;
+                        const double xc = t.edge(0, ix) + 0.5 * t.cells.h[0];
+                        const double sc = a.u_xy(xc, yc) - 0.5 + t.au, s_lo = sc - et, s_hi = sc + et;
+                        if (!(s_lo >= 0.0 && s_hi <= double(P - 1))) {
+                            skip[ix] = 1;
+                            continue;
+                        }
+                        const std::size_t k_lo = std::min(std::size_t(s_lo), P - 2), k_hi = std::min(std::size_t(s_hi), P - 2);
+                        const std::size_t kc = std::min(std::size_t(sc), P - 2);
+                        const float fc = float(sc - double(kc));
+                        float ul[G], uh[G], vl[G], vh[G];
+                        for (std::size_t g = 0; g < G; ++g) {
+                            ul[g] = eul[k_lo * G + g];
+                            uh[g] = euh[k_lo * G + g];
+                            vl[g] = std::min(evl[k_lo * G + g], evl[(k_hi + 1) * G + g]);
+                            vh[g] = std::max(evh[k_lo * G + g], evh[(k_hi + 1) * G + g]);
+                        }
+                        for (std::size_t c = k_lo + 1; c <= k_hi; ++c)
+                            for (std::size_t g = 0; g < G; ++g) {
+                                ul[g] = std::min(ul[g], eul[c * G + g]);
+                                uh[g] = std::max(uh[g], euh[c * G + g]);
+                                vl[g] = std::min(vl[g], evl[c * G + g]);
+                                vh[g] = std::max(vh[g], evh[c * G + g]);
+                            }
+                        const float* q0 = eq + kc * G;
+                        double* __restrict f = F.data() + ix * G;
+                        double* __restrict gx = Gx.data() + ix * G;
+                        double* __restrict gy = Gy.data() + ix * G;
+                        double* __restrict gz = Gz.data() + ix * G;
+                        double* __restrict rr = Rr.data() + ix * G;
+                        for (std::size_t g = 0; g < G; ++g) {
+                            const double su = double(ul[g]) + double(uh[g]), sv = double(vl[g]) + double(vh[g]);
+                            f[g] += w * double(q0[g] + fc * (q0[G + g] - q0[g]));
+                            gx[g] += gu_x * su;
+                            gy[g] += gu_y * su;
+                            gz[g] += gv_z * sv;
+                            rr[g] += wr_u * (double(uh[g]) - double(ul[g])) + wr_v * (double(vh[g]) - double(vl[g]));
+                        }
+                    }
+                }
+                for (std::size_t g = 0; g < g_count; ++g) {
+                    if (slab_skip[g]) continue;
+                    for (std::size_t ix = 0; ix < n; ++ix) {
+                        const std::size_t leaf = (z0 + g) * nn + iy * n + ix, x = ix * G + g;
+                        if (skip[ix] || !(lo[leaf] <= hi[leaf])) continue;
+                        const double half_width =
+                            std::abs(Gx[x]) * H[0] + std::abs(Gy[x]) * H[1] + std::abs(Gz[x]) * H[2] + Rr[x] + mg;
+                        const float tl = round_down(F[x] - half_width), th = round_up(F[x] + half_width);
+                        // Two bounds of one set of values are disjoint only if the leaf has no value
+                        // at all: keep the footprint bound then rather than call it empty on rounding.
+                        if (tl > hi[leaf] || th < lo[leaf]) continue;
+                        lo[leaf] = std::max(lo[leaf], tl);
+                        hi[leaf] = std::min(hi[leaf], th);
+                    }
+                }
+            }
+        });
+            const double done = double(std::min(groups, g0 + round)) / double(groups);
+            if (progress && !progress(done))
+                throw_error<Cancelled>("MinMaxOctree.tightened: cancelled after ", std::min(groups, g0 + round), " of ",
+                                       groups, " slab groups");
+        }
+    }
+};
+
 // The range of a kernel's interpolant over the detector rectangle [ulo, uhi] x [vlo, vhi]
 // (pixels): the hull of the taps it reads (per-row sparse tables), widened by the kernel's lobe.
 void taps_rect_range(const Footprints& t, const std::vector<SparseMinMax>& rowsp, double lobe, double ulo,
@@ -707,6 +928,18 @@ void ProjectionField::range_over_cells(const CellLattice& cells, float* lo, floa
         accumulate_slabs(t, TapsHull(t), lo, hi);
     }
     if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
+}
+
+bool ProjectionField::tighten_cells(const CellLattice& cells, float* lo, float* hi,
+                                    const ProgressCallback& progress) const {
+    if (m_projective || m_options.interpolation != Interpolation::linear) return false;
+    for (const ViewMatrix& mat : m_matrices)
+        if (!AffineView<double>(mat).separates_z()) return false;
+    const Footprints t(*this, cells);
+    const FirstOrderBilinear first_order{t};
+    if (!first_order.applies()) return false;
+    first_order.tighten(lo, hi, progress);
+    return true;
 }
 
 std::array<float, 2> ProjectionField::range_over(const Aabb& box) const {

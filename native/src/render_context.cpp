@@ -68,6 +68,15 @@ std::shared_ptr<const MinMaxOctree> RenderContext::octree(int depth, bool* built
     return tree;
 }
 
+std::shared_ptr<const MinMaxOctree> RenderContext::tightened(int depth, const ProgressCallback& progress) {
+    std::lock_guard<std::mutex> lock(m_mutex);  // held during the tightening, as during a build
+    auto it = m_octrees.find(depth);
+    if (it == m_octrees.end())
+        throw_error<InvalidArgument>("RenderContext.tightened: no octree of depth ", depth, " is held");
+    if (!it->second->tight()) it->second = std::make_shared<const MinMaxOctree>(it->second->tightened(*m_field, progress));
+    return it->second;
+}
+
 RenderContext::OctreeUse RenderContext::octree_for(const Camera& camera, const RenderSettings& settings,
                                                    const std::atomic<bool>* cancel) {
     OctreeUse use;
@@ -83,11 +92,17 @@ RenderContext::OctreeUse RenderContext::octree_for(const Camera& camera, const R
     const ProgressCallback poll = [cancel](double) { return !(cancel && cancel->load()); };
     const auto t = Clock::now();
     bool built = false;
-    use.tree = octree(octree_depth(camera, settings), &built, poll);
-    if (!built) ++m_reusing_renders;
-    use.stage.seconds = built ? seconds_since(t) : 0.0;
-    use.stage.skipped = !built;
-    use.stage.note = (built ? "built " : "cached from an earlier render, ") + describe(*use.tree);
+    const int depth = octree_depth(camera, settings);
+    use.tree = octree(depth, &built, poll);
+    const std::size_t reusing = built ? m_reusing_renders.load() : ++m_reusing_renders;
+    const bool tighten = !built && !use.tree->tight() && reusing >= kTightenAfter;
+    if (tighten) use.tree = tightened(use.tree->depth(), poll);
+    use.stage.seconds = built || tighten ? seconds_since(t) : 0.0;
+    use.stage.skipped = !built && !tighten;
+    use.stage.note = (built     ? "built "
+                      : tighten ? "tightened (first-order leaf bounds) after " + std::to_string(reusing) + " renders reused it, "
+                                : "cached from an earlier render, ") +
+                     describe(*use.tree);
     return use;
 }
 

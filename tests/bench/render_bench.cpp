@@ -37,7 +37,7 @@ struct Scene {
     std::unique_ptr<ProjectionSet> set;
     std::unique_ptr<ProjectionField> d2vr;
     std::unique_ptr<GridField> grid;
-    std::unique_ptr<MinMaxOctree> d2vr_tree, grid_tree;
+    std::unique_ptr<MinMaxOctree> d2vr_tree, grid_tree, d2vr_tight;
     Camera camera;
     double scan_s = 0, grid_s = 0;
 };
@@ -60,6 +60,7 @@ Scene& scene() {
         x.grid = std::make_unique<GridField>(GridField::reconstruct(*x.d2vr, {128, 128, 128}, x.d2vr->bounds()));
         x.grid_s = x.grid->reconstruction_seconds();
         x.d2vr_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.d2vr));
+        x.d2vr_tight = std::make_unique<MinMaxOctree>(x.d2vr_tree->tightened(*x.d2vr));
         x.grid_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.grid));
         // The cylinder r <= 1, |z| <= 1 fills the view: frame the sphere around it (radius sqrt 2),
         // the box [-0.82, 0.82]^3 (whose bounding sphere has radius 0.82 sqrt 3 = 1.42).
@@ -89,8 +90,11 @@ RenderSettings settings_for(RenderMode mode, bool octree) {
     return s;
 }
 
+// Arg octree: 0 none, 1 the built tree, 2 (D2VR) the tree tightened as a RenderContext does
+// after kTightenAfter reusing renders.
 void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, RenderMode mode) {
     const bool octree = state.range(0) != 0;
+    if (state.range(0) == 2) tree = scene().d2vr_tight.get();
     const RenderSettings s = settings_for(mode, octree);
     RenderStats st;
     double render_s = 0;
@@ -149,6 +153,16 @@ void BM_D2vrStride(benchmark::State& state) {
     state.counters["rms"] = std::sqrt(sq / double(img.rgba.size()));
     state.counters["max_err"] = mx;
     state.counters["samples"] = double(st.samples);
+}
+
+// MinMaxOctree::tightened of the scene's D2VR octree (first-order leaf bounds).
+void BM_OctreeTightenD2vr(benchmark::State& state) {
+    const double cpu0 = process_cpu_s();
+    for (auto _ : state) {
+        const MinMaxOctree t = scene().d2vr_tree->tightened(*scene().d2vr);
+        benchmark::DoNotOptimize(t.node_count());
+    }
+    state.counters["cpu_s"] = (process_cpu_s() - cpu0) / double(state.iterations());
 }
 
 // Isosurface frame time against the octree depth (the tree is built before the timing).
@@ -264,15 +278,16 @@ void BM_SceneSetup(benchmark::State& state) {
 }  // namespace
 
 BENCHMARK(BM_SceneSetup)->Iterations(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK(BM_D2vrDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrDvr)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrDrr)->ArgName("octree")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_GridDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrStride)->ArgNames({"mode", "stride", "inv_threshold"})->ArgsProduct({{0, 1, 2}, {2}, {64, 16}})
     ->Args({0, 4, 0})->Args({1, 4, 0})->Args({2, 4, 0})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrIsoDepth)->ArgName("depth")->Arg(5)->Arg(6)->Arg(7)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_OctreeTightenD2vr)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_ProjectionFieldBuild)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_FirstIsoImage)->ArgName("stride")->Arg(1)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);

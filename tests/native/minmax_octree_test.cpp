@@ -17,6 +17,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <cstdio>
 #include <random>
 
 using namespace d2vr;
@@ -535,4 +536,55 @@ TEST(MinMaxOctree, RangeOverOneBoxIsConservative) {
     // A box outside the grid is empty.
     const auto e = grid.range_over(Aabb{{5, 5, 5}, {6, 6, 6}});
     EXPECT_FALSE(e[0] <= e[1]);
+}
+
+// First-order leaf bounds (ProjectionField::tighten_cells, MinMaxOctree::tightened): still
+// conservative at random points of random nodes, never wider than the footprint bounds, narrower
+// on average on the smooth phantoms, and the same leaves where the field has no such model.
+TEST(MinMaxOctree, TightenedBoundsAreConservativeAndNarrower) {
+    for (int ph = 0; ph < 3; ++ph) {
+        const ProjectionField f = d2vr_field(ph, Interpolation::linear);
+        const MinMaxOctree t = MinMaxOctree::build(f, 5);  // leaves of ~0.75 detector pixels
+        const MinMaxOctree tt = t.tightened(f);
+        EXPECT_FALSE(t.tight());
+        EXPECT_TRUE(tt.tight());
+        check_bounds(f, tt, 500 + std::uint32_t(ph), "tightened phantom " + std::to_string(ph));
+        std::vector<float> lo, hi, tlo, thi;
+        t.level_bounds(5, lo, hi);
+        tt.level_bounds(5, tlo, thi);
+        double w = 0, tw = 0;
+        std::size_t finite = 0, narrower = 0;
+        for (std::size_t q = 0; q < lo.size(); ++q) {
+            ASSERT_GE(tlo[q], lo[q]);
+            ASSERT_LE(thi[q], hi[q]);
+            if (!(lo[q] <= hi[q])) {
+                EXPECT_FALSE(tlo[q] <= thi[q]);  // empty stays empty
+                continue;
+            }
+            ++finite;
+            w += double(hi[q]) - double(lo[q]);
+            tw += double(thi[q]) - double(tlo[q]);
+            narrower += thi[q] - tlo[q] < hi[q] - lo[q];
+        }
+        ASSERT_GT(finite, 1000u);
+        // Measured (24 views of 20 x 24): ML 32 % of the leaves narrower, the widths' sum -1.2 %;
+        // Shepp-Logan none (its edges' slopes vary too much across a footprint); Gaussians 48 %,
+        // -10.5 %. The smooth phantoms must gain; none may lose.
+        EXPECT_LE(tw, w) << "phantom " << ph;
+        if (ph == 0) EXPECT_GT(narrower, finite / 5);
+        if (ph == 2) {
+            EXPECT_GT(narrower, finite / 3);
+            EXPECT_LT(tw, 0.95 * w);
+        }
+    }
+    // Catmull-Rom has no first-order model here: the same leaves, marked tight.
+    const ProjectionField cr = d2vr_field(0, Interpolation::catmull_rom);
+    const MinMaxOctree t = MinMaxOctree::build(cr, 5), tt = t.tightened(cr);
+    std::vector<float> lo, hi, tlo, thi;
+    t.level_bounds(5, lo, hi);
+    tt.level_bounds(5, tlo, thi);
+    EXPECT_EQ(lo, tlo);
+    EXPECT_EQ(hi, thi);
+    EXPECT_TRUE(tt.tight());
+    EXPECT_THROW(t.tightened(d2vr_field(1, Interpolation::catmull_rom)), InvalidArgument);  // another field
 }

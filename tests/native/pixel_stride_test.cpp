@@ -120,7 +120,9 @@ TEST(PixelStride, CastPixelsAreExactAndTheRestInterpolateTheirBlock) {
                 std::size_t refined = 0;
                 check_against_full(full, img, st, stride, thr, what, refined);
                 if (HasFatalFailure()) return;
-                if (thr == 0.0) EXPECT_GT(refined, 0u) << what;  // the objects' edges differ
+                if (thr == 0.0) {
+                    EXPECT_GT(refined, 0u) << what;  // the objects' edges differ
+                }
                 if (!full.depth.empty() && thr >= 0 && thr < 1.0) {
                     // iso: a block is interpolated only where its corners all hit or all miss.
                     for (std::size_t p = 0; p < full.depth.size(); ++p)

@@ -112,3 +112,26 @@ TEST(RenderContext, SkippedScenesBuildNothingAndSayWhy) {
     EXPECT_NE(st.stage("octree build")->note.find("not useful for drr"), std::string::npos);
     EXPECT_TRUE(ctx.octree_depths().empty());
 }
+
+TEST(RenderContext, TightensATreeManyRendersReuseWithoutChangingTheImage) {
+    const ProjectionField f(blob_scan(), {});
+    const Camera cam = Camera::frame_box(f.bounds(), 0.6, 0.4, 20, 16, CameraType::perspective);
+    RenderContext ctx(f);
+    RenderSettings s = iso();
+    s.octree_depth = 4;  // fixed: the automatic depth deepens as renders reuse the field
+    RenderStats st;
+    const RenderImage first = render(ctx, cam, s, &st);
+    EXPECT_NE(st.stage("octree build")->note.find("built"), std::string::npos);
+    std::size_t tightened_at = 0;
+    for (std::size_t k = 1; k <= RenderContext::kTightenAfter + 2; ++k) {
+        const RenderImage img = render(ctx, cam, s, &st);
+        ASSERT_EQ(img.rgba, first.rgba) << "render " << k;  // culling never changes an image
+        if (st.stage("octree build")->note.rfind("tightened", 0) == 0) {
+            EXPECT_EQ(tightened_at, 0u) << "tightened twice";
+            tightened_at = k;
+            EXPECT_FALSE(st.stage("octree build")->skipped);
+        }
+    }
+    EXPECT_EQ(tightened_at, RenderContext::kTightenAfter);
+    EXPECT_TRUE(ctx.octree(st.octree_depth)->tight());
+}

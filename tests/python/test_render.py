@@ -307,3 +307,21 @@ def test_pixel_stride_casts_a_lattice_and_reports_what_it_interpolated(gauss_fie
     with pytest.raises(d2vr.InvalidArgument, match="pixel_stride must be in 1..64"):
         s.pixel_stride = 0
         d2vr.render(field, cam, s)
+
+
+def test_octree_tightened_keeps_the_image_and_narrows_the_leaves(gauss_field):
+    _, field = gauss_field
+    tree = d2vr.MinMaxOctree.build(field, 4)
+    tight = tree.tightened(field)
+    assert not tree.tight and tight.tight
+    lo, hi = tree.bounds(4)
+    tlo, thi = tight.bounds(4)
+    ok = lo <= hi
+    assert (tlo[ok] >= lo[ok]).all() and (thi[ok] <= hi[ok]).all()
+    assert (thi - tlo)[ok].sum() < (hi - lo)[ok].sum()
+    cam = camera_for(field, size=20)
+    s = d2vr.RenderSettings(mode="iso", culling="on")
+    s.iso_value = 0.3
+    a, _ = d2vr.render(field, cam, s, octree=tree)
+    b, _ = d2vr.render(field, cam, s, octree=tight)
+    np.testing.assert_array_equal(a, b)

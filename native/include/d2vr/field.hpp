@@ -88,6 +88,12 @@ public:
     /// 0.95 and may cancel (Cancelled is thrown).
     virtual void range_over_cells(const CellLattice& cells, float* lo, float* hi,
                                   const ProgressCallback& progress = {}) const;
+    /// Narrows range_over_cells' bounds lo, hi of the same lattice with a costlier model (still
+    /// conservative); false, leaving them as they are, where the field has none (the default).
+    /// `progress` gets fractions up to 1 and may cancel (Cancelled is thrown; lo, hi are then
+    /// partly narrowed, still conservative).
+    virtual bool tighten_cells(const CellLattice& cells, float* lo, float* hi,
+                               const ProgressCallback& progress = {}) const;
     /// Leaf width, in texels of sampling_pitch_mm, the octree's automatic depth aims at (D2VR
     /// bounds are sums over views and tighten only with small footprints: 1; grids: 4).
     virtual double octree_leaf_texels() const { return 4.0; }

@@ -36,6 +36,12 @@ public:
     /// Builds the octree of a field that bounds its range; depth 0 picks automatic_depth(field).
     /// Throws InvalidArgument for other fields (e.g. analytic ones).
     static MinMaxOctree build(const Field& field, int depth = 0, const ProgressCallback& progress = {});
+    /// This octree with `field`'s tighter leaf bounds (Field::tighten_cells, the inner nodes
+    /// propagated again; the same leaves where the field has no tighter model). tight() is set
+    /// either way, so an owner asks once. InvalidArgument if it was not built for `field`.
+    MinMaxOctree tightened(const Field& field, const ProgressCallback& progress = {}) const;
+    /// Whether this octree is the result of tightened().
+    bool tight() const { return m_tight; }
     /// The depth `build` picks for a field: leaves about `leaf_texels` texels of
     /// field.sampling_pitch_mm() wide (0: field.octree_leaf_texels(), 1 detector pixel for D2VR,
     /// 4 voxels for grids), between 1 and 7; 5 for fields with no pitch.
@@ -119,6 +125,7 @@ private:
     std::array<std::array<double, 3>, kMaxDepth + 1> m_cell{};  // per level, per axis
     double m_build_seconds = 0.0;
     FieldSignature m_signature;  // empty name: made from given leaves
+    bool m_tight = false;
 };
 
 /// Front-to-back walk of a ray through an octree: yields either a node the caller culls (whole

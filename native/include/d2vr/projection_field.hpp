@@ -151,6 +151,10 @@ public:
     std::array<float, 2> range_over(const Aabb& box) const override;
     void range_over_cells(const CellLattice& cells, float* lo, float* hi,
                           const ProgressCallback& progress = {}) const override;
+    /// First-order leaf bounds (projection_field_bounds.cpp): linear interpolation, parallel
+    /// beam, leaves of at most a few detector pixels; false otherwise.
+    bool tighten_cells(const CellLattice& cells, float* lo, float* hi,
+                       const ProgressCallback& progress = {}) const override;
     /// 1 detector pixel: the bounds are sums over views and tighten only with small footprints.
     double octree_leaf_texels() const override { return 1.0; }
     /// Cone beam: each leaf's footprint is a rectangle scanned per view: ~50 ns per leaf and view

@@ -53,14 +53,22 @@ public:
     /// Decides whether the scene culls (culling_skip_reason) and at which depth (octree_depth),
     /// and gives the octree of that depth: built here on first use (stage timed, note "built
     /// depth D, N nodes") or reused (stage skipped, note "cached from an earlier render, ...").
+    /// Once kTightenAfter renders have reused a tree (an orbit, an animation), it is replaced by
+    /// its MinMaxOctree::tightened() (stage timed, note "tightened ..."): tighter leaves cost ~4
+    /// builds once and cut the later frames' samples by 10-21 % (render_bench's scene), which
+    /// repays them within about 8 (MIP) to 20 (iso) frames, so a first image never pays for it.
     /// `cancel` (optional) is polled during a build (Cancelled). Throws InvalidArgument for
     /// culling = on with a field that has no octree.
     OctreeUse octree_for(const Camera& camera, const RenderSettings& settings, const std::atomic<bool>* cancel = nullptr);
+    static constexpr std::size_t kTightenAfter = 12;
 
     /// The octree of `depth` (1..MinMaxOctree::kMaxDepth; 0 = automatic_depth), built on first
     /// use; `built` (optional) says whether this call built it. InvalidArgument for fields
     /// MinMaxOctree::supports refuses.
     std::shared_ptr<const MinMaxOctree> octree(int depth, bool* built = nullptr, const ProgressCallback& progress = {});
+    /// The octree of `depth` tightened (MinMaxOctree::tightened), replacing the one held; the
+    /// held one if already tight. InvalidArgument if none of that depth is held.
+    std::shared_ptr<const MinMaxOctree> tightened(int depth, const ProgressCallback& progress = {});
 
     /// Makes the field's gradient tables (Field::prepare_gradients: ProjectionField's derivative
     /// projections) and gives the "derivative projections" stage: timed when it made something,
