@@ -56,7 +56,7 @@ public:
     /// Once kTightenAfter renders have reused a tree (an orbit, an animation), it is replaced by
     /// its MinMaxOctree::tightened() (stage timed, note "tightened ..."): tighter leaves cost ~4
     /// builds once and cut the later frames' samples by 10-21 % (render_bench's scene), which
-    /// repays them within about 8 (MIP) to 20 (iso) frames, so a first image never pays for it.
+    /// repays them within about 6 (MIP) to 18 (iso) frames, so a first image never pays for it.
     /// `cancel` (optional) is polled during a build (Cancelled). Throws InvalidArgument for
     /// culling = on with a field that has no octree.
     OctreeUse octree_for(const Camera& camera, const RenderSettings& settings, const std::atomic<bool>* cancel = nullptr);
