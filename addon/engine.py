@@ -5,7 +5,8 @@ Result. Every visible D2VR object is rendered (rendering.render_scene); other ob
 The Render Result holds the native image unchanged (premultiplied linear RGBA, flipped to
 Blender's bottom-up rows), so it equals d2vr.render for the same camera pixel for pixel.
 Renders of COARSE_MIN_PIXELS and more first show a coarse image (every 4th pixel cast, the rest
-interpolated: RenderSettings.pixel_stride) while the full one renders (Scene.d2vr.coarse_first);
+interpolated: RenderSettings.pixel_stride) while the full one renders (Scene.d2vr.coarse_first;
+not in background mode, where nobody sees it);
 Scene.d2vr.pixel_stride > 1 makes the final image a draft (refined where neighbours differ).
 """
 from __future__ import annotations
@@ -22,6 +23,12 @@ from . import camera, native, rendering
 # given this share of the progress bar (its rays are about 1/16 of the full render's).
 COARSE_MIN_PIXELS = 512 * 512
 COARSE_SHARE = 0.08
+
+
+def _someone_watches() -> bool:
+    """Whether an intermediate image can be seen: not in `blender -b` (stills and animations
+    there would pay for a coarse image nobody looks at)."""
+    return not bpy.app.background
 
 
 def _write_result(result, image) -> None:
@@ -52,7 +59,8 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
         result = self.begin_result(0, 0, rx, ry)
         try:
             draft = rendering.scene_draft(scene)
-            coarse = scene.d2vr.coarse_first and rx * ry >= COARSE_MIN_PIXELS and (draft is None or draft[0] < 4)
+            coarse = (scene.d2vr.coarse_first and rx * ry >= COARSE_MIN_PIXELS and (draft is None or draft[0] < 4)
+                      and _someone_watches())
             image = self._render_image(depsgraph, scene, (rx, ry), (4, -1.0), (0.0, COARSE_SHARE)) if coarse else 0
             if image is not None:  # None: cancelled during the coarse image
                 if coarse:

@@ -198,7 +198,7 @@ class D2VR_PG_scene(bpy.types.PropertyGroup):
                                            "F12 renders the full size")
     coarse_first: BoolProperty(name="Coarse image first", default=True,
                                description="F12 shows an image from every 4th pixel (about 1/16 of the rays) "
-                                           "before the full render, for renders of 512 x 512 pixels and more")
+                                           "before the full render, for renders of 512 x 512 pixels and more (not in background mode)")
     pixel_stride: IntProperty(name="Pixel stride", default=1, min=1, max=16,
                               description="Draft renders: cast every n-th pixel, cast in full only the blocks whose "
                                           "corners differ by more than the threshold and interpolate the rest "

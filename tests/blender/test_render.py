@@ -66,6 +66,10 @@ def test_large_renders_show_a_coarse_image_first_and_end_exact(scene, tmp_path, 
     real = engine._write_result
     monkeypatch.setattr(engine, "_write_result", lambda result, image: (written.append(image.copy()), real(result, image)))
     obj = framed_scene(scene, "ISO", w=512, h=512)
+    render_to_array(scene, str(tmp_path / "background.exr"))
+    assert len(written) == (1 if bpy.app.background else 2)  # blender -b: nobody sees a coarse image
+    written.clear()
+    monkeypatch.setattr(engine, "_someone_watches", lambda: True)
     got = render_to_array(scene, str(tmp_path / "big.exr"))
     want = native_image(scene, obj)
     np.testing.assert_array_equal(got, want)
