@@ -185,6 +185,9 @@ MinMaxOctree MinMaxOctree::tightened(const Field& field, const ProgressCallback&
         throw_error<InvalidArgument>("MinMaxOctree.tightened: the octree was built for field '", m_signature.name,
                                      "', not for '", field.name(), "'; expected the field it bounds");
     const std::size_t n = std::size_t(1) << m_depth;
+    // The new tree beside this one, as a build holds it (the old one is freed by its owner after).
+    const Bytes bytes = estimate_bytes(m_depth);
+    check_allocation("MinMaxOctree.tightened", {{"leaf bounds", bytes.leaf_bounds}, {"nodes", bytes.held}});
     std::vector<float> lo, hi;
     level_bounds(m_depth, lo, hi);
     field.tighten_cells(CellLattice::over(m_box, n), lo.data(), hi.data(), progress);
