@@ -37,10 +37,12 @@ report: build
 	$(PY) samples/report.py --out out
 
 # The native suite (stability cases and the seeded property sweep included) under ASan + UBSan.
+# alloc_dealloc_mismatch=0: Debian 12's libstdc++ (GCC 12) hands std::stable_sort's temporary
+# buffer from nothrow operator new to a sized delete that ASan sees as free(); nothing of ours.
 sanitize: deps
 	cmake -S . -B build-sanitize -DCMAKE_BUILD_TYPE=RelWithDebInfo -DD2VR_SANITIZE=ON -DD2VR_BUILD_BENCH=OFF -DPython3_EXECUTABLE=$(PY)
 	cmake --build build-sanitize -j $(JOBS) --target d2vr_tests
-	cd build-sanitize && ctest --output-on-failure -L native -j $(JOBS)
+	cd build-sanitize && ASAN_OPTIONS=alloc_dealloc_mismatch=0 ctest --output-on-failure -L native -j $(JOBS)
 
 # libFuzzer on the manifest parser and the frame readers (clang, ASan + UBSan), FUZZ_SECONDS each.
 FUZZ_SECONDS ?= 120
