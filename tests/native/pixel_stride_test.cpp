@@ -3,6 +3,7 @@
 // full render's pixel exactly, every other pixel is the bilinear interpolation of its block's
 // corners, blocks are refined exactly where their corners differ by more than the threshold, and
 // the stats count what was cast. Checked against the full render, recomputed here independently.
+#include <d2vr/cone_geometry.hpp>
 #include <d2vr/error.hpp>
 #include <d2vr/grid_field.hpp>
 #include <d2vr/phantom.hpp>
@@ -203,8 +204,20 @@ TEST(PixelStride, ProgressRisesToOneAcrossBothPasses) {
 TEST(MipSeeding, ImageIsTheUnseededRenderBitForBit) {
     const ProjectionField field = blob_field();
     const GridField grid = GridField::reconstruct(field, {20, 20, 20}, field.bounds());
+    // Cone beam too: the floor argument holds for any field the octree bounds.
+    CircularConeGeometry g;
+    for (int i = 0; i < 32; ++i) g.angles_rad.push_back(2.0 * 3.14159265358979 * i / 32);
+    g.source_origin_mm = 6.0;
+    g.source_detector_mm = 9.0;
+    g.du_mm = g.dv_mm = 0.12;
+    ScanOptions so;
+    so.rows = 20;
+    so.cols = 24;
+    const GaussianPhantom ph({Gaussian{{0.2, -0.1, 0.0}, 0.3, 1.0}, Gaussian{{-0.35, 0.25, 0.2}, 0.15, 0.8}}, kBox);
+    const ProjectionField cone(scan(ph, g, so));
     std::uint64_t recast = 0, seeded_samples = 0, plain_samples = 0;
-    for (const Field* f : {static_cast<const Field*>(&field), static_cast<const Field*>(&grid)})
+    for (const Field* f : {static_cast<const Field*>(&field), static_cast<const Field*>(&grid),
+                           static_cast<const Field*>(&cone)})
         for (int view = 0; view < 4; ++view)
             for (std::size_t stride : {1u, 2u}) {
                 const Camera cam = Camera::frame_box(kBox, 0.4 + 1.3 * view, 0.5 - 0.3 * view, 37, 29,
