@@ -61,12 +61,14 @@ class D2VRRenderEngine(bpy.types.RenderEngine):
             draft = rendering.scene_draft(scene)
             coarse = (scene.d2vr.coarse_first and rx * ry >= COARSE_MIN_PIXELS and (draft is None or draft[0] < 4)
                       and _someone_watches())
-            image = self._render_image(depsgraph, scene, (rx, ry), (4, -1.0), (0.0, COARSE_SHARE)) if coarse else 0
-            if image is not None:  # None: cancelled during the coarse image
-                if coarse:
-                    _write_result(result, image)
-                    self.update_result(result)
-                image = self._render_image(depsgraph, scene, (rx, ry), draft, (COARSE_SHARE if coarse else 0.0, 1.0))
+            if coarse:
+                preview = self._render_image(depsgraph, scene, (rx, ry), (4, -1.0), (0.0, COARSE_SHARE))
+                if preview is None:  # cancelled
+                    self.end_result(result, cancel=True)
+                    return
+                _write_result(result, preview)
+                self.update_result(result)
+            image = self._render_image(depsgraph, scene, (rx, ry), draft, (COARSE_SHARE if coarse else 0.0, 1.0))
         except Exception as e:  # noqa: BLE001 - user errors reported, others re-raised after end_result
             self.end_result(result, cancel=True)
             if native.is_user_error(e):

@@ -54,7 +54,6 @@ std::vector<TileRect> PixelLattice::lattice_tiles(std::size_t ts) {
 }
 
 std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double threshold, std::size_t ts) {
-    m_refine.clear();
     m_blocks_refined = m_pixels_refined = 0;
     std::fill(m_refined.begin(), m_refined.end(), 0);
     if (threshold < 0) return {};
@@ -62,55 +61,46 @@ std::vector<TileRect> PixelLattice::refine_tiles(const RenderImage& img, double 
     std::vector<unsigned char> cast(m_w * m_h, 0);  // the pixels to cast now
     for (std::size_t b = 0; b < m_by; ++b)
         for (std::size_t a = 0; a < m_bx; ++a) {
-            const std::size_t corner[4] = {std::size_t(m_ys[b]) * m_w + m_xs[a], std::size_t(m_ys[b]) * m_w + m_xs[a + 1],
-                                           std::size_t(m_ys[b + 1]) * m_w + m_xs[a],
-                                           std::size_t(m_ys[b + 1]) * m_w + m_xs[a + 1]};
+            const Block k = block(a, b);
             bool refine = false;
             for (int ch = 0; ch < 4 && !refine; ++ch) {
-                float lo = c[4 * corner[0] + ch], hi = lo;
-                for (int k = 1; k < 4; ++k) {
-                    lo = std::min(lo, c[4 * corner[k] + ch]);
-                    hi = std::max(hi, c[4 * corner[k] + ch]);
+                float lo = c[4 * k.corner(0, m_w) + ch], hi = lo;
+                for (int q = 1; q < 4; ++q) {
+                    lo = std::min(lo, c[4 * k.corner(q, m_w) + ch]);
+                    hi = std::max(hi, c[4 * k.corner(q, m_w) + ch]);
                 }
                 refine = !(double(hi) - double(lo) <= threshold);  // NaN refines
             }
             if (!refine) continue;
             m_refined[b * m_bx + a] = 1;
             ++m_blocks_refined;
-            for (std::size_t y = m_ys[b]; y < y_end(b); ++y)
-                for (std::size_t x = m_xs[a]; x < x_end(a); ++x) {
-                    const bool on_lattice = (x == m_xs[a] || x == m_xs[a + 1]) && (y == m_ys[b] || y == m_ys[b + 1]);
-                    if (!on_lattice) cast[y * m_w + x] = 1, ++m_pixels_refined;
-                }
+            each_owned_pixel(k, [&](std::size_t x, std::size_t y) {
+                cast[y * m_w + x] = 1;
+                ++m_pixels_refined;
+            });
         }
-    return tiles_of(cast.data(), ts);
+    return m_tiles.of(cast.data(), m_w, m_h, ts);
 }
 
-std::vector<TileRect> PixelLattice::tiles_of(const unsigned char* cast, std::size_t ts) {
-    // One tile per ts x ts square of the image holding such pixels: its rays stay as coherent as a
-    // full render's (a list in block order scatters them over the image: 20-30 % slower per ray).
-    m_refine.clear();
+std::vector<TileRect> PixelTiles::of(const unsigned char* mask, std::size_t w, std::size_t h, std::size_t ts) {
+    m_list.clear();
     std::vector<TileRect> tiles;
-    for (std::size_t y0 = 0; y0 < m_h; y0 += ts)
-        for (std::size_t x0 = 0; x0 < m_w; x0 += ts) {
-            const std::size_t first = m_refine.size();
-            for (std::size_t y = y0; y < std::min(m_h, y0 + ts); ++y)
-                for (std::size_t x = x0; x < std::min(m_w, x0 + ts); ++x)
-                    if (cast[y * m_w + x]) m_refine.push_back(std::uint32_t(y * m_w + x));
-            if (m_refine.size() > first) tiles.push_back({first, 0, m_refine.size() - first, 1, m_w, nullptr});
+    for (std::size_t y0 = 0; y0 < h; y0 += ts)
+        for (std::size_t x0 = 0; x0 < w; x0 += ts) {
+            const std::size_t first = m_list.size();
+            for (std::size_t y = y0; y < std::min(h, y0 + ts); ++y)
+                for (std::size_t x = x0; x < std::min(w, x0 + ts); ++x)
+                    if (mask[y * w + x]) m_list.push_back(std::uint32_t(y * w + x));
+            if (m_list.size() > first) tiles.push_back({first, 0, m_list.size() - first, 1, w, nullptr});
         }
-    for (TileRect& t : tiles) t.list = m_refine.data();
+    for (TileRect& t : tiles) t.list = m_list.data();
     return tiles;
 }
 
 std::vector<TileRect> PixelLattice::rest_tiles(std::size_t ts) {
     std::vector<unsigned char> cast(m_w * m_h, 1);
-    for (std::size_t y : m_ys)
-        for (std::size_t x : m_xs) cast[y * m_w + x] = 0;
-    std::fill(m_refined.begin(), m_refined.end(), 1);
-    m_blocks_refined = blocks();
-    m_pixels_refined = m_w * m_h - lattice_pixels();
-    return tiles_of(cast.data(), ts);
+    mark_lattice(cast.data(), 0);
+    return m_tiles.of(cast.data(), m_w, m_h, ts);
 }
 
 void PixelLattice::mark_lattice(unsigned char* mask, unsigned char v) const {
@@ -118,19 +108,13 @@ void PixelLattice::mark_lattice(unsigned char* mask, unsigned char v) const {
         for (std::size_t x : m_xs) mask[y * m_w + x] = v;
 }
 
-std::vector<TileRect> PixelLattice::mask_tiles(const unsigned char* mask, std::size_t ts) {
-    return tiles_of(mask, ts);
-}
-
 void PixelLattice::corner_minimum(const float* value, float* out) const {
     for (std::size_t b = 0; b < m_by; ++b)
         for (std::size_t a = 0; a < m_bx; ++a) {
-            const std::size_t xa = m_xs[a], xb = m_xs[a + 1], ya = m_ys[b], yb = m_ys[b + 1];
-            const float m = std::min(std::min(value[ya * m_w + xa], value[ya * m_w + xb]),
-                                     std::min(value[yb * m_w + xa], value[yb * m_w + xb]));
-            for (std::size_t y = ya; y < y_end(b); ++y)
-                for (std::size_t x = xa; x < x_end(a); ++x)
-                    if (!((x == xa || x == xb) && (y == ya || y == yb))) out[y * m_w + x] = m;
+            const Block k = block(a, b);
+            const float m = std::min(std::min(value[k.corner(0, m_w)], value[k.corner(1, m_w)]),
+                                     std::min(value[k.corner(2, m_w)], value[k.corner(3, m_w)]));
+            each_owned_pixel(k, [&](std::size_t x, std::size_t y) { out[y * m_w + x] = m; });
         }
 }
 
@@ -141,29 +125,25 @@ void PixelLattice::interpolate(RenderImage& img) const {
     for (std::size_t b = 0; b < m_by; ++b)
         for (std::size_t a = 0; a < m_bx; ++a) {
             if (m_refined[b * m_bx + a]) continue;
-            const std::size_t xa = m_xs[a], xb = m_xs[a + 1], ya = m_ys[b], yb = m_ys[b + 1];
-            const std::size_t p00 = ya * m_w + xa, p10 = ya * m_w + xb, p01 = yb * m_w + xa, p11 = yb * m_w + xb;
-            for (std::size_t y = ya; y < y_end(b); ++y) {
-                const float fy = yb > ya ? float(y - ya) / float(yb - ya) : 0.0f;
-                for (std::size_t x = xa; x < x_end(a); ++x) {
-                    if ((x == xa || x == xb) && (y == ya || y == yb)) continue;  // a corner: cast
-                    const float fx = xb > xa ? float(x - xa) / float(xb - xa) : 0.0f;
-                    const float w[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
-                    const std::size_t q[4] = {p00, p10, p01, p11};
-                    const std::size_t p = y * m_w + x;
-                    for (int ch = 0; ch < 4; ++ch) {
-                        float v = 0.0f;
-                        for (int k = 0; k < 4; ++k) v += w[k] * c[4 * q[k] + ch];
-                        c[4 * p + ch] = v;
-                    }
-                    if (d) {  // over the corners that hit (iso); +inf where none did
-                        float v = 0.0f, ws = 0.0f;
-                        for (int k = 0; k < 4; ++k)
-                            if (std::isfinite(d[q[k]]) && w[k] > 0) v += w[k] * d[q[k]], ws += w[k];
-                        d[p] = ws > 0 ? v / ws : kInf;
-                    }
+            const Block k = block(a, b);
+            const std::size_t q[4] = {k.corner(0, m_w), k.corner(1, m_w), k.corner(2, m_w), k.corner(3, m_w)};
+            each_owned_pixel(k, [&](std::size_t x, std::size_t y) {
+                const float fx = k.xb > k.xa ? float(x - k.xa) / float(k.xb - k.xa) : 0.0f;
+                const float fy = k.yb > k.ya ? float(y - k.ya) / float(k.yb - k.ya) : 0.0f;
+                const float w[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
+                const std::size_t p = y * m_w + x;
+                for (int ch = 0; ch < 4; ++ch) {
+                    float v = 0.0f;
+                    for (int n = 0; n < 4; ++n) v += w[n] * c[4 * q[n] + ch];
+                    c[4 * p + ch] = v;
                 }
-            }
+                if (d) {  // over the corners that hit (iso); +inf where none did
+                    float v = 0.0f, ws = 0.0f;
+                    for (int n = 0; n < 4; ++n)
+                        if (std::isfinite(d[q[n]]) && w[n] > 0) v += w[n] * d[q[n]], ws += w[n];
+                    d[p] = ws > 0 ? v / ws : kInf;
+                }
+            });
         }
 }
 

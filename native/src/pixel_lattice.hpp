@@ -15,6 +15,17 @@
 
 namespace d2vr::detail {
 
+/// The pixels a W x H mask marks, as one tile per tile_size^2 square of the image that holds any:
+/// the rays of a tile stay as coherent as a full render's (a list in block order scatters them
+/// over the image: 20-30 % slower per ray). The tiles' lists live in *this until the next call.
+class PixelTiles {
+public:
+    std::vector<TileRect> of(const unsigned char* mask, std::size_t width, std::size_t height, std::size_t tile_size);
+
+private:
+    std::vector<std::uint32_t> m_list;
+};
+
 class PixelLattice {
 public:
     PixelLattice(std::size_t width, std::size_t height, std::size_t stride);
@@ -28,8 +39,6 @@ public:
     void mark_lattice(unsigned char* mask, unsigned char v) const;
     /// Every pixel not on the lattice, one tile per tile_size^2 square (lists in *this).
     std::vector<TileRect> rest_tiles(std::size_t tile_size);
-    /// The pixels with mask[p] != 0, one tile per tile_size^2 square (lists in *this).
-    std::vector<TileRect> mask_tiles(const unsigned char* mask, std::size_t tile_size);
     /// Per pixel off the lattice: the smallest of its block's four corner values (value[p] at the
     /// lattice pixels; a seeded MIP's floors).
     void corner_minimum(const float* value, float* out) const;
@@ -46,13 +55,25 @@ private:
     // Block (a, b) spans columns m_xs[a] .. m_xs[a + 1] and rows m_ys[b] .. m_ys[b + 1] (corners
     // included); it owns its non-lattice pixels x in [xs[a], xs[a + 1]) (the last block column
     // also xs[a + 1]), y alike.
-    std::size_t x_end(std::size_t a) const { return a + 2 == m_xs.size() ? m_xs[a + 1] + 1 : m_xs[a + 1]; }
-    std::size_t y_end(std::size_t b) const { return b + 2 == m_ys.size() ? m_ys[b + 1] + 1 : m_ys[b + 1]; }
+    struct Block {
+        std::size_t xa, xb, ya, yb, x_end, y_end;
+        std::size_t corner(int k, std::size_t w) const { return (k & 2 ? yb : ya) * w + (k & 1 ? xb : xa); }
+    };
+    Block block(std::size_t a, std::size_t b) const {
+        return {m_xs[a], m_xs[a + 1], m_ys[b], m_ys[b + 1], a + 2 == m_xs.size() ? m_xs[a + 1] + 1u : m_xs[a + 1],
+                b + 2 == m_ys.size() ? m_ys[b + 1] + 1u : m_ys[b + 1]};
+    }
+    // f(x, y) for every pixel block (a, b) owns that is not one of its corners.
+    template <class F>
+    void each_owned_pixel(const Block& k, F&& f) const {
+        for (std::size_t y = k.ya; y < k.y_end; ++y)
+            for (std::size_t x = k.xa; x < k.x_end; ++x)
+                if (!((x == k.xa || x == k.xb) && (y == k.ya || y == k.yb))) f(x, y);
+    }
     std::size_t m_w, m_h, m_nx, m_ny, m_bx, m_by, m_blocks_refined = 0, m_pixels_refined = 0;  // m_nx, m_ny: distinct lattice columns, rows
-    // The pixels with cast[p], in tile_size^2 squares of the image, into m_refine.
-    std::vector<TileRect> tiles_of(const unsigned char* cast, std::size_t tile_size);
-    std::vector<std::uint32_t> m_xs, m_ys, m_lattice, m_refine;
+    std::vector<std::uint32_t> m_xs, m_ys, m_lattice;
     std::vector<unsigned char> m_refined;  // per block
+    PixelTiles m_tiles;                    // the lists of refine_tiles, rest_tiles
 };
 
 }  // namespace d2vr::detail

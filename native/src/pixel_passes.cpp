@@ -57,9 +57,9 @@ private:
 
 // Casts `tiles` with floors from `corners`' lattice (its corner values in `value`), then casts
 // again the rays that did not beat their floor. Returns the number cast again.
-std::uint64_t cast_seeded(TileContext& c, const PixelLattice& corners, std::vector<TileRect> tiles,
-                          PixelLattice& lists, std::vector<float>& value, const CastTiles& cast,
-                          const ProgressCallback& progress, PixelPasses& out) {
+std::uint64_t cast_seeded(TileContext& c, const PixelLattice& corners, const std::vector<TileRect>& tiles,
+                          std::vector<float>& value, const CastTiles& cast, const ProgressCallback& progress,
+                          PixelPasses& out) {
     const std::size_t n = value.size();
     std::vector<float> floor(n, kNoValue);
     corners.corner_minimum(value.data(), floor.data());
@@ -75,7 +75,8 @@ std::uint64_t cast_seeded(TileContext& c, const PixelLattice& corners, std::vect
     for (unsigned char r : redo) again += r;
     if (again) {
         c.mip_start = value.data();  // the maximum the first cast found (kNoValue: none)
-        const std::vector<TileRect> t = lists.mask_tiles(redo.data(), c.s->tile_size);
+        PixelTiles lists;
+        const std::vector<TileRect> t = lists.of(redo.data(), c.width, c.height, c.s->tile_size);
         out.total.add(cast(t, {}));
         out.tiles += t.size();
         c.mip_start = nullptr;
@@ -111,8 +112,7 @@ PixelPasses render_pixel_passes(TileContext& c, RenderImage& img, const RenderSe
         out.tiles = coarse.size();
         const std::vector<TileRect> fine = lattice.refine_tiles(img, s.refine_threshold, ts);
         if (seed_mip && !fine.empty()) {
-            PixelLattice lists(W, H, s.pixel_stride);
-            out.recast = cast_seeded(c, lattice, fine, lists, value, cast, pp.pass(1), out);
+            out.recast = cast_seeded(c, lattice, fine, value, cast, pp.pass(1), out);
         } else if (!fine.empty()) {
             out.total.add(cast(fine, pp.pass(1)));
             out.tiles += fine.size();
@@ -154,12 +154,10 @@ PixelPasses render_pixel_passes(TileContext& c, RenderImage& img, const RenderSe
     out.total = cast(seeds, pp.pass(0));
     c.mip_value = nullptr;
     out.tiles = seeds.size();
-    PixelLattice lists(W, H, kSeedStrides[0]);
+    PixelTiles lists;
     for (std::size_t k = 1; k < levels.size(); ++k)
-        out.recast += cast_seeded(c, levels[k - 1], lists.mask_tiles(fresh[k - 1].data(), ts), lists, value, cast,
-                                  pp.pass(k), out);
-    out.recast += cast_seeded(c, levels.back(), levels.back().rest_tiles(ts), lists, value, cast,
-                              pp.pass(levels.size()), out);
+        out.recast += cast_seeded(c, levels[k - 1], lists.of(fresh[k - 1].data(), W, H, ts), value, cast, pp.pass(k), out);
+    out.recast += cast_seeded(c, levels.back(), levels.back().rest_tiles(ts), value, cast, pp.pass(levels.size()), out);
     pp.finish();
     out.rays = std::uint64_t(W) * H + out.recast;
     out.note = std::to_string(out.tiles) + " tiles; seeded MIP: " + std::to_string(levels[0].lattice_pixels()) +

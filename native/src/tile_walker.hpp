@@ -89,7 +89,7 @@ struct TileContext {
     double seg_z0 = 0, seg_z1 = 0;
     bool seg_closed_top = false, partial = false;
     std::int64_t before = 0, after = 0;
-    // Seeded MIP (mip_seeding.hpp), per pixel of the image: the maximum each ray found (out,
+    // Seeded MIP (pixel_passes.hpp), per pixel of the image: the maximum each ray found (out,
     // -inf where none), a floor below which nodes are culled from the start (in, -inf: none), and
     // whether the floor was not beaten, so the pixel must be cast again without it (out).
     // A ray cast again starts from the maximum its first cast found (mip_start, a sample of the

@@ -3,7 +3,6 @@
 // full render's pixel exactly, every other pixel is the bilinear interpolation of its block's
 // corners, blocks are refined exactly where their corners differ by more than the threshold, and
 // the stats count what was cast. Checked against the full render, recomputed here independently.
-#include <d2vr/cone_geometry.hpp>
 #include <d2vr/error.hpp>
 #include <d2vr/grid_field.hpp>
 #include <d2vr/phantom.hpp>
@@ -205,11 +204,7 @@ TEST(MipSeeding, ImageIsTheUnseededRenderBitForBit) {
     const ProjectionField field = blob_field();
     const GridField grid = GridField::reconstruct(field, {20, 20, 20}, field.bounds());
     // Cone beam too: the floor argument holds for any field the octree bounds.
-    CircularConeGeometry g;
-    for (int i = 0; i < 32; ++i) g.angles_rad.push_back(2.0 * 3.14159265358979 * i / 32);
-    g.source_origin_mm = 6.0;
-    g.source_detector_mm = 9.0;
-    g.du_mm = g.dv_mm = 0.12;
+    const CircularConeGeometry g = uniform_cone_geometry(32, 20, 24, 1.0, 1.0, 0.2);
     ScanOptions so;
     so.rows = 20;
     so.cols = 24;
