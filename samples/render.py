@@ -95,10 +95,14 @@ def run(args) -> int:
               "(slab images are composited pixel by pixel)", file=sys.stderr)
         return 2
     source = None  # slabs: what the tasks read their rows from
-    if args.set and slabbed and _parallel_set_on_disk(args.set):
-        # Never loaded whole: each slab task loads its own rows (d2vr.distributed.FileSource).
+    if slabbed:
         from d2vr import distributed as dd
-        source = dd.FileSource(args.set)
+    if args.set and slabbed:
+        try:  # a parallel-beam set on disk is never loaded whole: each slab task loads its own rows
+            source = dd.FileSource(args.set)
+        except d2vr.Error:  # cone beam (its slabs travel as vector geometries cut from the set), or unreadable
+            source = None
+    if source is not None:
         k, v, _ = source.shape()
         mid = v // 2
         pset = source.make_slab(source.slab_task_input(max(0, mid - 8), min(v, mid + 8)))
@@ -115,16 +119,12 @@ def run(args) -> int:
     else:
         phantom, pset = render_cli.phantom_set(args.phantom, args.views, args.detector, progress=bar("scanning"))
         extra["source"] = f"{args.phantom} {args.views} views of {args.detector}x{args.detector}"
-    if source is not None:
-        field = d2vr.ProjectionField(pset, interpolation=args.interpolation, filter=args.filter)
-    elif slabbed:
-        source = pset
+    if slabbed and source is None:
         # The whole field is never built: a few middle rows give the value range, the geometry the box.
+        source = dd.SetSource(pset)
         mid = pset.rows // 2
-        field = d2vr.ProjectionField(d2vr.slab_subset(pset, max(0, mid - 8), min(pset.rows, mid + 8)),
-                                     interpolation=args.interpolation, filter=args.filter)
-    else:
-        field = d2vr.ProjectionField(pset, interpolation=args.interpolation, filter=args.filter)
+        pset = d2vr.slab_subset(pset, max(0, mid - 8), min(pset.rows, mid + 8))
+    field = d2vr.ProjectionField(pset, interpolation=args.interpolation, filter=args.filter)
     if args.field == "grid":
         field = d2vr.GridField.reconstruct(field, args.grid, interpolation=args.interpolation,
                                            progress=bar(f"grid {args.grid}^3 FBP"))
@@ -133,7 +133,7 @@ def run(args) -> int:
 
     lo, hi = field.bounds
     if slabbed:
-        domain = source.domain() if hasattr(source, "domain") else d2vr.ViewDomain.of(pset)
+        domain = source.domain()
         lo, hi = list(domain.box_lo), list(domain.box_hi)
     # Frame the phantom itself (the scan's detector has a margin around it), or the field's box.
     flo, fhi = phantom.bounds if phantom is not None else (lo, hi)
@@ -165,9 +165,7 @@ def run(args) -> int:
     rgba, stats = d2vr.render(field, camera, settings, progress=bar(f"render {args.mode}"))
     wall = time.perf_counter() - t_render
 
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    exr = out.lower().endswith(".exr")
-    d2vr.write_image(out, rgba if exr else render_cli.to_display(rgba, args.mode), bits=bits)
+    _write_image(out, rgba, args.mode, bits)
     if args.stats_json:
         extra["total_wall_seconds"] = time.perf_counter() - t_start
         render_cli.write_text(args.stats_json, render_cli.stats_json(stats, wall, extra))
@@ -178,14 +176,11 @@ def run(args) -> int:
     return 0
 
 
-def _parallel_set_on_disk(path) -> bool:
-    """Whether a set on disk is parallel beam (a 1-row load says; a cone-beam set is loaded whole:
-    its slabs travel as vector geometries cut from it)."""
-    try:
-        _, rep = d2vr.load_projection_set(path, crop_rows=(0, 1), center_of_rotation_px=1.0)
-    except d2vr.Error:
-        return False
-    return rep["beam"] == "parallel"
+def _write_image(out, rgba, mode, bits) -> None:
+    """The image as PNG (display-mapped) or EXR (linear, as rendered)."""
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    exr = out.lower().endswith(".exr")
+    d2vr.write_image(out, rgba if exr else render_cli.to_display(rgba, mode), bits=bits)
 
 
 def run_slabs(args, source, camera, settings, out, bits, t_start, extra) -> int:
@@ -201,7 +196,8 @@ def run_slabs(args, source, camera, settings, out, bits, t_start, extra) -> int:
                   file=sys.stderr)
             return 2
         if args.workers:
-            cluster = distributed.LocalCluster(n_workers=args.workers, threads_per_worker=max(1, os.cpu_count() // args.workers),
+            cluster = distributed.LocalCluster(n_workers=args.workers,
+                                               threads_per_worker=max(1, (os.cpu_count() or 2) // args.workers),
                                                host="127.0.0.1", dashboard_address=None)
             client = distributed.Client(cluster)
         else:
@@ -209,8 +205,6 @@ def run_slabs(args, source, camera, settings, out, bits, t_start, extra) -> int:
     n_workers = len(client.scheduler_info()["workers"]) if client else 1
     slabs = args.slabs or 2 * n_workers
     try:
-        if settings.mode == "dvr":
-            settings.early_termination = 1.0  # a slab sees its own opacity only (docs/rendering_model.md)
         t_render = time.perf_counter()
         rgba, _ = dd.render(source, camera, settings, client=client, slabs=slabs, interpolation=args.interpolation)
         wall = time.perf_counter() - t_render
@@ -219,9 +213,7 @@ def run_slabs(args, source, camera, settings, out, bits, t_start, extra) -> int:
             client.close()
         if cluster:
             cluster.close()
-    os.makedirs(os.path.dirname(out), exist_ok=True)
-    exr = out.lower().endswith(".exr")
-    d2vr.write_image(out, rgba if exr else render_cli.to_display(rgba, args.mode), bits=bits)
+    _write_image(out, rgba, args.mode, bits)
     where = f"{n_workers} Dask worker(s)" if client else "this process"
     if args.stats_json:
         extra.update(slabs=slabs, workers=n_workers, render_wall_seconds=wall,

@@ -7,8 +7,8 @@ loaded from a file, or rows scanned from a phantom), builds a ProjectionField of
 lattice (``d2vr.render_partial`` with the whole set's ``ViewDomain``) into a ``PartialImage``.
 The client composites neighbours in a tree (``d2vr.composite``: DVR front over back, MIP max,
 DRR sum, iso nearest hit) and finishes the image (``d2vr.finish_partial``). The result is
-``d2vr.render``'s image to float rounding (DVR: with early_termination = 1; a slab sees its own
-opacity only).
+``d2vr.render``'s image to float rounding (DVR: as rendered with early_termination = 1, which the
+slab tasks always use: a slab sees its own opacity only, so it cannot stop early).
 
     rgba, depth = d2vr.distributed.render(source, camera, settings, client=client, slabs=4)
 
@@ -268,16 +268,14 @@ class _Opaque:
         self.value = value
 
 
-def render_slab(make_slab, task_input, lattice, camera, settings, z0, z1, closed_top, interpolation="linear"):
-    """One slab task: its rows -> ProjectionField -> PartialImage, or a list of them for a list of
-    cameras (the field built once; its octree reused by every frame). Pure: same inputs, same image."""
+def render_slab(make_slab, task_input, lattice, cameras, settings, z0, z1, closed_top, interpolation="linear"):
+    """One slab task: its rows -> ProjectionField -> a PartialImage per camera (the field built
+    once; its octree reused by every frame). Pure: same inputs, same images."""
     if isinstance(task_input, _Opaque):
         task_input = task_input.value
     _cap_threads_to_worker()
     field = _n.ProjectionField(make_slab(task_input), interpolation=interpolation)
-    if isinstance(camera, (list, tuple)):
-        return [_n.render_partial(field, c, settings, lattice, z0, z1, closed_top) for c in camera]
-    return _n.render_partial(field, camera, settings, lattice, z0, z1, closed_top)
+    return [_n.render_partial(field, c, settings, lattice, z0, z1, closed_top) for c in cameras]
 
 
 def tree_composite(parts):
@@ -396,6 +394,8 @@ def render_frames(source, cameras, settings=None, client=None, slabs="auto", int
         raise _n.InvalidArgument(f"distributed.render: slabs is {slabs!r}; expected an integer >= 1 or 'auto'")
     task_settings = _object_from_state(_n.RenderSettings, _plain_state(settings, _SETTINGS))
     task_settings.step_mm = step
+    if task_settings.mode == "dvr":
+        task_settings.early_termination = 1.0  # a slab sees its own opacity only (docs/rendering_model.md)
     lattice = source.domain()
     plan = plan_slabs(source, slabs, step, interpolation)
     inputs = [source.slab_task_input(first, end) for (_, _, _, first, end) in plan]
