@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     # Inside the phantom's head ellipse (semi-axes 0.69, 0.92, 0.81), where the reference is known.
     p = rng.uniform(-1.0, 1.0, (4 * args.points, 3)) * np.array([0.69, 0.92, 0.81])
     p = p[np.sum(p ** 2 / np.array([0.69, 0.92, 0.81]) ** 2, axis=1) < 0.95][: args.points].astype(np.float32)
-    ref = np.array([phantom.value_at([float(a), float(b), float(c)]) for a, b, c in p])
+    ref = phantom.values(p)
     print(f"Shepp-Logan (modified), {args.views} views of {args.detector}^2, {len(p)} points inside the head")
     print(f"{'kernel':12s} {'storage':8s} {'MiB held':>9s} {'model':>9s} {'RMS vs analytic':>16s} "
           f"{'RMS f16-f32':>12s} {'max |f16-f32|':>14s}")

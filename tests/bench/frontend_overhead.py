@@ -29,13 +29,14 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def bench_scene():
-    geom = d2vr.uniform_geometry(128, 128, 128, 1.1, -1.1, 1.1)
+    """render_bench's scan and camera (scaling_report.py holds them for every bench script)."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import scaling_report
+
     t0 = time.perf_counter()
-    pset = d2vr.scan(d2vr.MarschnerLobb(), geom, 128, 128)
+    pset = d2vr.scan(d2vr.MarschnerLobb(), scaling_report.geometry(d2vr, 128, 128), 128, 128)
     scan_s = time.perf_counter() - t0
-    # render_bench's camera: the box [-0.82, 0.82]^3 at azimuth 0.6, elevation 0.45 rad.
-    cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 256, 256, "perspective", 50.0, 1.0)
-    return pset, cam, scan_s
+    return pset, scaling_report.camera(d2vr, 256), scan_s
 
 
 def stage_sum(stats) -> float:

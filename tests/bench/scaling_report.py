@@ -259,7 +259,7 @@ def measure(d2vr, cfg, exact, log) -> dict:
         plan.setdefault((bK, bD), set()).add(p)
     for d in cfg["detector"]:
         plan.setdefault((bK, d), set()).add(bI)
-    base_step = 0.5 * 2.2 / bD  # half of the base detector's pixel (default_step_mm)
+    base_step = 0.5 * geometry(d2vr, bK, bD).du_mm  # half of the base detector's pixel (default_step_mm)
     runs, one_time, memory = [], [], []
     n_cfg = sum(len(v) for v in plan.values()) + sum(1 for d in cfg["detector"] if d != bD)
     i_cfg = 0
@@ -298,14 +298,15 @@ def measure(d2vr, cfg, exact, log) -> dict:
                 f" (field {field_s:.3f} s, octree {tree_s:.3f} s; {time.perf_counter() - t_start:.0f} s in, "
                 f"load {os.getloadavg()[0]:.1f})")
         if (k, d) == (bK, bD):
-            base = {"field": field, "field_s": field_s, "tree_s": tree_s, "pset": pset}
+            base_field = field
+            base = {"field_s": field_s, "tree_s": tree_s}
         else:
             del field, tree
 
     # Grid baseline from the base field.
     n = cfg["grid"]
     t0 = time.perf_counter()
-    grid = d2vr.GridField.reconstruct(base["field"], n)
+    grid = d2vr.GridField.reconstruct(base_field, n)
     fbp_s = time.perf_counter() - t0
     gtree = d2vr.MinMaxOctree.build(grid)
     cam = camera(d2vr, bI)
@@ -314,8 +315,6 @@ def measure(d2vr, cfg, exact, log) -> dict:
         grid_rows[label] = {m: render_times(d2vr, grid, gtree, cam, m, reps, step) for m in MODES}
     log(f"grid {n}^3: FBP {fbp_s:.2f} s, octree {gtree.build_seconds:.3f} s; frames " +
         ", ".join(f"{m} {grid_rows['grid_default_step'][m]['render_s']:.3f} s" for m in MODES))
-    for k in ("field", "pset"):
-        base.pop(k)
     return {"config": cfg, "exact_scans": exact, "runs": runs, "one_time": one_time, "memory": memory,
             "scan_s": sets.scan_s, "base_step_mm": base_step,
             "grid": {"size": n, "fbp_s": fbp_s, "reconstruction_seconds": grid.reconstruction_seconds,

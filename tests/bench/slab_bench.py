@@ -129,9 +129,9 @@ def main():
             res["max_abs_delta_vs_single"] = float(np.max(np.abs(images[res["config"]] - ref)))
     summary = {"views": a.views, "detector": a.detector, "set_mb": set_mb, "image": a.size, "slabs": a.slabs,
                "workers": a.workers, "budget_mb": a.budget_mb, "results": results}
-    with open(a.out + ".tmp", "w") as f:
-        json.dump(summary, f, indent=2)
-    os.replace(a.out + ".tmp", a.out)
+    from d2vr import render_cli
+
+    render_cli.write_text(a.out, json.dumps(summary, indent=2))  # complete or not at all
     print(json.dumps(summary, indent=2))
     return 0
 

@@ -81,15 +81,13 @@ def image_rms(fields, truth, size: int, mode: str = "dvr") -> list[float]:
     return out
 
 
-def frame_times(fields, size: int, repeats: int, same_depth: bool = True) -> list[float]:
+def frame_times(fields, size: int, repeats: int) -> list[float]:
     """Median iso frame time of each field, the renders interleaved (a shared machine's load then
-    falls on both alike); each field's octree is built by a first render, not timed. same_depth:
-    every field culls with the octree depth the last field's context picks (the per-sample cost
-    alone; a cone field's automatic depth starts coarser, its leaves being dearer to bound)."""
-    depth = 0
-    if same_depth:
-        last = fields[-1]
-        depth = last.render_context.octree_depth(camera(last, size), _d2vr.RenderSettings(mode="iso", iso_value=0.5))
+    falls on both alike); each field's octree is built by a first render, not timed. Every field
+    culls with the octree depth the last field's context picks (the per-sample cost alone; a cone
+    field's automatic depth starts coarser, its leaves being dearer to bound)."""
+    last = fields[-1]
+    depth = last.render_context.octree_depth(camera(last, size), _d2vr.RenderSettings(mode="iso", iso_value=0.5))
     scenes = []
     for f in fields:
         cam = camera(f, size)
