@@ -60,22 +60,25 @@ def _tf_from_state(table, vmin, vmax):
     return _n.TransferFunction.from_lut(table, vmin, vmax, "extinction")
 
 
-def _set_from_state(data, beam, geometry):
-    return _n.ProjectionSet(data, geometry)
+def _parallel_geometry(g, **changes):
+    """A copy of ParallelGeometry g with some members changed (e.g. center_v_px=...)."""
+    m = {k: getattr(g, k) for k in ("angles_rad", "du_mm", "dv_mm", "cor_offset_px", "center_u_px", "center_v_px",
+                                    "weighting")}
+    m.update(changes)
+    return _n.ParallelGeometry(m["angles_rad"], m["du_mm"], m["dv_mm"], m["cor_offset_px"], m["center_u_px"],
+                               m["center_v_px"], m["weighting"])
 
 
 def _reduce_set(s):
     # Cone sets travel as vectors (slab_subset makes those); parallel ones with their geometry.
     if s.beam == "parallel":
-        g = s.geometry
-        geometry = _n.ParallelGeometry(g.angles_rad, g.du_mm, g.dv_mm, g.cor_offset_px, g.center_u_px, g.center_v_px,
-                                       g.weighting)
+        geometry = s.geometry  # pickled by _reduce_parallel_geometry
     else:
         if s.circular_cone is not None:
             raise _n.InvalidArgument("pickling a circular cone-beam ProjectionSet: only parallel and vector "
                                      "geometries travel (slab_subset gives a vector geometry)")
         geometry = _n.ConeVectorGeometry(s.cone_views, s.short_scan)
-    return _set_from_state, (s.data, s.beam, geometry)
+    return _n.ProjectionSet, (s.data, geometry)
 
 
 def _reduce_parallel_geometry(g):
@@ -133,16 +136,13 @@ class _ParallelRows:
         self.rows_total, self.cols = rows, cols
         cu = geometry.center_u_px if not math.isnan(geometry.center_u_px) else 0.5 * cols
         cv = geometry.center_v_px if not math.isnan(geometry.center_v_px) else 0.5 * rows
-        self.geometry = _n.ParallelGeometry(geometry.angles_rad, geometry.du_mm, geometry.dv_mm,
-                                            geometry.cor_offset_px, cu, cv, geometry.weighting)
+        self.geometry = _parallel_geometry(geometry, center_u_px=cu, center_v_px=cv)
         # A one-row set with the whole detector's centre: the same view matrices (v = z / dv + c_v)
         # and the same u coverage; the whole detector's z range is parallel_covered_z_mm's.
         self._thin = _n.ProjectionSet(np.zeros((len(geometry.angles_rad), 1, cols), np.float32), self.geometry)
 
     def geometry_for_rows(self, first):
-        g = self.geometry
-        return _n.ParallelGeometry(g.angles_rad, g.du_mm, g.dv_mm, g.cor_offset_px, g.center_u_px,
-                                   g.center_v_px - first, g.weighting)
+        return _parallel_geometry(self.geometry, center_v_px=self.geometry.center_v_px - first)
 
     def default_step_mm(self):
         return 0.5 * min(self.geometry.du_mm, self.geometry.dv_mm)
@@ -208,7 +208,7 @@ class FileSource(_ParallelRows):
         if rep["beam"] != "parallel":
             raise _n.InvalidArgument(f"FileSource: {self.path} is a {rep['beam']}-beam set; expected parallel beam "
                                      "(load it and pass the ProjectionSet: its slabs travel as vector geometries)")
-        rows, cols = rep["raw_shape"][1], rep["raw_shape"][2]
+        rows = rep["raw_shape"][1]
         mid, half = rows // 2, max(1, min(band_rows, rows) // 2)
         first, end = max(0, mid - half), min(rows, mid + half + rows % 2)
         band, rep = _n.load_projection_set(self.path, **{**self.options, "crop_rows": (first, end)})
@@ -216,8 +216,7 @@ class FileSource(_ParallelRows):
         g = band.geometry
         # The band's c_v is the whole detector's minus `first` whether the manifest places z = 0 or
         # the detector's middle does (the band is centred on the middle row).
-        whole = _n.ParallelGeometry(g.angles_rad, g.du_mm, g.dv_mm, g.cor_offset_px, g.center_u_px,
-                                    g.center_v_px + first, g.weighting)
+        whole = _parallel_geometry(g, center_v_px=g.center_v_px + first)
         super().__init__(whole, rows, band.cols)
 
     def slab_task_input(self, first, end):
