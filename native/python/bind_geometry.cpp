@@ -259,12 +259,7 @@ void bind_geometry(py::module_& m) {
                                })
         .def_property_readonly("weights", [](const ProjectionSet& s) { return py::array_t<double>(s.weights().size(), s.weights().data()); })
         .def_property_readonly("matrices",
-                               [](const ProjectionSet& s) {
-                                   py::array_t<float> a({s.views(), std::size_t(3), std::size_t(4)});
-                                   float* p = a.mutable_data();
-                                   for (const auto& mat : s.matrices()) p = std::copy(mat.begin(), mat.end(), p);
-                                   return a;
-                               },
+                               [](const ProjectionSet& s) { return matrices_array(s.matrices()); },
                                "Per-view 3x4 world(mm) -> detector(pixel) matrices (pixel centres at +0.5).")
         .def_property_readonly("covered_radius_mm", &ProjectionSet::covered_radius_mm)
         .def_property_readonly("covered_z_mm", &ProjectionSet::covered_z_mm)

@@ -83,12 +83,6 @@ struct CancelFlag {
     std::shared_ptr<std::atomic<bool>> flag = std::make_shared<std::atomic<bool>>(false);
 };
 
-// Numpy array that owns a moved std::vector.
-py::array_t<float> own(std::vector<float>&& v, std::vector<py::ssize_t> shape) {
-    auto* heap = new std::vector<float>(std::move(v));
-    py::capsule free_when_done(heap, [](void* p) { delete static_cast<std::vector<float>*>(p); });
-    return py::array_t<float>(shape, heap->data(), free_when_done);
-}
 
 py::object stats_to_dict(const RenderStats& s) {
     py::dict d;

@@ -56,12 +56,6 @@ ViewDomain make_domain(const py::object& matrices, std::size_t rows, std::size_t
     return ViewDomain(mats, rows, cols, box, projective);
 }
 
-py::array_t<float> domain_matrices(const ViewDomain& d) {
-    py::array_t<float> a({py::ssize_t(d.matrices().size()), py::ssize_t(3), py::ssize_t(4)});
-    float* p = a.mutable_data();
-    for (const auto& mat : d.matrices()) p = std::copy(mat.begin(), mat.end(), p);
-    return a;
-}
 
 }  // namespace
 
@@ -125,7 +119,7 @@ void bind_slabs(py::module_& m) {
         .def(py::init(&make_domain), py::arg("matrices"), py::arg("rows"), py::arg("cols"), py::arg("box_lo"),
              py::arg("box_hi"), py::arg("projective"))
         .def_static("of", &ViewDomain::of, py::arg("set"), "The domain of a set.")
-        .def_property_readonly("matrices", &domain_matrices)
+        .def_property_readonly("matrices", [](const ViewDomain& d) { return matrices_array(d.matrices()); })
         .def_property_readonly("rows", &ViewDomain::rows)
         .def_property_readonly("cols", &ViewDomain::cols)
         .def_property_readonly("box_lo", [](const ViewDomain& d) { return d.box().lo; })
@@ -141,7 +135,7 @@ void bind_slabs(py::module_& m) {
             "(t0, t1) of the ray o + t d inside the domain, or None.")
         .def(py::pickle(
             [](const ViewDomain& d) {
-                return py::make_tuple(domain_matrices(d), d.rows(), d.cols(), d.box().lo, d.box().hi, d.projective());
+                return py::make_tuple(matrices_array(d.matrices()), d.rows(), d.cols(), d.box().lo, d.box().hi, d.projective());
             },
             [](const py::tuple& t) {
                 return make_domain(t[0], t[1].cast<std::size_t>(), t[2].cast<std::size_t>(),
@@ -209,9 +203,10 @@ void bind_slabs(py::module_& m) {
                 py::gil_scoped_release nogil;
                 img = finish_partial(p, settings);
             }
-            py::array_t<float> rgba = copy_floats(img.rgba, {py::ssize_t(img.height), py::ssize_t(img.width), 4});
+            const py::ssize_t h = py::ssize_t(img.height), w = py::ssize_t(img.width);
+            py::array_t<float> rgba = own(std::move(img.rgba), {h, w, 4});
             py::object depth = py::none();
-            if (!img.depth.empty()) depth = copy_floats(img.depth, {py::ssize_t(img.height), py::ssize_t(img.width)});
+            if (!img.depth.empty()) depth = own(std::move(img.depth), {h, w});
             return py::make_tuple(rgba, depth);
         },
         py::arg("partial"), py::arg("settings"),

@@ -10,10 +10,13 @@
 #include <d2vr/error.hpp>
 #include <d2vr/progress.hpp>
 
+#include <algorithm>
+#include <array>
 #include <atomic>
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace d2vr::python {
 
@@ -35,6 +38,21 @@ inline std::size_t check_points(const char* where, const FloatArray& p) {
         throw_error<ShapeError>(where, ": points must have shape (N, 3); got ndim ", p.ndim(),
                                 p.ndim() >= 2 ? ", shape[1] " + std::to_string(p.shape(1)) : std::string());
     return static_cast<std::size_t>(p.shape(0));
+}
+
+/// A numpy array that owns a moved std::vector (no copy).
+inline py::array_t<float> own(std::vector<float>&& v, std::vector<py::ssize_t> shape) {
+    auto* heap = new std::vector<float>(std::move(v));
+    py::capsule free_when_done(heap, [](void* p) { delete static_cast<std::vector<float>*>(p); });
+    return py::array_t<float>(shape, heap->data(), free_when_done);
+}
+
+/// Per-view 3 x 4 matrices as a (K, 3, 4) float array.
+inline py::array_t<float> matrices_array(const std::vector<std::array<float, 12>>& mats) {
+    py::array_t<float> a({py::ssize_t(mats.size()), py::ssize_t(3), py::ssize_t(4)});
+    float* p = a.mutable_data();
+    for (const auto& mat : mats) p = std::copy(mat.begin(), mat.end(), p);
+    return a;
 }
 
 /// The bytes of a file-system path given as str, bytes or os.PathLike, as os.fsencode gives them
