@@ -96,7 +96,7 @@ bool d2vr_in_domain(vec3 x)
 /* Where the ray x + t dir is in the domain, as ProjectionField::clip_ray: the box, then every
  * view's slab 0 <= u <= U, 0 <= v <= V shrunk by D2VR_CLIP_MARGIN of the detector (parallel
  * beam: u and v are affine along the ray; cone beam: the numerators a and w are, so lo <= a / w
- * <= hi is the pair of half-lines a - lo w >= 0, hi w - a >= 0, as clip_ray_projective). */
+ * <= hi is the pair of half-lines a - lo w >= 0, hi w - a >= 0, as ViewDomain::clip_projective). */
 #ifdef D2VR_PROJECTIVE
 void d2vr_half_line(float g0, float g1, inout float t0, inout float t1)
 {

@@ -83,6 +83,17 @@ void encode_half(const float* src, std::size_t n, float scale, std::uint16_t* ds
     for (std::size_t k = 0; k < n; ++k) dst[k] = float_to_half(src[k] * inv);
 }
 
+// One view's filtered rows stored as half: laid out (and prefiltered) in float in `scratch`, then
+// rounded once on the view's own scale (returned), so the halves are the float32 tables' values to
+// 2^-11 relative.
+float store_half(const float* filtered, std::size_t rows, std::size_t pitch, Interpolation interp,
+                 std::vector<float>& scratch, std::uint16_t* out) {
+    layout_view_table(filtered, rows, pitch, interp, scratch.data());
+    const float scale = half_scale(max_abs(scratch.data(), scratch.size()));
+    encode_half(scratch.data(), scratch.size(), scale, out);
+    return scale;
+}
+
 // f = sum_i w_i Q_i(u, v) is accumulated in float: refuse data whose filtered values (or their
 // weighted sum over views) leave float's range, instead of returning inf. The margin 16 covers
 // the kernels' overshoot (Catmull-Rom: 1.25^2; B-spline coefficients: up to 3^2 the data).
@@ -164,10 +175,8 @@ ProjectionField::ProjectionField(const ProjectionSet& set, std::shared_ptr<const
         const AffineView<float> a(m), a0(m_matrices.front());
         return a.v_x == 0.0f && a.v_y == 0.0f && a.v_z == a0.v_z && a.v_c == a0.v_c && is_affine(m);
     });
-    const auto box = set.covered_box_mm();
-    m_bounds.lo = box[0];
-    m_bounds.hi = box[1];
-    m_domain = ViewDomain(m_matrices, m_rows, m_cols, m_bounds, m_projective);
+    m_domain = ViewDomain::of(set);
+    m_bounds = m_domain.box();
 }
 
 ProjectionFieldBytes ProjectionField::estimate_bytes(std::size_t views, std::size_t rows, std::size_t cols,
@@ -212,17 +221,9 @@ void ProjectionField::build_tables(Tables& t, const ProjectionSet& set) const {
         if (fo.derivative_u) t.dqh.resize(m_views * stride + kHalfPad), t.scale_dq.assign(m_views, 1.0f);
         filter_views(set, fo, [&](std::size_t i, const float* q, const float* dq) {
             view_max[i] = max_abs(q, m_rows * t.pitch);
-            // Laid out (and prefiltered) in float, then rounded once: the halves are the float32
-            // tables' values to 2^-11 relative, each view on its own scale.
             std::vector<float> scratch(stride);
-            layout_view_table(q, m_rows, t.pitch, interp, scratch.data());
-            t.scale_q[i] = half_scale(max_abs(scratch.data(), stride));
-            encode_half(scratch.data(), stride, t.scale_q[i], t.qh.data() + i * stride);
-            if (dq) {
-                layout_view_table(dq, m_rows, t.pitch, interp, scratch.data());
-                t.scale_dq[i] = half_scale(max_abs(scratch.data(), stride));
-                encode_half(scratch.data(), stride, t.scale_dq[i], t.dqh.data() + i * stride);
-            }
+            t.scale_q[i] = store_half(q, m_rows, t.pitch, interp, scratch, t.qh.data() + i * stride);
+            if (dq) t.scale_dq[i] = store_half(dq, m_rows, t.pitch, interp, scratch, t.dqh.data() + i * stride);
         });
     } else {
         t.q.resize(m_views * stride);
@@ -257,9 +258,7 @@ void ProjectionField::ensure_gradients() const {
             std::vector<float> scale(m_views, 1.0f);
             filter_views(*m_set, fo, [&](std::size_t i, const float*, const float* dq_du) {
                 std::vector<float> scratch(stride);
-                layout_view_table(dq_du, m_rows, t.pitch, m_options.interpolation, scratch.data());
-                scale[i] = half_scale(max_abs(scratch.data(), stride));
-                encode_half(scratch.data(), stride, scale[i], dqh.data() + i * stride);
+                scale[i] = store_half(dq_du, m_rows, t.pitch, m_options.interpolation, scratch, dqh.data() + i * stride);
             });
             t.scale_dq = std::move(scale);
             t.dqh = std::move(dqh);

@@ -178,8 +178,6 @@ void accumulate_chunk(const Geometry1& g, const std::vector<ViewMatrix>& mats, c
         for (int c = 0; c < C; ++c) out[C * k + c] = miss[k] ? kNaN : static_cast<float>(total[c][k]);
 }
 
-// Values for geometries where every view maps z alone to the same row v (parallel beam): the
-// row index and weights are computed once per point instead of once per view and point.
 // Cone beam (projective views), values only: per view u = uw / w, v = vw / w and the FDK
 // distance weight 1 / w^2 (projection_model.hpp's ProjectiveView); a point behind a source
 // (w <= 0) is a miss. A function of its own so the affine loops above stay as they were.
@@ -242,6 +240,8 @@ void accumulate_chunk_projective(const Geometry1& g, const std::vector<ViewMatri
     for (std::size_t k = 0; k < n; ++k) out[k] = miss[k] ? kNaN : static_cast<float>(total[k]);
 }
 
+// Values for geometries where every view maps z alone to the same row v (parallel beam): the
+// row index and weights are computed once per point instead of once per view and point.
 template <Interpolation I, class S>
 void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatrix>& mats,
                                   const std::vector<float>& weights, const float* p, std::size_t n, float* out) {

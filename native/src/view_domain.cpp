@@ -15,6 +15,8 @@ namespace d2vr {
 namespace {
 constexpr std::size_t kLanes = 4;  // views clipped at once (a 256-bit vector of doubles)
 constexpr std::size_t kAffineRows = 8, kProjectiveRows = 12;  // coefficient arrays per view
+// The views rounded up to whole lanes (the padding views see every point).
+std::size_t padded_views(std::size_t views) { return (views + kLanes - 1) / kLanes * kLanes; }
 
 using Lanes = double __attribute__((vector_size(8 * kLanes)));
 using Mask = std::int64_t __attribute__((vector_size(8 * kLanes)));
@@ -61,7 +63,7 @@ ViewDomain::ViewDomain(const std::vector<ViewMatrix>& matrices, std::size_t rows
 
     // clip_ray's per-lane coefficients: 8 rows (u, v) for affine views, 12 (u w, v w, w) for
     // projective ones; padding views see every point.
-    const std::size_t np = (views + kLanes - 1) / kLanes * kLanes;
+    const std::size_t np = padded_views(views);
     const std::size_t nr = m_projective ? kProjectiveRows : kAffineRows;
     std::vector<double>& c = m_clip;
     c.assign(nr * np, 0.0);
@@ -179,8 +181,7 @@ bool ViewDomain::clip_projective(const std::array<double, 3>& o, const std::arra
 }
 
 std::size_t ViewDomain::coefficient_bytes(std::size_t views, bool projective) {
-    const std::size_t np = (views + kLanes - 1) / kLanes * kLanes;
-    return sizeof(double) * np * (projective ? kProjectiveRows : kAffineRows);
+    return sizeof(double) * padded_views(views) * (projective ? kProjectiveRows : kAffineRows);
 }
 
 }  // namespace d2vr
