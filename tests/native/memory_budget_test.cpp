@@ -43,16 +43,9 @@ struct FakeRoot {
     std::string str() const { return root.string(); }
 };
 
-/// Restores the process-wide limit and D2VR_MEMORY_LIMIT after a test.
-struct LimitGuard {
-    ~LimitGuard() {
-        d2vr::set_memory_limit(0.0);
-        ::unsetenv("D2VR_MEMORY_LIMIT");
-    }
-};
-
 }  // namespace
 
+using d2vr_test::LimitGuard;
 using d2vr_test::message_of;
 
 TEST(MemoryBudget, CgroupV2LimitOfTheOwnCgroupLessItsUsage) {

@@ -38,6 +38,7 @@ void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 using namespace d2vr;
+using d2vr_test::LimitGuard;
 using d2vr_test::message_of;
 
 namespace {
@@ -56,10 +57,6 @@ ProjectionSet blob_set(std::size_t views, std::size_t rows, std::size_t cols) {
     return scan(GaussianPhantom({{{0.1, 0.0, 0.0}, 0.3, 1.0}}, Aabb{{-1, -1, -1}, {1, 1, 1}}),
                 uniform_geometry(views, rows, cols, 1.0, -1.0, 1.0), o);
 }
-
-struct LimitGuard {
-    ~LimitGuard() { set_memory_limit(0.0); }
-};
 
 }  // namespace
 

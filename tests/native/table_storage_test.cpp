@@ -90,7 +90,19 @@ void kernel(Interpolation i, float f, float* w, float* dw) {
 // s = u - 1/2 + apron, taps from floor(s) + first): B[0] for the value and, for spectral
 // gradients, B[1..3] for each axis (dQ/du taps times |grad u|, Q taps with the kernel's
 // derivative times |grad v|). Plus 2^-39 of |w_i| L max|Q_i| for half's subnormals.
-std::array<double, 4> rounding_bound(const ProjectionField& f32, const float* p, bool gradient) {
+// Each view's max|Q| once per field (a view's whole table: scanning it per point and view made
+// these tests slow under the sanitizers).
+std::vector<double> view_qmax(const ProjectionField& f32) {
+    std::vector<double> m(f32.views(), 0.0);
+    for (std::size_t i = 0; i < f32.views(); ++i) {
+        const ViewTable t = f32.view_table(i);
+        for (std::size_t k = 0; k < t.rows_padded * t.pitch; ++k) m[i] = std::max(m[i], double(std::abs(t.q[k])));
+    }
+    return m;
+}
+
+std::array<double, 4> rounding_bound(const ProjectionField& f32, const std::vector<double>& view_max, const float* p,
+                                     bool gradient) {
     const Interpolation I = f32.options().interpolation;
     const int T = kernel_taps(I), first = kernel_first_offset(I);
     std::array<double, 4> b{0, 0, 0, 0};
@@ -117,8 +129,7 @@ std::array<double, 4> rounding_bound(const ProjectionField& f32, const float* p,
         kernel(I, float(sv - fv0), wv, dwv);
         const long bu = std::clamp(long(fu0) + first, 0L, long(t.pitch) - T);
         const long bv = std::clamp(long(fv0) + first, 0L, long(t.rows_padded) - T);
-        double qmax = 0.0;
-        for (std::size_t k = 0; k < t.rows_padded * t.pitch; ++k) qmax = std::max(qmax, double(std::abs(t.q[k])));
+        const double qmax = view_max[i];
         double val = 0.0, dv = 0.0, du = 0.0;
         for (int a = 0; a < T; ++a)
             for (int c = 0; c < T; ++c) {
@@ -226,6 +237,7 @@ TEST(TableStorage, ValuesWithinTheHalfRoundingBound) {
             std::vector<float> va(300), vh(300);
             a.values(p.data(), 300, va.data());
             h.values(p.data(), 300, vh.data());
+            const std::vector<double> qmax = view_qmax(a);
             std::size_t differ = 0, inside = 0;
             double worst = 0.0;
             for (std::size_t k = 0; k < 300; ++k) {
@@ -233,7 +245,7 @@ TEST(TableStorage, ValuesWithinTheHalfRoundingBound) {
                     EXPECT_TRUE(std::isnan(vh[k]));
                     continue;
                 }
-                const double bound = rounding_bound(a, &p[3 * k], false)[0];
+                const double bound = rounding_bound(a, qmax, &p[3 * k], false)[0];
                 ASSERT_LE(std::abs(double(vh[k]) - va[k]), bound) << (cone ? "cone " : "parallel ") << to_string(I) << " " << k;
                 worst = std::max(worst, std::abs(double(vh[k]) - va[k]) / bound);
                 differ += vh[k] != va[k];
@@ -251,7 +263,7 @@ TEST(TableStorage, ValuesWithinTheHalfRoundingBound) {
                         const float q[3] = {float(-0.5 + i / 15.0), float(-0.5 + j / 15.0), 0.1f};
                         const double d = std::abs(double(sh[j * 16 + i]) - sa[j * 16 + i]);
                         if (!std::isnan(sa[j * 16 + i])) {
-                            ASSERT_LE(d, rounding_bound(a, q, false)[0]) << i << " " << j;
+                            ASSERT_LE(d, rounding_bound(a, qmax, q, false)[0]) << i << " " << j;
                         }
                     }
             }
@@ -269,10 +281,11 @@ TEST(TableStorage, SpectralGradientsWithinTheHalfRoundingBound) {
         a.gradients(p.data(), 200, ga.data());
         h.gradients(p.data(), 200, gh.data());
         EXPECT_TRUE(h.has_gradients());
+        const std::vector<double> qmax = view_qmax(a);
         std::size_t differ = 0;
         for (std::size_t k = 0; k < 200; ++k) {
             if (std::isnan(ga[3 * k])) continue;
-            const auto b = rounding_bound(a, &p[3 * k], true);
+            const auto b = rounding_bound(a, qmax, &p[3 * k], true);
             for (int c = 0; c < 3; ++c) {
                 ASSERT_LE(std::abs(double(gh[3 * k + c]) - ga[3 * k + c]), b[1 + c]) << to_string(I) << " " << k;
                 differ += gh[3 * k + c] != ga[3 * k + c];
