@@ -190,11 +190,11 @@ void bind_fields(py::module_& m) {
             [](const ProjectionField& f, bool derivative) {
                 // (K, rows_padded, pitch) float32 copy of the sampling tables, for a GPU upload.
                 if (derivative) f.ensure_gradients();
-                const ViewTable t0 = f.view_table(0);
+                const ViewTable t0 = f.view_table(0, false);
                 py::array_t<float> a({f.views(), t0.rows_padded, t0.pitch});
                 float* dst = a.mutable_data();
                 for (std::size_t i = 0; i < f.views(); ++i) {
-                    const ViewTable t = f.view_table(i);
+                    const ViewTable t = f.view_table(i, derivative);
                     const float* src = derivative ? t.dq_du : t.q;
                     dst = std::copy(src, src + t.rows_padded * t.pitch, dst);
                 }

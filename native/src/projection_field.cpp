@@ -16,7 +16,6 @@
 #include <limits>
 #include <mutex>
 #include <sstream>
-#include <type_traits>
 
 namespace d2vr {
 
@@ -36,6 +35,8 @@ struct ProjectionField::Tables {
     std::vector<float> scale_q, scale_dq;
     std::size_t pitch = 0, rows_padded = 0, apron_u = 0, apron_v = kApronV;
     std::once_flag gradient_once;
+    /// The sampler's view of the tables (not view_table's: float16 is read in place, not decoded).
+    Geometry1 geometry(std::size_t rows, std::size_t cols, int taps) const;
 };
 
 namespace {
@@ -287,14 +288,14 @@ std::size_t ProjectionField::memory_bytes() const {
     return bytes;
 }
 
-ViewTable ProjectionField::view_table(std::size_t i) const {
+ViewTable ProjectionField::view_table(std::size_t i, bool with_derivative) const {
     if (i >= m_views)
         throw_error<InvalidArgument>("ProjectionField.view_table: view ", i, " out of range; expected < ", m_views);
     const Tables& t = *m_tables;
     const std::size_t stride = t.rows_padded * t.pitch;
     if (m_options.storage == TableStorage::float16) {
         // The float values the sampler reads (half times the view's scale), in a copy of this view.
-        const bool with_dq = !t.dqh.empty();
+        const bool with_dq = with_derivative && !t.dqh.empty();
         auto d = std::make_shared<std::vector<float>>(stride * (with_dq ? 2 : 1));
         for (std::size_t k = 0; k < stride; ++k) (*d)[k] = half_to_float(t.qh[i * stride + k]) * t.scale_q[i];
         if (with_dq)
@@ -303,7 +304,7 @@ ViewTable ProjectionField::view_table(std::size_t i) const {
         return ViewTable{d->data(), with_dq ? d->data() + stride : nullptr, t.pitch, t.rows_padded, t.apron_u,
                          t.apron_v, d};
     }
-    return ViewTable{t.q.data() + i * stride, t.dq.empty() ? nullptr : t.dq.data() + i * stride, t.pitch,
+    return ViewTable{t.q.data() + i * stride, !with_derivative || t.dq.empty() ? nullptr : t.dq.data() + i * stride, t.pitch,
                      t.rows_padded, t.apron_u, t.apron_v, nullptr};
 }
 
@@ -314,40 +315,29 @@ const T* data_or_null(const std::vector<T>& v) {
 }
 }  // namespace
 
-// The sampler's view of the tables (not view_table's: float16 is read in place, not decoded).
-namespace {
-struct FlattenArgs {
-    std::size_t pitch, rows_padded, apron_u, apron_v, rows, cols;
-    int taps;
-};
-}  // namespace
-static Geometry1 flatten_tables(const std::vector<float>& q, const std::vector<float>& dq,
-                                const std::vector<std::uint16_t>& qh, const std::vector<std::uint16_t>& dqh,
-                                const std::vector<float>& sq, const std::vector<float>& sdq, const FlattenArgs& a) {
+Geometry1 ProjectionField::Tables::geometry(std::size_t rows, std::size_t cols, int taps) const {
     Geometry1 g{};
     g.q = data_or_null(q);
     g.dq = data_or_null(dq);
     g.qh = data_or_null(qh);
     g.dqh = data_or_null(dqh);
-    g.scale_q = data_or_null(sq);
-    g.scale_dq = data_or_null(sdq);
-    g.pitch = a.pitch;
-    g.rows_padded = a.rows_padded;
-    g.view_stride = a.rows_padded * a.pitch;
-    g.apron_u = static_cast<float>(a.apron_u);
-    g.apron_v = static_cast<float>(a.apron_v);
-    g.cols = static_cast<float>(a.cols);
-    g.rows = static_cast<float>(a.rows);
-    g.max_base_u = static_cast<int>(a.pitch) - a.taps;
-    g.max_base_v = static_cast<int>(a.rows_padded) - a.taps;
+    g.scale_q = data_or_null(scale_q);
+    g.scale_dq = data_or_null(scale_dq);
+    g.pitch = pitch;
+    g.rows_padded = rows_padded;
+    g.view_stride = rows_padded * pitch;
+    g.apron_u = static_cast<float>(apron_u);
+    g.apron_v = static_cast<float>(apron_v);
+    g.cols = static_cast<float>(cols);
+    g.rows = static_cast<float>(rows);
+    g.max_base_u = static_cast<int>(pitch) - taps;
+    g.max_base_v = static_cast<int>(rows_padded) - taps;
     return g;
 }
 
 void ProjectionField::values(const float* p_world, std::size_t n, float* out) const {
     const Tables& t = *m_tables;
-    const Geometry1 g = flatten_tables(t.q, t.dq, t.qh, t.dqh, t.scale_q, t.scale_dq,
-                                       {t.pitch, t.rows_padded, t.apron_u, t.apron_v, m_rows, m_cols,
-                                        kernel_taps(m_options.interpolation)});
+    const Geometry1 g = t.geometry(m_rows, m_cols, kernel_taps(m_options.interpolation));
     if (m_options.storage == TableStorage::float16)
         sampler::values<std::uint16_t>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out,
                                        m_shares_rows, m_projective);
@@ -400,9 +390,7 @@ void ProjectionField::gradients(const float* p_world, std::size_t n, float* out)
     }
     ensure_gradients();
     const Tables& t = *m_tables;
-    const Geometry1 g = flatten_tables(t.q, t.dq, t.qh, t.dqh, t.scale_q, t.scale_dq,
-                                       {t.pitch, t.rows_padded, t.apron_u, t.apron_v, m_rows, m_cols,
-                                        kernel_taps(m_options.interpolation)});
+    const Geometry1 g = t.geometry(m_rows, m_cols, kernel_taps(m_options.interpolation));
     if (m_options.storage == TableStorage::float16)
         sampler::gradients<std::uint16_t>(m_options.interpolation, g, m_matrices, m_weights, p_world, n, out);
     else
@@ -461,7 +449,7 @@ void ProjectionField::values_on_slice(double z, std::size_t nx, std::size_t ny, 
         return;
     }
     const Interpolation interp = m_options.interpolation;
-    const ViewTable t0 = view_table(0);
+    const ViewTable t0 = view_table(0, false);
     const int taps = kernel_taps(interp);
     // The slice's row weights, shared by every view (v depends on z only).
     const float v = static_cast<float>(AffineView<double>(m_matrices.front()).v_z_only(z));

@@ -104,7 +104,7 @@ struct Footprints {
     std::size_t levels;  // sparse-table levels over P columns
     explicit Footprints(const ProjectionField& f, const CellLattice& c)
         : field(f), cells(c), interp(f.options().interpolation), views(f.views()) {
-        const ViewTable t0 = f.view_table(0);
+        const ViewTable t0 = f.view_table(0, false);
         const int taps = kernel_taps(interp);
         P = t0.pitch;
         R = t0.rows_padded;
@@ -386,7 +386,7 @@ void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, floa
         for (std::size_t i = 0; i < t.views; ++i) {
             const AffineView<double> a(t.field.matrices()[i]);
             const double w = t.field.weights()[i];
-            const ViewTable tab = t.field.view_table(i);
+            const ViewTable tab = t.field.view_table(i, false);
             for (std::size_t g = 0; g < g_count; ++g) {
                 if (s.slab_empty[g]) continue;
                 double vlo, vhi;
@@ -491,7 +491,7 @@ struct FirstOrderBilinear {
         {
             std::vector<double> max_abs(V, 0.0);
             tbb::parallel_for(std::size_t(0), V, [&](std::size_t i) {
-                const ViewTable tab = t.field.view_table(i);
+                const ViewTable tab = t.field.view_table(i, false);
                 float m = 0.0f;
                 for (std::size_t x = 0; x < R * P; ++x) m = std::max(m, std::abs(tab.q[x]));
                 max_abs[i] = double(m);
@@ -518,7 +518,7 @@ struct FirstOrderBilinear {
             std::vector<float> env(V * kArrays * P * G, 0.0f);
             for (std::size_t i = 0; i < V; ++i) {
                 const AffineView<double> a(t.field.matrices()[i]);
-                const ViewTable tab = t.field.view_table(i);
+                const ViewTable tab = t.field.view_table(i, false);
                 const double hvv = hv(a);
                 float* e = env.data() + i * kArrays * P * G;
                 for (std::size_t g = 0; g < g_count; ++g) {
@@ -682,7 +682,7 @@ void bound_cells_general(const Footprints& t, float* lo, float* hi, const Progre
     for (std::size_t i = 0; i < t.views; ++i) {
         const AffineView<double> a(t.field.matrices()[i]);
         const double w = t.field.weights()[i];
-        const ViewTable tab = t.field.view_table(i);
+        const ViewTable tab = t.field.view_table(i, false);
         std::vector<SparseMinMax> rowsp(tab.rows_padded);
         tbb::parallel_for(std::size_t(0), tab.rows_padded, [&](std::size_t r) {
             const float* row = tab.q + r * P;
@@ -818,7 +818,7 @@ void bound_cells_projective(const Footprints& t, float* lo, float* hi, const Pro
     for (std::size_t i = 0; i < t.views; ++i) {
         const ProjectiveView<double> a(t.field.matrices()[i]);
         const double w = t.field.weights()[i];
-        const ViewTable tab = t.field.view_table(i);
+        const ViewTable tab = t.field.view_table(i, false);
         const bool bilinear = t.interp == Interpolation::linear;
         std::vector<SparseMinMax> rowsp(bilinear ? 0 : tab.rows_padded);
         tbb::parallel_for(std::size_t(0), rowsp.size(), [&](std::size_t r) {

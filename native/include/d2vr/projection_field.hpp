@@ -188,8 +188,10 @@ public:
     bool has_gradients() const;
     /// Makes the derivative projections now (thread-safe, idempotent).
     void ensure_gradients() const;
-    /// Sampling table of view i (coefficients if B-spline: the prefiltered values).
-    ViewTable view_table(std::size_t i) const;
+    /// Sampling table of view i (coefficients if B-spline: the prefiltered values). float16 storage
+    /// decodes the view into a copy the ViewTable owns; with_derivative = false leaves dq_du null
+    /// (nothing decoded for it: callers that read Q only, such as the octree bounds).
+    ViewTable view_table(std::size_t i, bool with_derivative = true) const;
     /// Whether the field keeps its projection set (spectral gradients not made yet), and the bytes
     /// it holds in all (tables, plus the set where it is a private copy, plus clip coefficients).
     bool retains_set() const { return m_set != nullptr; }
