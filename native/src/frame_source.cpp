@@ -191,9 +191,29 @@ void check_spec(const OIIO::ImageSpec& spec, const std::string& what, const std:
 }
 
 /// One image file per frame.
-class ImageFilesReader final : public FrameReader {
+/// What the OpenImageIO readers share: each frame's pixel type, whether every frame is scanline
+/// (so rows are read alone), and reading a frame or its rows through read_span.
+class OiioFrameReader : public FrameReader {
 public:
-    ImageFilesReader(const FrameSource& s, std::string where) : m_files(s.files), m_where(std::move(where)), m_field(s.field) {
+    OiioFrameReader(std::string where, std::string field) : m_where(std::move(where)), m_field(std::move(field)) {}
+    void read(std::size_t i, float* out) override { read_span(i, -1, -1, m_rows * m_cols, out); }
+    bool reads_rows() const override { return m_scanlines; }
+    void read_rows(std::size_t i, std::size_t first, std::size_t end, float* out) override {
+        if (!m_scanlines) return FrameReader::read_rows(i, first, end, out);
+        read_span(i, int(first), int(end), (end - first) * m_cols, out);
+    }
+
+protected:
+    // Rows [y0, y1) of frame i (-1, -1: all), n floats, into out.
+    virtual void read_span(std::size_t i, int y0, int y1, std::size_t n, float* out) = 0;
+    std::vector<OIIO::TypeDesc> m_formats;
+    std::string m_where, m_field;
+    bool m_scanlines = true;  // every frame is scanline (not tiled): rows read alone
+};
+
+class ImageFilesReader final : public OiioFrameReader {
+public:
+    ImageFilesReader(const FrameSource& s, std::string where) : OiioFrameReader(std::move(where), s.field), m_files(s.files) {
         if (m_files.empty()) throw_error<IoError>(m_where, ": ", m_field, " lists no files; expected at least one image");
         m_formats.reserve(m_files.size());
         for (std::size_t i = 0; i < m_files.size(); ++i) {
@@ -221,16 +241,10 @@ public:
         }
         m_frames = m_files.size();
     }
-    void read(std::size_t i, float* out) override { read_span(i, -1, -1, m_rows * m_cols, out); }
-    bool reads_rows() const override { return m_scanlines; }
-    void read_rows(std::size_t i, std::size_t first, std::size_t end, float* out) override {
-        if (!m_scanlines) return FrameReader::read_rows(i, first, end, out);
-        read_span(i, int(first), int(end), (end - first) * m_cols, out);
-    }
     std::string describe(std::size_t i) const override { return quoted(m_files[i]); }
 
 private:
-    void read_span(std::size_t i, int y0, int y1, std::size_t n, float* out) {
+    void read_span(std::size_t i, int y0, int y1, std::size_t n, float* out) override {
         auto in = open_image(m_files[i], m_where, m_field);
         if (!read_values(*in, 0, m_formats[i], n, out, y0, y1))
             throw_error<IoError>(m_where, ": ", m_field, " file ", quoted(m_files[i]),
@@ -239,15 +253,12 @@ private:
     }
 
     std::vector<fs::path> m_files;
-    std::vector<OIIO::TypeDesc> m_formats;
-    std::string m_where, m_field;
-    bool m_scanlines = true;  // every file is scanline (not tiled): rows read alone
 };
 
 /// One file, one subimage (page) per frame.
-class MultipageReader final : public FrameReader {
+class MultipageReader final : public OiioFrameReader {
 public:
-    MultipageReader(const FrameSource& s, std::string where) : m_file(s.files.at(0)), m_where(std::move(where)), m_field(s.field) {
+    MultipageReader(const FrameSource& s, std::string where) : OiioFrameReader(std::move(where), s.field), m_file(s.files.at(0)) {
         m_in = open_image(m_file, m_where, m_field);
         std::size_t n = 0;
         while (m_in->seek_subimage(static_cast<int>(n), 0)) {
@@ -275,16 +286,10 @@ public:
         if (n == 0) throw_error<IoError>(m_where, ": ", m_field, " file ", quoted(m_file), " has no readable page");
         m_frames = n;
     }
-    void read(std::size_t i, float* out) override { read_span(i, -1, -1, m_rows * m_cols, out); }
-    bool reads_rows() const override { return m_scanlines; }
-    void read_rows(std::size_t i, std::size_t first, std::size_t end, float* out) override {
-        if (!m_scanlines) return FrameReader::read_rows(i, first, end, out);
-        read_span(i, int(first), int(end), (end - first) * m_cols, out);
-    }
     std::string describe(std::size_t i) const override { return quoted(m_file) + " page " + std::to_string(i); }
 
 private:
-    void read_span(std::size_t i, int y0, int y1, std::size_t n, float* out) {
+    void read_span(std::size_t i, int y0, int y1, std::size_t n, float* out) override {
         if (!read_values(*m_in, static_cast<int>(i), m_formats[i], n, out, y0, y1))
             throw_error<IoError>(m_where, ": ", m_field, " ", describe(i), " could not be read (truncated or corrupt?): ",
                                  oiio_error(m_in.get()));
@@ -292,9 +297,6 @@ private:
 
     fs::path m_file;
     std::unique_ptr<OIIO::ImageInput> m_in;
-    std::vector<OIIO::TypeDesc> m_formats;
-    std::string m_where, m_field;
-    bool m_scanlines = true;  // every page is scanline (not tiled): rows read alone
 };
 
 // ---------------------------------------------------------------- raw
