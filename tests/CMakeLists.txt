@@ -3,6 +3,8 @@
 file(GLOB D2VR_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/native/*_test.cpp)
 add_executable(d2vr_tests ${D2VR_TEST_SOURCES})
 target_link_libraries(d2vr_tests PRIVATE d2vr_core d2vr_warnings GTest::gtest_main)
+# White-box tests of internal loops (window_lookup_test.cpp) include native/src headers.
+target_include_directories(d2vr_tests PRIVATE ${PROJECT_SOURCE_DIR}/native/src)
 target_compile_definitions(d2vr_tests PRIVATE D2VR_SHARED_DATA="${PROJECT_SOURCE_DIR}/../shared/data")
 # One ctest per test suite (TEST(Suite, Case) -> native.Suite): the binary links OpenVDB,
 # OpenImageIO and HDF5, whose dynamic loading costs ~1 s per process, so a process per case

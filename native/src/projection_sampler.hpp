@@ -13,6 +13,9 @@
 #include <d2vr/interpolation.hpp>
 #include <d2vr/projection_model.hpp>
 
+#include "sampler_geometry.hpp"
+#include "window_lookup.hpp"
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -71,19 +74,6 @@ inline float row_dot(const float* wu, const std::uint16_t* q, int k) {
     }
     return r;
 }
-
-struct Geometry1 {  // what the kernel needs of the field, flattened
-    const float* q;
-    const float* dq;
-    const std::uint16_t* qh;  // float16 storage (q, dq null then)
-    const std::uint16_t* dqh;
-    const float* scale_q;  // per view (float16 storage)
-    const float* scale_dq;
-    std::size_t pitch, rows_padded, view_stride;
-    float apron_u, apron_v;
-    float cols, rows;
-    int max_base_u, max_base_v;
-};
 
 // The storage's tables of view i (S = float or std::uint16_t).
 template <class S>
@@ -315,6 +305,12 @@ void accumulate(Interpolation interp, const Geometry1& g, const std::vector<View
     auto run = [&](std::size_t begin, std::size_t end) {
         for (std::size_t s = begin; s < end; s += kChunk) {
             const std::size_t m = std::min(kChunk, end - s);
+            if constexpr (Mode == 0 && kWindowLookup && std::is_same_v<S, float>) {
+                if (shared_rows && interp == Interpolation::linear) {
+                    window_values<kChunk>(g, mats, weights, p + 3 * s, m, out + s, kViewBlock);
+                    continue;
+                }
+            }
             if (Mode == 0 && shared_rows) {
                 switch (interp) {
                     case Interpolation::nearest: accumulate_chunk_shared_rows<Interpolation::nearest, S>(g, mats, weights, p + 3 * s, m, out + s); break;

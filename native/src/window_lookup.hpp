@@ -1,0 +1,182 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#pragma once
+
+
+// Window look-ups: the parallel-beam, linear, float32 value loop (the case of every default
+// render: accumulate_chunk_shared_rows<linear, float>) written with AVX2 intrinsics, eight points
+// per vector, so that most bilinear look-ups need no gather.
+//
+// Why: in the vectorised loop each look-up gathers its two texel pairs, and gathers bound it
+// (README "Scaling (issue 15)": 0.77-0.88 of a pure gather bound). But the eight points of a
+// vector are neighbours (a wavefront round lists a tile's rays in pixel order, and a ray's run
+// of samples in order), so in every view they project within a few texels of each other. When
+// the eight share their row pair (z alone picks it, once per point for all views) and their base
+// columns lie within kWindow - 2 of the smallest, one unaligned 8-float load per row and lane
+// permutes (vpermps) give every lane its four texels. Otherwise the same texels come from 64-bit
+// pair gathers. Both branches feed the same arithmetic, so a point's value never depends on its
+// neighbours (tests/native/window_lookup_test.cpp).
+#include "sampler_geometry.hpp"
+
+#include <d2vr/field.hpp>
+#include <d2vr/projection_model.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+
+#if defined(__AVX2__) && defined(__FMA__)
+#define D2VR_WINDOW_LOOKUP 1
+#include <immintrin.h>
+#endif
+
+namespace d2vr::sampler {
+
+/// What window_values did, for its test and benchmark: look-ups (points x views, padding lanes
+/// included) answered from windows and from gathers.
+struct WindowCounts {
+    std::size_t windowed = 0, gathered = 0;
+};
+
+#if defined(D2VR_WINDOW_LOOKUP)
+constexpr bool kWindowLookup = true;
+constexpr int kWindow = 8;  // floats per row window (one ymm)
+
+namespace window_detail {
+
+inline __m256i lane_min(__m256i a) {
+    a = _mm256_min_epi32(a, _mm256_permute2x128_si256(a, a, 1));
+    a = _mm256_min_epi32(a, _mm256_shuffle_epi32(a, 0x4e));
+    return _mm256_min_epi32(a, _mm256_shuffle_epi32(a, 0xb1));
+}
+
+// Texels q[idx] and q[idx + 1] of eight lanes through four 64-bit gathers (little-endian: the
+// low float of each element is q[idx]).
+inline void gather_pairs(const float* q, __m256i idx, __m256& lo, __m256& hi) {
+    const auto* base = reinterpret_cast<const long long*>(q);
+    const __m256 a = _mm256_castsi256_ps(_mm256_i32gather_epi64(base, _mm256_castsi256_si128(idx), 4));
+    const __m256 b = _mm256_castsi256_ps(_mm256_i32gather_epi64(base, _mm256_extracti128_si256(idx, 1), 4));
+    // a = [l0 h0 l1 h1 | l2 h2 l3 h3], b = [l4 h4 l5 h5 | l6 h6 l7 h7]
+    lo = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(a, b, 0x88)), 0xd8));
+    hi = _mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(_mm256_shuffle_ps(a, b, 0xdd)), 0xd8));
+}
+
+}  // namespace window_detail
+
+/// sum_i w_i Q_i(u_i(x, y), v(z)) for `n <= kChunk` points of a parallel-beam field with linear
+/// float32 tables, as accumulate_chunk_shared_rows computes it (NaN where a view misses).
+/// `a0` is view 0's affine rows (v = v_z z + v_c, the same for every view).
+template <std::size_t Chunk, class Views, class Weights>
+void window_values(const Geometry1& g, const Views& mats, const Weights& weights, const float* p, std::size_t n,
+                   float* out, std::size_t view_block, WindowCounts* counts = nullptr) {
+    using namespace window_detail;
+    constexpr std::size_t L = 8;
+    constexpr std::size_t G = (Chunk + L - 1) / L;
+    alignas(32) float px[G * L], py[G * L], wv0[G * L], wv1[G * L];
+    alignas(32) int row_base[G * L], miss[G * L];
+    alignas(32) double total[G * L];
+    bool one_row[G];
+    const std::size_t groups = (n + L - 1) / L;
+    const AffineView<float> a0(mats[0]);
+    const int pitch = static_cast<int>(g.pitch);
+    // The points in order of their row (stable: neighbours stay neighbours), so that a group's
+    // eight share a row as often as the chunk allows; values go back to their own slots.
+    alignas(32) int order[G * L];
+    {
+        int rb[Chunk];
+        for (std::size_t k = 0; k < n; ++k) {
+            const float v = a0.v_z_only(p[3 * k + 2]);
+            const float fv0 = std::floor(v - 0.5f + g.apron_v);
+            rb[k] = std::min(std::max(static_cast<int>(fv0), 0), g.max_base_v);
+            order[k] = static_cast<int>(k);
+        }
+        std::stable_sort(order, order + n, [&](int a, int b) { return rb[a] < rb[b]; });
+    }
+    for (std::size_t k = 0; k < groups * L; ++k) {
+        // Padding lanes repeat the last point, so they never break a group's window.
+        const std::size_t src = static_cast<std::size_t>(order[std::min(k, n - 1)]);
+        const float* pk = p + 3 * src;
+        px[k] = pk[0];
+        py[k] = pk[1];
+        const float v = a0.v_z_only(pk[2]);
+        miss[k] = static_cast<int>(v < 0.0f) | static_cast<int>(v > g.rows);
+        const float sv = v - 0.5f + g.apron_v;
+        const float fv0 = std::floor(sv);
+        const float fv = sv - fv0;
+        wv0[k] = 1.0f - fv;
+        wv1[k] = fv;
+        row_base[k] = std::min(std::max(static_cast<int>(fv0), 0), g.max_base_v) * pitch;
+        total[k] = 0.0;
+    }
+    for (std::size_t j = 0; j < groups; ++j) {
+        bool same = true;
+        for (std::size_t l = 1; l < L; ++l) same = same && row_base[j * L + l] == row_base[j * L];
+        one_row[j] = same;
+    }
+    alignas(32) float acc[G * L] = {};
+    std::size_t windowed = 0, gathered = 0;
+    const int max_bu = g.max_base_u;
+    // A window at column m reads m .. m + kWindow - 1 of its row: it stays in the row.
+    const int max_window_start = pitch - kWindow;
+    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f), cols = _mm256_set1_ps(g.cols);
+    const __m256 half = _mm256_set1_ps(0.5f), apron = _mm256_set1_ps(g.apron_u);
+    const __m256i izero = _mm256_setzero_si256(), imax = _mm256_set1_epi32(max_bu);
+    const __m256i ione = _mm256_set1_epi32(1), ispan = _mm256_set1_epi32(kWindow - 2);
+    const std::size_t views = mats.size();
+    for (std::size_t i = 0; i < views; ++i) {
+        const AffineView<float> view(mats[i]);
+        const __m256 w = _mm256_set1_ps(weights[i]);
+        const __m256 ux = _mm256_set1_ps(view.u_x), uy = _mm256_set1_ps(view.u_y), uc = _mm256_set1_ps(view.u_c);
+        const float* q = g.q + i * g.view_stride;
+        for (std::size_t j = 0; j < groups; ++j) {
+            const std::size_t k = j * L;
+            const __m256 x = _mm256_load_ps(px + k), y = _mm256_load_ps(py + k);
+            const __m256 u = _mm256_add_ps(_mm256_fmadd_ps(ux, x, _mm256_mul_ps(uy, y)), uc);
+            const __m256 out_of = _mm256_or_ps(_mm256_cmp_ps(u, zero, _CMP_LT_OQ), _mm256_cmp_ps(u, cols, _CMP_GT_OQ));
+            __m256i m = _mm256_load_si256(reinterpret_cast<const __m256i*>(miss + k));
+            m = _mm256_or_si256(m, _mm256_and_si256(_mm256_castps_si256(out_of), ione));
+            _mm256_store_si256(reinterpret_cast<__m256i*>(miss + k), m);
+            // Index space as in accumulate_chunk_shared_rows: s = u - 0.5 + apron.
+            const __m256 su = _mm256_add_ps(_mm256_sub_ps(u, half), apron);
+            const __m256 fu0 = _mm256_floor_ps(su);
+            const __m256 fu = _mm256_sub_ps(su, fu0);
+            const __m256i bu = _mm256_min_epi32(_mm256_max_epi32(_mm256_cvttps_epi32(fu0), izero), imax);
+            __m256 q00, q01, q10, q11;  // row r at bu, bu + 1; row r + 1 at bu, bu + 1
+            const __m256i mn = lane_min(bu);
+            const int m0 = _mm256_cvtsi256_si32(mn);
+            const __m256i rel = _mm256_sub_epi32(bu, mn);
+            if (one_row[j] && m0 <= max_window_start &&
+                _mm256_testz_si256(_mm256_cmpgt_epi32(rel, ispan), _mm256_cmpgt_epi32(rel, ispan))) {
+                const float* r0 = q + row_base[k] + m0;
+                const __m256 a = _mm256_loadu_ps(r0), b = _mm256_loadu_ps(r0 + pitch);
+                const __m256i rel1 = _mm256_add_epi32(rel, ione);
+                q00 = _mm256_permutevar8x32_ps(a, rel);
+                q01 = _mm256_permutevar8x32_ps(a, rel1);
+                q10 = _mm256_permutevar8x32_ps(b, rel);
+                q11 = _mm256_permutevar8x32_ps(b, rel1);
+                ++windowed;
+            } else {
+                const __m256i idx =
+                    _mm256_add_epi32(_mm256_load_si256(reinterpret_cast<const __m256i*>(row_base + k)), bu);
+                gather_pairs(q, idx, q00, q01);
+                gather_pairs(q + pitch, idx, q10, q11);
+                ++gathered;
+            }
+            // The kernel's weights (1 - f, f) per row, then the rows' (wv0, wv1), as row_dot does.
+            const __m256 wu0 = _mm256_sub_ps(one, fu);
+            const __m256 r0 = _mm256_fmadd_ps(fu, q01, _mm256_mul_ps(wu0, q00));
+            const __m256 r1 = _mm256_fmadd_ps(fu, q11, _mm256_mul_ps(wu0, q10));
+            const __m256 val = _mm256_fmadd_ps(_mm256_load_ps(wv1 + k), r1, _mm256_mul_ps(_mm256_load_ps(wv0 + k), r0));
+            _mm256_store_ps(acc + k, _mm256_fmadd_ps(w, val, _mm256_load_ps(acc + k)));
+        }
+        if ((i + 1) % view_block == 0 || i + 1 == views) {
+            for (std::size_t k = 0; k < groups * L; ++k) total[k] += acc[k], acc[k] = 0.0f;
+        }
+    }
+    for (std::size_t k = 0; k < n; ++k) out[order[k]] = miss[k] ? kNaN : static_cast<float>(total[k]);
+    if (counts) counts->windowed += windowed * L, counts->gathered += gathered * L;
+}
+#else
+constexpr bool kWindowLookup = false;
+#endif
+
+}  // namespace d2vr::sampler

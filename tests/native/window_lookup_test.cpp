@@ -1,0 +1,134 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+// The AVX2 window look-up loop (native/src/window_lookup.hpp) against the vectorised loop it
+// replaces (accumulate_chunk_shared_rows<linear, float>), on synthetic tables: the same values up
+// to float rounding of the sum, the same misses, outputs in the caller's order although the loop
+// reorders points by row, and a point's value independent of which branch (window or gather)
+// its neighbours send it down.
+#include "projection_sampler.hpp"
+
+#include <d2vr/projection_field.hpp>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+#include <vector>
+
+namespace {
+
+using namespace d2vr;
+using namespace d2vr::sampler;
+
+// A parallel-beam field's flattened tables, filled with random values: cols x rows detector,
+// aprons as ProjectionField lays them out (4 columns, kApronV rows), K views over 180 degrees.
+struct Tables {
+    std::size_t cols = 48, rows = 40, apron_u = 4, apron_v = 3, views = 37;  // 37: not a multiple of 8 or 32
+    std::vector<float> q;
+    std::vector<ViewMatrix> mats;
+    std::vector<float> weights;
+    Geometry1 g{};
+
+    Tables() {
+        const std::size_t pitch = cols + 2 * apron_u, rows_padded = rows + 2 * apron_v;
+        q.resize(views * rows_padded * pitch);
+        std::mt19937 rng(7);
+        std::uniform_real_distribution<float> U(-1.0f, 1.0f);
+        for (float& x : q) x = U(rng);
+        // u = s (x cos + y sin) + cols / 2, v = s z + rows / 2 for a unit cube of size s = cols / 2.
+        const float s = float(cols) / 2.0f;
+        for (std::size_t i = 0; i < views; ++i) {
+            const float th = float(M_PI) * float(i) / float(views);
+            mats.push_back({s * std::cos(th), s * std::sin(th), 0.0f, float(cols) / 2.0f, 0.0f, 0.0f, s,
+                            float(rows) / 2.0f, 0.0f, 0.0f, 0.0f, 1.0f});
+            weights.push_back(float(M_PI) / float(views));
+        }
+        g.q = q.data();
+        g.pitch = pitch;
+        g.rows_padded = rows_padded;
+        g.view_stride = rows_padded * pitch;
+        g.apron_u = float(apron_u);
+        g.apron_v = float(apron_v);
+        g.cols = float(cols);
+        g.rows = float(rows);
+        g.max_base_u = int(pitch) - 2;
+        g.max_base_v = int(rows_padded) - 2;
+    }
+    // sum_i w_i max|Q_i| (|Q| <= 1): a bound on every partial sum.
+    double magnitude() const { return double(views) * weights[0]; }
+};
+
+// Points along rays, as a wavefront round lists them: a few rays' runs of consecutive samples,
+// and a share of points scattered over the volume (which no window covers).
+std::vector<float> round_points(std::size_t n, unsigned seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<float> U(-0.95f, 0.95f);
+    std::vector<float> p;
+    while (p.size() < 3 * n) {
+        const float x = U(rng) * 0.7f, y = U(rng) * 0.7f, z = U(rng) * 0.9f, a = U(rng) * 3.0f;
+        const float dx = 0.01f * std::cos(a), dy = 0.01f * std::sin(a), dz = 0.004f * U(rng);
+        for (int k = 0; k < 11 && p.size() < 3 * n; ++k) p.insert(p.end(), {x + k * dx, y + k * dy, z + k * dz});
+        if (p.size() < 3 * n) p.insert(p.end(), {U(rng), U(rng), U(rng)});
+    }
+    return p;
+}
+
+TEST(WindowLookup, AgreesWithTheVectorisedLoopPointForPoint) {
+    if (!kWindowLookup) GTEST_SKIP() << "built without AVX2 and FMA";
+    const Tables t;
+    for (std::size_t n : {std::size_t(1), std::size_t(7), std::size_t(64), std::size_t(101), kChunk}) {
+        const std::vector<float> p = round_points(n, unsigned(n));
+        std::vector<float> ref(n), got(n);
+        accumulate_chunk_shared_rows<Interpolation::linear, float>(t.g, t.mats, t.weights, p.data(), n, ref.data());
+        WindowCounts c;
+        window_values<kChunk>(t.g, t.mats, t.weights, p.data(), n, got.data(), kViewBlock, &c);
+        // Both sum the same products in the same view order; they may differ only in how the
+        // compiler contracted products into FMAs: per view, up to 8 roundings of w |Q| in the
+        // term (w |Q| <= w, |Q| <= 1) and one of the float partial sum (<= sum_i w_i).
+        const double tol = double(t.views) * 0x1p-24 * (8.0 * t.weights[0] + t.magnitude());
+        for (std::size_t k = 0; k < n; ++k) {
+            ASSERT_EQ(std::isnan(ref[k]), std::isnan(got[k])) << "point " << k << " of " << n;
+            if (!std::isnan(ref[k])) EXPECT_NEAR(got[k], ref[k], tol) << "point " << k << " of " << n;
+        }
+        EXPECT_EQ(c.windowed + c.gathered, ((n + 7) / 8) * 8 * t.views);
+    }
+}
+
+TEST(WindowLookup, PointsOffTheDetectorAreMisses) {
+    if (!kWindowLookup) GTEST_SKIP() << "built without AVX2 and FMA";
+    const Tables t;
+    // In the cube's corner (outside the detector's reach for diagonal views), above the
+    // detector's top row, and inside.
+    const std::vector<float> p = {0.99f, 0.99f, 0.0f, 0.0f, 0.0f, 1.2f, 0.1f, -0.2f, 0.3f};
+    std::vector<float> got(3);
+    window_values<kChunk>(t.g, t.mats, t.weights, p.data(), 3, got.data(), kViewBlock);
+    EXPECT_TRUE(std::isnan(got[0]));
+    EXPECT_TRUE(std::isnan(got[1]));
+    EXPECT_FALSE(std::isnan(got[2]));
+}
+
+TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
+    if (!kWindowLookup) GTEST_SKIP() << "built without AVX2 and FMA";
+    const Tables t;
+    const std::size_t n = kChunk;
+    const std::vector<float> p = round_points(n, 11);
+    std::vector<float> together(n);
+    WindowCounts c;
+    window_values<kChunk>(t.g, t.mats, t.weights, p.data(), n, together.data(), kViewBlock, &c);
+    // The round must have sent look-ups down both branches, or this test would show nothing.
+    ASSERT_GT(c.windowed, 0u);
+    ASSERT_GT(c.gathered, 0u);
+    WindowCounts alone_counts;
+    for (std::size_t k = 0; k < n; ++k) {
+        float alone = 0.0f;  // alone, its padding lanes repeat it: every look-up is a window
+        window_values<kChunk>(t.g, t.mats, t.weights, p.data() + 3 * k, 1, &alone, kViewBlock, &alone_counts);
+        if (std::isnan(together[k])) {
+            EXPECT_TRUE(std::isnan(alone)) << k;
+        } else {
+            EXPECT_EQ(std::memcmp(&alone, &together[k], sizeof alone), 0) << k << ": " << alone << " vs " << together[k];
+        }
+    }
+    EXPECT_GT(alone_counts.windowed, alone_counts.gathered);
+}
+
+}  // namespace
