@@ -286,6 +286,33 @@ void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatr
 
 // Runs run(begin, end) over [0, n) in kChunk-sized pieces: inline for a few chunks, else on TBB
 // (4 chunks a task).
+// Runs kernel(points, m, results) on a chunk's points in order of z, each point's C results
+// written back to its own slot. Why: neighbouring lanes then share detector rows (z alone picks
+// the row under parallel beam), so their look-ups share cache lines and window_values finds its
+// windows; a wavefront round lists points by ray instead. The order is
+// (z, index), so it is deterministic, and no point's value depends on it.
+template <int C, class Kernel>
+void in_z_order(const float* p, std::size_t m, float* out, const Kernel& kernel) {
+    std::uint64_t key[kChunk];
+    for (std::size_t k = 0; k < m; ++k) {
+        // float -> unsigned with the same order (negatives flipped); NaN z sorts last.
+        const std::uint32_t b = std::bit_cast<std::uint32_t>(p[3 * k + 2]);
+        const std::uint32_t ord = (b & 0x80000000u) ? ~b : (b | 0x80000000u);
+        key[k] = (std::uint64_t(ord) << 32) | k;
+    }
+    std::sort(key, key + m);
+    alignas(64) float sp[3 * kChunk], so[C * kChunk];
+    for (std::size_t k = 0; k < m; ++k) {
+        const std::size_t src = static_cast<std::uint32_t>(key[k]);
+        for (int a = 0; a < 3; ++a) sp[3 * k + a] = p[3 * src + a];
+    }
+    kernel(static_cast<const float*>(sp), m, static_cast<float*>(so));
+    for (std::size_t k = 0; k < m; ++k) {
+        const std::size_t dst = static_cast<std::uint32_t>(key[k]);
+        for (int c = 0; c < C; ++c) out[C * dst + c] = so[C * k + c];
+    }
+}
+
 template <class Run>
 void over_chunks(std::size_t n, const Run& run) {
     if (n <= 4 * kChunk) {
@@ -302,31 +329,32 @@ template <int Mode, class S>
 void accumulate(Interpolation interp, const Geometry1& g, const std::vector<ViewMatrix>& mats,
                 const std::vector<float>& weights, const float* p, std::size_t n, float* out, bool shared_rows) {
     constexpr int C = Mode == 0 ? 1 : 3;
-    auto run = [&](std::size_t begin, std::size_t end) {
-        for (std::size_t s = begin; s < end; s += kChunk) {
-            const std::size_t m = std::min(kChunk, end - s);
-            if constexpr (Mode == 0 && kWindowLookup && std::is_same_v<S, float>) {
-                if (shared_rows && interp == Interpolation::linear) {
-                    window_values<kChunk>(g, mats, weights, p + 3 * s, m, out + s, kViewBlock);
-                    continue;
-                }
-            }
-            if (Mode == 0 && shared_rows) {
-                switch (interp) {
-                    case Interpolation::nearest: accumulate_chunk_shared_rows<Interpolation::nearest, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-                    case Interpolation::linear: accumulate_chunk_shared_rows<Interpolation::linear, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-                    case Interpolation::catmull_rom: accumulate_chunk_shared_rows<Interpolation::catmull_rom, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-                    case Interpolation::bspline: accumulate_chunk_shared_rows<Interpolation::bspline, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-                }
-                continue;
-            }
-            switch (interp) {
-                case Interpolation::nearest: accumulate_chunk<Interpolation::nearest, Mode, S>(g, mats, weights, p + 3 * s, m, out + C * s); break;
-                case Interpolation::linear: accumulate_chunk<Interpolation::linear, Mode, S>(g, mats, weights, p + 3 * s, m, out + C * s); break;
-                case Interpolation::catmull_rom: accumulate_chunk<Interpolation::catmull_rom, Mode, S>(g, mats, weights, p + 3 * s, m, out + C * s); break;
-                case Interpolation::bspline: accumulate_chunk<Interpolation::bspline, Mode, S>(g, mats, weights, p + 3 * s, m, out + C * s); break;
+    auto chunk = [&](const float* cp, std::size_t m, float* co) {
+        if constexpr (Mode == 0 && kWindowLookup && std::is_same_v<S, float>) {
+            if (shared_rows && interp == Interpolation::linear) {
+                window_values<kChunk>(g, mats, weights, cp, m, co, kViewBlock);
+                return;
             }
         }
+        if (Mode == 0 && shared_rows) {
+            switch (interp) {
+                case Interpolation::nearest: accumulate_chunk_shared_rows<Interpolation::nearest, S>(g, mats, weights, cp, m, co); break;
+                case Interpolation::linear: accumulate_chunk_shared_rows<Interpolation::linear, S>(g, mats, weights, cp, m, co); break;
+                case Interpolation::catmull_rom: accumulate_chunk_shared_rows<Interpolation::catmull_rom, S>(g, mats, weights, cp, m, co); break;
+                case Interpolation::bspline: accumulate_chunk_shared_rows<Interpolation::bspline, S>(g, mats, weights, cp, m, co); break;
+            }
+            return;
+        }
+        switch (interp) {
+            case Interpolation::nearest: accumulate_chunk<Interpolation::nearest, Mode, S>(g, mats, weights, cp, m, co); break;
+            case Interpolation::linear: accumulate_chunk<Interpolation::linear, Mode, S>(g, mats, weights, cp, m, co); break;
+            case Interpolation::catmull_rom: accumulate_chunk<Interpolation::catmull_rom, Mode, S>(g, mats, weights, cp, m, co); break;
+            case Interpolation::bspline: accumulate_chunk<Interpolation::bspline, Mode, S>(g, mats, weights, cp, m, co); break;
+        }
+    };
+    auto run = [&](std::size_t begin, std::size_t end) {
+        for (std::size_t s = begin; s < end; s += kChunk)
+            in_z_order<C>(p + 3 * s, std::min(kChunk, end - s), out + C * s, chunk);
     };
     over_chunks(n, run);
 }
@@ -336,16 +364,18 @@ void accumulate(Interpolation interp, const Geometry1& g, const std::vector<View
 template <class S>
 void accumulate_projective(Interpolation interp, const Geometry1& g, const std::vector<ViewMatrix>& mats,
                            const std::vector<float>& weights, const float* p, std::size_t n, float* out) {
-    auto run = [&](std::size_t begin, std::size_t end) {
-        for (std::size_t s = begin; s < end; s += kChunk) {
-            const std::size_t m = std::min(kChunk, end - s);
-            switch (interp) {
-                case Interpolation::nearest: accumulate_chunk_projective<Interpolation::nearest, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-                case Interpolation::linear: accumulate_chunk_projective<Interpolation::linear, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-                case Interpolation::catmull_rom: accumulate_chunk_projective<Interpolation::catmull_rom, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-                case Interpolation::bspline: accumulate_chunk_projective<Interpolation::bspline, S>(g, mats, weights, p + 3 * s, m, out + s); break;
-            }
+    auto chunk = [&](const float* cp, std::size_t m, float* co) {
+        switch (interp) {
+            case Interpolation::nearest: accumulate_chunk_projective<Interpolation::nearest, S>(g, mats, weights, cp, m, co); break;
+            case Interpolation::linear: accumulate_chunk_projective<Interpolation::linear, S>(g, mats, weights, cp, m, co); break;
+            case Interpolation::catmull_rom: accumulate_chunk_projective<Interpolation::catmull_rom, S>(g, mats, weights, cp, m, co); break;
+            case Interpolation::bspline: accumulate_chunk_projective<Interpolation::bspline, S>(g, mats, weights, cp, m, co); break;
         }
+    };
+    // Not in_z_order: under a cone it bought nothing (Shepp-Logan, 10 degrees, 180 views of 64²,
+    // 256² image: iso / DVR / MIP frames within noise), its cost matching what it saved.
+    auto run = [&](std::size_t begin, std::size_t end) {
+        for (std::size_t s = begin; s < end; s += kChunk) chunk(p + 3 * s, std::min(kChunk, end - s), out + s);
     };
     over_chunks(n, run);
 }

@@ -8,8 +8,9 @@
 //
 // Why: in the vectorised loop each look-up gathers its two texel pairs, and gathers bound it
 // (README "Scaling (issue 15)": 0.77-0.88 of a pure gather bound). But the eight points of a
-// vector are neighbours (a wavefront round lists a tile's rays in pixel order, and a ray's run
-// of samples in order), so in every view they project within a few texels of each other. When
+// vector are neighbours (a wavefront round lists a tile's rays in pixel order, a ray's samples in
+// order, and in_z_order sorts each chunk by z, i.e. by row), so in every view they project within
+// a few texels of each other. When
 // the eight share their row pair (z alone picks it, once per point for all views) and their base
 // columns lie within kWindow - 2 of the smallest, one unaligned 8-float load per row and lane
 // permutes (vpermps) give every lane its four texels. Otherwise the same texels come from 64-bit
@@ -78,23 +79,9 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
     const std::size_t groups = (n + L - 1) / L;
     const AffineView<float> a0(mats[0]);
     const int pitch = static_cast<int>(g.pitch);
-    // The points in order of their row (stable: neighbours stay neighbours), so that a group's
-    // eight share a row as often as the chunk allows; values go back to their own slots.
-    alignas(32) int order[G * L];
-    {
-        int rb[Chunk];
-        for (std::size_t k = 0; k < n; ++k) {
-            const float v = a0.v_z_only(p[3 * k + 2]);
-            const float fv0 = std::floor(v - 0.5f + g.apron_v);
-            rb[k] = std::min(std::max(static_cast<int>(fv0), 0), g.max_base_v);
-            order[k] = static_cast<int>(k);
-        }
-        std::stable_sort(order, order + n, [&](int a, int b) { return rb[a] < rb[b]; });
-    }
     for (std::size_t k = 0; k < groups * L; ++k) {
         // Padding lanes repeat the last point, so they never break a group's window.
-        const std::size_t src = static_cast<std::size_t>(order[std::min(k, n - 1)]);
-        const float* pk = p + 3 * src;
+        const float* pk = p + 3 * std::min(k, n - 1);
         px[k] = pk[0];
         py[k] = pk[1];
         const float v = a0.v_z_only(pk[2]);
@@ -172,7 +159,7 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
             for (std::size_t k = 0; k < groups * L; ++k) total[k] += acc[k], acc[k] = 0.0f;
         }
     }
-    for (std::size_t k = 0; k < n; ++k) out[order[k]] = miss[k] ? kNaN : static_cast<float>(total[k]);
+    for (std::size_t k = 0; k < n; ++k) out[k] = miss[k] ? kNaN : static_cast<float>(total[k]);
     if (counts) counts->windowed += windowed * L, counts->gathered += gathered * L;
 }
 #else

@@ -1,9 +1,9 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // The AVX2 window look-up loop (native/src/window_lookup.hpp) against the vectorised loop it
 // replaces (accumulate_chunk_shared_rows<linear, float>), on synthetic tables: the same values up
-// to float rounding of the sum, the same misses, outputs in the caller's order although the loop
-// reorders points by row, and a point's value independent of which branch (window or gather)
-// its neighbours send it down.
+// to float rounding of the sum, the same misses, and a point's value independent of which branch
+// (window or gather) its neighbours send it down; and in_z_order, which sorts every sampler chunk
+// by z, hands each result back to its own point.
 #include "projection_sampler.hpp"
 
 #include <d2vr/projection_field.hpp>
@@ -12,6 +12,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -88,7 +89,9 @@ TEST(WindowLookup, AgreesWithTheVectorisedLoopPointForPoint) {
         const double tol = double(t.views) * 0x1p-24 * (8.0 * t.weights[0] + t.magnitude());
         for (std::size_t k = 0; k < n; ++k) {
             ASSERT_EQ(std::isnan(ref[k]), std::isnan(got[k])) << "point " << k << " of " << n;
-            if (!std::isnan(ref[k])) EXPECT_NEAR(got[k], ref[k], tol) << "point " << k << " of " << n;
+            if (!std::isnan(ref[k])) {
+                EXPECT_NEAR(got[k], ref[k], tol) << "point " << k << " of " << n;
+            }
         }
         EXPECT_EQ(c.windowed + c.gathered, ((n + 7) / 8) * 8 * t.views);
     }
@@ -129,6 +132,24 @@ TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
         }
     }
     EXPECT_GT(alone_counts.windowed, alone_counts.gathered);
+}
+
+TEST(InZOrder, TheKernelSeesPointsByZAndEachResultReturnsToItsPoint) {
+    std::vector<float> p = round_points(kChunk, 3);
+    p[3 * 5 + 2] = std::numeric_limits<float>::quiet_NaN();  // a NaN z sorts last, still returned
+    p[3 * 9 + 2] = -0.0f;
+    p[3 * 10 + 2] = 0.0f;
+    std::vector<float> out(3 * kChunk, -1.0f);
+    bool sorted = true;
+    in_z_order<3>(p.data(), kChunk, out.data(), [&](const float* sp, std::size_t m, float* so) {
+        for (std::size_t k = 0; k < m; ++k) {
+            if (k > 0 && sp[3 * k + 2] < sp[3 * k - 1]) sorted = false;
+            for (int a = 0; a < 3; ++a) so[3 * k + a] = sp[3 * k + a];
+        }
+        EXPECT_TRUE(std::isnan(sp[3 * (m - 1) + 2]));
+    });
+    EXPECT_TRUE(sorted);
+    EXPECT_EQ(std::memcmp(out.data(), p.data(), sizeof(float) * p.size()), 0);
 }
 
 }  // namespace
