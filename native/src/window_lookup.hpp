@@ -32,10 +32,10 @@
 
 namespace d2vr::sampler {
 
-/// What window_values did, for its test and benchmark: look-ups (points x views, padding lanes
-/// included) answered from windows and from gathers.
+/// What window_values did, for its test: look-ups (points x views, padding lanes included)
+/// answered from windows (of them, from windows over two rows) and from gathers.
 struct WindowCounts {
-    std::size_t windowed = 0, gathered = 0;
+    std::size_t windowed = 0, two_rows = 0, gathered = 0;
 };
 
 #if defined(D2VR_WINDOW_LOOKUP)
@@ -75,7 +75,7 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
     alignas(32) float px[G * L], py[G * L], wv0[G * L], wv1[G * L];
     alignas(32) int row_base[G * L], miss[G * L];
     alignas(32) double total[G * L];
-    bool one_row[G];
+    int row_span[G], low_row[G];  // per group: rows spanned beyond the lowest (0, 1, more), lowest row base
     const std::size_t groups = (n + L - 1) / L;
     const AffineView<float> a0(mats[0]);
     const int pitch = static_cast<int>(g.pitch);
@@ -95,12 +95,13 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
         total[k] = 0.0;
     }
     for (std::size_t j = 0; j < groups; ++j) {
-        bool same = true;
-        for (std::size_t l = 1; l < L; ++l) same = same && row_base[j * L + l] == row_base[j * L];
-        one_row[j] = same;
+        int lo = row_base[j * L], hi = lo;
+        for (std::size_t l = 1; l < L; ++l) lo = std::min(lo, row_base[j * L + l]), hi = std::max(hi, row_base[j * L + l]);
+        low_row[j] = lo;
+        row_span[j] = hi == lo ? 0 : hi == lo + pitch ? 1 : 2;
     }
     alignas(32) float acc[G * L] = {};
-    std::size_t windowed = 0, gathered = 0;
+    std::size_t windowed = 0, two_rows = 0, gathered = 0;
     const int max_bu = g.max_base_u;
     // A window at column m reads m .. m + kWindow - 1 of its row: it stays in the row.
     const int max_window_start = pitch - kWindow;
@@ -131,9 +132,10 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
             const __m256i mn = lane_min(bu);
             const int m0 = _mm256_cvtsi256_si32(mn);
             const __m256i rel = _mm256_sub_epi32(bu, mn);
-            if (one_row[j] && m0 <= max_window_start &&
-                _mm256_testz_si256(_mm256_cmpgt_epi32(rel, ispan), _mm256_cmpgt_epi32(rel, ispan))) {
-                const float* r0 = q + row_base[k] + m0;
+            const bool fits = m0 <= max_window_start &&
+                              _mm256_testz_si256(_mm256_cmpgt_epi32(rel, ispan), _mm256_cmpgt_epi32(rel, ispan));
+            if (fits && row_span[j] == 0) {
+                const float* r0 = q + low_row[j] + m0;
                 const __m256 a = _mm256_loadu_ps(r0), b = _mm256_loadu_ps(r0 + pitch);
                 const __m256i rel1 = _mm256_add_epi32(rel, ione);
                 q00 = _mm256_permutevar8x32_ps(a, rel);
@@ -141,6 +143,20 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
                 q10 = _mm256_permutevar8x32_ps(b, rel);
                 q11 = _mm256_permutevar8x32_ps(b, rel1);
                 ++windowed;
+            } else if (fits && row_span[j] == 1) {
+                // Lanes on the lowest row or the next: three row windows, each lane's two rows
+                // chosen by blends.
+                const float* r0 = q + low_row[j] + m0;
+                const __m256 a = _mm256_loadu_ps(r0), b = _mm256_loadu_ps(r0 + pitch), c = _mm256_loadu_ps(r0 + 2 * pitch);
+                const __m256i rel1 = _mm256_add_epi32(rel, ione);
+                const __m256 up = _mm256_castsi256_ps(_mm256_cmpgt_epi32(
+                    _mm256_load_si256(reinterpret_cast<const __m256i*>(row_base + k)), _mm256_set1_epi32(low_row[j])));
+                const __m256 b0 = _mm256_permutevar8x32_ps(b, rel), b1 = _mm256_permutevar8x32_ps(b, rel1);
+                q00 = _mm256_blendv_ps(_mm256_permutevar8x32_ps(a, rel), b0, up);
+                q01 = _mm256_blendv_ps(_mm256_permutevar8x32_ps(a, rel1), b1, up);
+                q10 = _mm256_blendv_ps(b0, _mm256_permutevar8x32_ps(c, rel), up);
+                q11 = _mm256_blendv_ps(b1, _mm256_permutevar8x32_ps(c, rel1), up);
+                ++windowed, ++two_rows;
             } else {
                 const __m256i idx =
                     _mm256_add_epi32(_mm256_load_si256(reinterpret_cast<const __m256i*>(row_base + k)), bu);
@@ -160,7 +176,7 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
         }
     }
     for (std::size_t k = 0; k < n; ++k) out[k] = miss[k] ? kNaN : static_cast<float>(total[k]);
-    if (counts) counts->windowed += windowed * L, counts->gathered += gathered * L;
+    if (counts) counts->windowed += windowed * L, counts->two_rows += two_rows * L, counts->gathered += gathered * L;
 }
 #else
 constexpr bool kWindowLookup = false;

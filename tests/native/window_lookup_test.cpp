@@ -118,8 +118,9 @@ TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
     std::vector<float> together(n);
     WindowCounts c;
     window_values<kChunk>(t.g, t.mats, t.weights, p.data(), n, together.data(), kViewBlock, &c);
-    // The round must have sent look-ups down both branches, or this test would show nothing.
-    ASSERT_GT(c.windowed, 0u);
+    // The round must have sent look-ups down every branch, or this test would show nothing.
+    ASSERT_GT(c.windowed - c.two_rows, 0u);
+    ASSERT_GT(c.two_rows, 0u);
     ASSERT_GT(c.gathered, 0u);
     WindowCounts alone_counts;
     for (std::size_t k = 0; k < n; ++k) {
