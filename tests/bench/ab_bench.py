@@ -6,6 +6,11 @@ then medians per benchmark of real time and of the benchmark's `cpu_s` counter (
 seconds, where the benchmark reports it), with each binary's ratio to the first. Prints the
 median 1-minute load average seen during the runs.
 
+--paired (two binaries, two or more cores): each round runs both at the same time, each pinned
+to one core (so one thread each), the cores swapped between rounds: drift in the machine's load
+then falls on both at once, which interleaving alone does not give (here single interleaved
+figures swung by 15 %, paired ones by 2-5 %). Compare the cpu_s ratios: one core each.
+
   tests/bench/ab_bench.py --bins before=/old/build/tests/bench/render_bench \\
       after=build/tests/bench/render_bench --filter 'BM_D2vr(Iso|Dvr|Mip)/octree:1' --rounds 5
 """
@@ -25,25 +30,45 @@ def main(argv=None) -> int:
     ap.add_argument("--filter", required=True, help="--benchmark_filter")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--extra", default="", help="more benchmark flags, e.g. --extra=--benchmark_min_time=0.3")
+    ap.add_argument("--paired", action="store_true", help="run two binaries at once, one core each (see above)")
     args = ap.parse_args(argv)
     bins = [b.split("=", 1) for b in args.bins]
+    if args.paired and (len(bins) != 2 or len(os.sched_getaffinity(0)) < 2):
+        ap.error("--paired needs exactly two binaries and two cores")
     res: dict[tuple[str, str], dict[str, list[float]]] = {}
     order_of: list[str] = []
     loads = []
+    def record(label, out):
+        for b in json.loads(out)["benchmarks"]:
+            if b.get("run_type") != "iteration":
+                continue
+            if b["name"] not in order_of:
+                order_of.append(b["name"])
+            d = res.setdefault((label, b["name"]), {"real": [], "cpu_s": []})
+            d["real"].append(b["real_time"])
+            if "cpu_s" in b:
+                d["cpu_s"].append(b["cpu_s"])
+
+    cores = sorted(os.sched_getaffinity(0))[:2]
     for r in range(args.rounds):
-        for label, path in bins if r % 2 == 0 else bins[::-1]:
+        runs = bins if r % 2 == 0 else bins[::-1]
+        if args.paired:
+            loads.append(os.getloadavg()[0])
+            procs = []
+            for (label, path), core in zip(runs, cores):
+                cmd = ["taskset", "-c", str(core), path, f"--benchmark_filter={args.filter}",
+                       "--benchmark_format=json"] + args.extra.split()
+                procs.append((label, subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)))
+            for label, p in procs:
+                out, _ = p.communicate()
+                if p.returncode:
+                    raise SystemExit(f"{label} exited with {p.returncode}")
+                record(label, out)
+            continue
+        for label, path in runs:
             loads.append(os.getloadavg()[0])
             cmd = [path, f"--benchmark_filter={args.filter}", "--benchmark_format=json"] + args.extra.split()
-            out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
-            for b in json.loads(out)["benchmarks"]:
-                if b.get("run_type") != "iteration":
-                    continue
-                if b["name"] not in order_of:
-                    order_of.append(b["name"])
-                d = res.setdefault((label, b["name"]), {"real": [], "cpu_s": []})
-                d["real"].append(b["real_time"])
-                if "cpu_s" in b:
-                    d["cpu_s"].append(b["cpu_s"])
+            record(label, subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
     print(f"rounds {args.rounds}; load average (1 min) during the runs: median {statistics.median(loads):.2f} "
           f"[{min(loads):.2f}, {max(loads):.2f}]")
     base = bins[0][0]
