@@ -180,6 +180,11 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
 }
 #else
 constexpr bool kWindowLookup = false;
+// Declared so that the sampler's `if constexpr (kWindowLookup)` branch compiles; never defined,
+// never called without AVX2.
+template <std::size_t Chunk, class Views, class Weights>
+void window_values(const Geometry1& g, const Views& mats, const Weights& weights, const float* p, std::size_t n,
+                   float* out, std::size_t view_block, WindowCounts* counts = nullptr);
 #endif
 
 }  // namespace d2vr::sampler

@@ -75,7 +75,9 @@ std::vector<float> round_points(std::size_t n, unsigned seed) {
 }
 
 TEST(WindowLookup, AgreesWithTheVectorisedLoopPointForPoint) {
-    if (!kWindowLookup) GTEST_SKIP() << "built without AVX2 and FMA";
+#if !defined(D2VR_WINDOW_LOOKUP)
+    GTEST_SKIP() << "built without AVX2 and FMA";
+#else
     const Tables t;
     for (std::size_t n : {std::size_t(1), std::size_t(7), std::size_t(64), std::size_t(101), kChunk}) {
         const std::vector<float> p = round_points(n, unsigned(n));
@@ -95,10 +97,13 @@ TEST(WindowLookup, AgreesWithTheVectorisedLoopPointForPoint) {
         }
         EXPECT_EQ(c.windowed + c.gathered, ((n + 7) / 8) * 8 * t.views);
     }
+#endif
 }
 
 TEST(WindowLookup, PointsOffTheDetectorAreMisses) {
-    if (!kWindowLookup) GTEST_SKIP() << "built without AVX2 and FMA";
+#if !defined(D2VR_WINDOW_LOOKUP)
+    GTEST_SKIP() << "built without AVX2 and FMA";
+#else
     const Tables t;
     // In the cube's corner (outside the detector's reach for diagonal views), above the
     // detector's top row, and inside.
@@ -108,10 +113,13 @@ TEST(WindowLookup, PointsOffTheDetectorAreMisses) {
     EXPECT_TRUE(std::isnan(got[0]));
     EXPECT_TRUE(std::isnan(got[1]));
     EXPECT_FALSE(std::isnan(got[2]));
+#endif
 }
 
 TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
-    if (!kWindowLookup) GTEST_SKIP() << "built without AVX2 and FMA";
+#if !defined(D2VR_WINDOW_LOOKUP)
+    GTEST_SKIP() << "built without AVX2 and FMA";
+#else
     const Tables t;
     const std::size_t n = kChunk;
     const std::vector<float> p = round_points(n, 11);
@@ -133,6 +141,7 @@ TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
         }
     }
     EXPECT_GT(alone_counts.windowed, alone_counts.gathered);
+#endif
 }
 
 TEST(InZOrder, TheKernelSeesPointsByZAndEachResultReturnsToItsPoint) {
