@@ -1,21 +1,20 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #pragma once
-
-
 // Window look-ups: the parallel-beam, linear, float32 value loop (the case of every default
 // render: accumulate_chunk_shared_rows<linear, float>) written with AVX2 intrinsics, eight points
 // per vector, so that most bilinear look-ups need no gather.
 //
-// Why: in the vectorised loop each look-up gathers its two texel pairs, and gathers bound it
-// (README "Scaling (issue 15)": 0.77-0.88 of a pure gather bound). But the eight points of a
-// vector are neighbours (a wavefront round lists a tile's rays in pixel order, a ray's samples in
-// order, and in_z_order sorts each chunk by z, i.e. by row), so in every view they project within
-// a few texels of each other. When
-// the eight share their row pair (z alone picks it, once per point for all views) and their base
-// columns lie within kWindow - 2 of the smallest, one unaligned 8-float load per row and lane
-// permutes (vpermps) give every lane its four texels. Otherwise the same texels come from 64-bit
-// pair gathers. Both branches feed the same arithmetic, so a point's value never depends on its
-// neighbours (tests/native/window_lookup_test.cpp).
+// Why: the eight points of a vector are neighbours (a wavefront round lists a tile's rays in
+// pixel order and a ray's samples in order, and in_z_order sorts each chunk by z, i.e. by row),
+// so in every view they project within a few texels of each other. Where the eight share their
+// row pair (z alone picks it, once per point for all views) and their base columns lie within
+// kWindow - 2 of the smallest, one unaligned 8-float load per row and lane permutes (vpermps)
+// give every lane its four texels; where they lie on two neighbouring row pairs, three row loads
+// and blends do; otherwise the texels come from 64-bit pair gathers. Both branches feed the same
+// arithmetic, so a point's value never depends on its neighbours, and it equals the vectorised
+// loop's (tests/native/window_lookup_test.cpp). Measured on Zen 3, a permute and its bookkeeping
+// cost about what a gathered element does: most of the gain is the row order's shared cache
+// lines (docs/performance.md, "Window look-ups").
 #include "sampler_geometry.hpp"
 
 #include <d2vr/field.hpp>
