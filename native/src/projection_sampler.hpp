@@ -30,9 +30,6 @@
 
 namespace d2vr::sampler {
 
-constexpr std::size_t kChunk = 128;
-constexpr std::size_t kViewBlock = 32;
-
 // sum_b wu[b] Q[k + b] over a kernel row of T taps, in the order b = 0, 1, ... (so every storage
 // and load width gives the same float arithmetic). Neighbouring taps of a row lie side by side
 // in the tables, so they are loaded together: float, 64-bit loads of two floats (the low one
@@ -246,15 +243,9 @@ void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatr
     for (std::size_t k = 0; k < n; ++k) {
         px[k] = p[3 * k];
         py[k] = p[3 * k + 1];
-        const float v = a0.v_z_only(p[3 * k + 2]);
-        miss[k] = static_cast<int>(v < 0.0f) | static_cast<int>(v > g.rows);
-        float sv = v - 0.5f + g.apron_v;
-        if constexpr (I == Interpolation::nearest) sv += 0.5f;
-        const float fv0 = std::floor(sv);
         float w[T];
-        detail::kernel_weights<I>(sv - fv0, w, nullptr);
+        row_base[k] = shared_rows_at<I, T>(g, a0, p[3 * k + 2], w, miss[k]);
         for (int a = 0; a < T; ++a) wv[a][k] = w[a];
-        row_base[k] = std::min(std::max(static_cast<int>(fv0) + first, 0), g.max_base_v) * pitch;
         acc[k] = 0.0f;
         total[k] = 0.0;
     }
@@ -284,13 +275,11 @@ void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatr
     for (std::size_t k = 0; k < n; ++k) out[k] = miss[k] ? kNaN : static_cast<float>(total[k]);
 }
 
-// Runs run(begin, end) over [0, n) in kChunk-sized pieces: inline for a few chunks, else on TBB
-// (4 chunks a task).
 // Runs kernel(points, m, results) on a chunk's points in order of z, each point's C results
 // written back to its own slot. Why: neighbouring lanes then share detector rows (z alone picks
 // the row under parallel beam), so their look-ups share cache lines and window_values finds its
-// windows; a wavefront round lists points by ray instead. The order is
-// (z, index), so it is deterministic, and no point's value depends on it.
+// windows; a wavefront round lists points by ray instead. The order is (z, index), so it is
+// deterministic, and no point's value depends on it.
 template <int C, class Kernel>
 void in_z_order(const float* p, std::size_t m, float* out, const Kernel& kernel) {
     std::uint64_t key[kChunk];
@@ -306,13 +295,15 @@ void in_z_order(const float* p, std::size_t m, float* out, const Kernel& kernel)
         const std::size_t src = static_cast<std::uint32_t>(key[k]);
         for (int a = 0; a < 3; ++a) sp[3 * k + a] = p[3 * src + a];
     }
-    kernel(static_cast<const float*>(sp), m, static_cast<float*>(so));
+    kernel(sp, m, so);
     for (std::size_t k = 0; k < m; ++k) {
         const std::size_t dst = static_cast<std::uint32_t>(key[k]);
         for (int c = 0; c < C; ++c) out[C * dst + c] = so[C * k + c];
     }
 }
 
+// Runs run(begin, end) over [0, n) in kChunk-sized pieces: inline for a few chunks, else on TBB
+// (4 chunks a task).
 template <class Run>
 void over_chunks(std::size_t n, const Run& run) {
     if (n <= 4 * kChunk) {
@@ -332,7 +323,7 @@ void accumulate(Interpolation interp, const Geometry1& g, const std::vector<View
     auto chunk = [&](const float* cp, std::size_t m, float* co) {
         if constexpr (Mode == 0 && kWindowLookup && std::is_same_v<S, float>) {
             if (shared_rows && interp == Interpolation::linear) {
-                window_values<kChunk>(g, mats, weights, cp, m, co, kViewBlock);
+                window_values(g, mats, weights, cp, m, co);
                 return;
             }
         }

@@ -23,6 +23,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <vector>
 
 #if defined(__AVX2__) && defined(__FMA__)
 #define D2VR_WINDOW_LOOKUP 1
@@ -64,13 +65,11 @@ inline void gather_pairs(const float* q, __m256i idx, __m256& lo, __m256& hi) {
 
 /// sum_i w_i Q_i(u_i(x, y), v(z)) for `n <= kChunk` points of a parallel-beam field with linear
 /// float32 tables, as accumulate_chunk_shared_rows computes it (NaN where a view misses).
-/// `a0` is view 0's affine rows (v = v_z z + v_c, the same for every view).
-template <std::size_t Chunk, class Views, class Weights>
-void window_values(const Geometry1& g, const Views& mats, const Weights& weights, const float* p, std::size_t n,
-                   float* out, std::size_t view_block, WindowCounts* counts = nullptr) {
+inline void window_values(const Geometry1& g, const std::vector<ViewMatrix>& mats, const std::vector<float>& weights,
+                          const float* p, std::size_t n, float* out, WindowCounts* counts = nullptr) {
     using namespace window_detail;
     constexpr std::size_t L = 8;
-    constexpr std::size_t G = (Chunk + L - 1) / L;
+    constexpr std::size_t G = (kChunk + L - 1) / L;
     alignas(32) float px[G * L], py[G * L], wv0[G * L], wv1[G * L];
     alignas(32) int row_base[G * L], miss[G * L];
     alignas(32) double total[G * L];
@@ -83,14 +82,10 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
         const float* pk = p + 3 * std::min(k, n - 1);
         px[k] = pk[0];
         py[k] = pk[1];
-        const float v = a0.v_z_only(pk[2]);
-        miss[k] = static_cast<int>(v < 0.0f) | static_cast<int>(v > g.rows);
-        const float sv = v - 0.5f + g.apron_v;
-        const float fv0 = std::floor(sv);
-        const float fv = sv - fv0;
-        wv0[k] = 1.0f - fv;
-        wv1[k] = fv;
-        row_base[k] = std::min(std::max(static_cast<int>(fv0), 0), g.max_base_v) * pitch;
+        float w[2];
+        row_base[k] = shared_rows_at<Interpolation::linear, 2>(g, a0, pk[2], w, miss[k]);
+        wv0[k] = w[0];
+        wv1[k] = w[1];
         total[k] = 0.0;
     }
     for (std::size_t j = 0; j < groups; ++j) {
@@ -170,7 +165,7 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
             const __m256 val = _mm256_fmadd_ps(_mm256_load_ps(wv1 + k), r1, _mm256_mul_ps(_mm256_load_ps(wv0 + k), r0));
             _mm256_store_ps(acc + k, _mm256_fmadd_ps(w, val, _mm256_load_ps(acc + k)));
         }
-        if ((i + 1) % view_block == 0 || i + 1 == views) {
+        if ((i + 1) % kViewBlock == 0 || i + 1 == views) {
             for (std::size_t k = 0; k < groups * L; ++k) total[k] += acc[k], acc[k] = 0.0f;
         }
     }
@@ -181,9 +176,8 @@ void window_values(const Geometry1& g, const Views& mats, const Weights& weights
 constexpr bool kWindowLookup = false;
 // Declared so that the sampler's `if constexpr (kWindowLookup)` branch compiles; never defined,
 // never called without AVX2.
-template <std::size_t Chunk, class Views, class Weights>
-void window_values(const Geometry1& g, const Views& mats, const Weights& weights, const float* p, std::size_t n,
-                   float* out, std::size_t view_block, WindowCounts* counts = nullptr);
+void window_values(const Geometry1& g, const std::vector<ViewMatrix>& mats, const std::vector<float>& weights,
+                   const float* p, std::size_t n, float* out, WindowCounts* counts = nullptr);
 #endif
 
 }  // namespace d2vr::sampler

@@ -84,7 +84,7 @@ TEST(WindowLookup, AgreesWithTheVectorisedLoopPointForPoint) {
         std::vector<float> ref(n), got(n);
         accumulate_chunk_shared_rows<Interpolation::linear, float>(t.g, t.mats, t.weights, p.data(), n, ref.data());
         WindowCounts c;
-        window_values<kChunk>(t.g, t.mats, t.weights, p.data(), n, got.data(), kViewBlock, &c);
+        window_values(t.g, t.mats, t.weights, p.data(), n, got.data(), &c);
         // Both sum the same products in the same view order; they may differ only in how the
         // compiler contracted products into FMAs: per view, up to 8 roundings of w |Q| in the
         // term (w |Q| <= w, |Q| <= 1) and one of the float partial sum (<= sum_i w_i).
@@ -109,7 +109,7 @@ TEST(WindowLookup, PointsOffTheDetectorAreMisses) {
     // detector's top row, and inside.
     const std::vector<float> p = {0.99f, 0.99f, 0.0f, 0.0f, 0.0f, 1.2f, 0.1f, -0.2f, 0.3f};
     std::vector<float> got(3);
-    window_values<kChunk>(t.g, t.mats, t.weights, p.data(), 3, got.data(), kViewBlock);
+    window_values(t.g, t.mats, t.weights, p.data(), 3, got.data());
     EXPECT_TRUE(std::isnan(got[0]));
     EXPECT_TRUE(std::isnan(got[1]));
     EXPECT_FALSE(std::isnan(got[2]));
@@ -125,7 +125,7 @@ TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
     const std::vector<float> p = round_points(n, 11);
     std::vector<float> together(n);
     WindowCounts c;
-    window_values<kChunk>(t.g, t.mats, t.weights, p.data(), n, together.data(), kViewBlock, &c);
+    window_values(t.g, t.mats, t.weights, p.data(), n, together.data(), &c);
     // The round must have sent look-ups down every branch, or this test would show nothing.
     ASSERT_GT(c.windowed - c.two_rows, 0u);
     ASSERT_GT(c.two_rows, 0u);
@@ -133,7 +133,7 @@ TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
     WindowCounts alone_counts;
     for (std::size_t k = 0; k < n; ++k) {
         float alone = 0.0f;  // alone, its padding lanes repeat it: every look-up is a window
-        window_values<kChunk>(t.g, t.mats, t.weights, p.data() + 3 * k, 1, &alone, kViewBlock, &alone_counts);
+        window_values(t.g, t.mats, t.weights, p.data() + 3 * k, 1, &alone, &alone_counts);
         if (std::isnan(together[k])) {
             EXPECT_TRUE(std::isnan(alone)) << k;
         } else {
