@@ -38,6 +38,7 @@ def main(argv=None) -> int:
     res: dict[tuple[str, str], dict[str, list[float]]] = {}
     order_of: list[str] = []
     loads = []
+
     def record(label, out):
         for b in json.loads(out)["benchmarks"]:
             if b.get("run_type") != "iteration":
@@ -49,6 +50,9 @@ def main(argv=None) -> int:
             if "cpu_s" in b:
                 d["cpu_s"].append(b["cpu_s"])
 
+    def command(path):
+        return [path, f"--benchmark_filter={args.filter}", "--benchmark_format=json"] + args.extra.split()
+
     cores = sorted(os.sched_getaffinity(0))[:2]
     for r in range(args.rounds):
         runs = bins if r % 2 == 0 else bins[::-1]
@@ -56,8 +60,7 @@ def main(argv=None) -> int:
             loads.append(os.getloadavg()[0])
             procs = []
             for (label, path), core in zip(runs, cores):
-                cmd = ["taskset", "-c", str(core), path, f"--benchmark_filter={args.filter}",
-                       "--benchmark_format=json"] + args.extra.split()
+                cmd = ["taskset", "-c", str(core)] + command(path)
                 procs.append((label, subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)))
             for label, p in procs:
                 out, _ = p.communicate()
@@ -67,8 +70,7 @@ def main(argv=None) -> int:
             continue
         for label, path in runs:
             loads.append(os.getloadavg()[0])
-            cmd = [path, f"--benchmark_filter={args.filter}", "--benchmark_format=json"] + args.extra.split()
-            record(label, subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
+            record(label, subprocess.run(command(path), capture_output=True, text=True, check=True).stdout)
     print(f"rounds {args.rounds}; load average (1 min) during the runs: median {statistics.median(loads):.2f} "
           f"[{min(loads):.2f}, {max(loads):.2f}]")
     base = bins[0][0]
