@@ -55,6 +55,13 @@ private:
     double m_last = 0.0;
 };
 
+// Casts `tiles` and counts them into `out`.
+void cast_counted(const CastTiles& cast, const std::vector<TileRect>& tiles, const ProgressCallback& progress,
+                  PixelPasses& out) {
+    out.total.add(cast(tiles, progress));
+    out.tiles += tiles.size();
+}
+
 // Casts `tiles` with floors from `corners`' lattice (its corner values in `value`), then casts
 // again the rays that did not beat their floor. Returns the number cast again.
 std::uint64_t cast_seeded(TileContext& c, const PixelLattice& corners, const std::vector<TileRect>& tiles,
@@ -67,8 +74,7 @@ std::uint64_t cast_seeded(TileContext& c, const PixelLattice& corners, const std
     c.mip_value = value.data();
     c.mip_floor = floor.data();
     c.mip_redo = redo.data();
-    out.total.add(cast(tiles, progress));
-    out.tiles += tiles.size();
+    cast_counted(cast, tiles, progress, out);
     c.mip_floor = nullptr;
     c.mip_redo = nullptr;
     std::uint64_t again = 0;
@@ -77,8 +83,7 @@ std::uint64_t cast_seeded(TileContext& c, const PixelLattice& corners, const std
         c.mip_start = value.data();  // the maximum the first cast found (kNoValue: none)
         PixelTiles lists;
         const std::vector<TileRect> t = lists.of(redo.data(), c.width, c.height, c.s->tile_size);
-        out.total.add(cast(t, {}));
-        out.tiles += t.size();
+        cast_counted(cast, t, {}, out);
         c.mip_start = nullptr;
     }
     c.mip_value = nullptr;
@@ -93,8 +98,7 @@ PixelPasses render_pixel_passes(TileContext& c, RenderImage& img, const RenderSe
     PixelPasses out;
     if (s.pixel_stride <= 1 && !seed_mip) {
         const std::vector<TileRect> tiles = image_tiles(W, H, ts);
-        out.total = cast(tiles, progress);
-        out.tiles = tiles.size();
+        cast_counted(cast, tiles, progress, out);
         out.rays = std::uint64_t(W) * H;
         out.note = std::to_string(tiles.size()) + " tiles of " + std::to_string(ts) + "x" + std::to_string(ts);
         return out;
@@ -107,15 +111,13 @@ PixelPasses render_pixel_passes(TileContext& c, RenderImage& img, const RenderSe
         PassProgress pp(progress, {2.0 * nl, std::max(0.0, double(W * H) - nl)});
         const std::vector<TileRect> coarse = lattice.lattice_tiles(ts);
         c.mip_value = seed_mip ? value.data() : nullptr;
-        out.total = cast(coarse, pp.pass(0));
+        cast_counted(cast, coarse, pp.pass(0), out);
         c.mip_value = nullptr;
-        out.tiles = coarse.size();
         const std::vector<TileRect> fine = lattice.refine_tiles(img, s.refine_threshold, ts);
         if (seed_mip && !fine.empty()) {
             out.recast = cast_seeded(c, lattice, fine, value, cast, pp.pass(1), out);
         } else if (!fine.empty()) {
-            out.total.add(cast(fine, pp.pass(1)));
-            out.tiles += fine.size();
+            cast_counted(cast, fine, pp.pass(1), out);
         }
         pp.finish();
         lattice.interpolate(img);
@@ -151,9 +153,8 @@ PixelPasses render_pixel_passes(TileContext& c, RenderImage& img, const RenderSe
     PassProgress pp(progress, weights);
     const std::vector<TileRect> seeds = levels[0].lattice_tiles(ts);
     c.mip_value = value.data();
-    out.total = cast(seeds, pp.pass(0));
+    cast_counted(cast, seeds, pp.pass(0), out);
     c.mip_value = nullptr;
-    out.tiles = seeds.size();
     PixelTiles lists;
     for (std::size_t k = 1; k < levels.size(); ++k)
         out.recast += cast_seeded(c, levels[k - 1], lists.of(fresh[k - 1].data(), W, H, ts), value, cast, pp.pass(k), out);

@@ -176,6 +176,9 @@ ProjectionField::ProjectionField(const ProjectionSet& set, std::shared_ptr<const
         const AffineView<float> a(m), a0(m_matrices.front());
         return a.v_x == 0.0f && a.v_y == 0.0f && a.v_z == a0.v_z && a.v_c == a0.v_c && is_affine(m);
     });
+    m_separates_z = !m_projective && std::all_of(m_matrices.begin(), m_matrices.end(), [](const ViewMatrix& m) {
+        return AffineView<double>(m).separates_z();
+    });
     m_domain = ViewDomain::of(set);
     m_bounds = m_domain.box();
 }

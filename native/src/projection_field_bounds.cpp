@@ -37,6 +37,7 @@
 #include <d2vr/projection_model.hpp>
 
 #include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <bit>
@@ -505,10 +506,10 @@ struct FirstOrderBilinear {
         const double mg = (kSumMargin + kRunMargin + 0x1p-21 * (1.0 + span_max)) * mag + 1e-30;
         const double H[3] = {half(0), half(1), half(2)};
         enum { kQ, kUlo, kUhi, kVlo, kVhi, kArrays };
-        // Groups in rounds of a few per thread, progress and cancellation between rounds on this
-        // thread (a leaf is written only once its group is done, so a cancelled call leaves
-        // every leaf conservative).
-        const std::size_t round = 4;
+        // Groups in rounds of one per thread (each holds its arrays, kMaxGroupBytes at most),
+        // progress and cancellation between rounds on this thread (a leaf is written only once its
+        // group is done, so a cancelled call leaves every leaf conservative).
+        const std::size_t round = std::size_t(std::max(1, tbb::this_task_arena::max_concurrency()));
         for (std::size_t g0 = 0; g0 < groups; g0 += round) {
         tbb::parallel_for(g0, std::min(groups, g0 + round), [&](std::size_t grp) {
             const std::size_t z0 = grp * G, g_count = std::min(G, n - z0);
@@ -914,9 +915,7 @@ void ProjectionField::range_over_cells(const CellLattice& cells, float* lo, floa
         bound_cells_projective(t, lo, hi, progress);
         return;
     }
-    bool parallel_beam = true;
-    for (const ViewMatrix& mat : m_matrices) parallel_beam = parallel_beam && AffineView<double>(mat).separates_z();
-    if (!parallel_beam) {
+    if (!m_separates_z) {
         bound_cells_general(t, lo, hi, progress);
         return;
     }
@@ -932,9 +931,7 @@ void ProjectionField::range_over_cells(const CellLattice& cells, float* lo, floa
 
 bool ProjectionField::tighten_cells(const CellLattice& cells, float* lo, float* hi,
                                     const ProgressCallback& progress) const {
-    if (m_projective || m_options.interpolation != Interpolation::linear) return false;
-    for (const ViewMatrix& mat : m_matrices)
-        if (!AffineView<double>(mat).separates_z()) return false;
+    if (m_projective || m_options.interpolation != Interpolation::linear || !m_separates_z) return false;
     const Footprints t(*this, cells);
     const FirstOrderBilinear first_order{t};
     if (!first_order.applies()) return false;

@@ -233,7 +233,7 @@ public:
         for (std::size_t j = 0; j < t.h; ++j)
             for (std::size_t i = 0; i < t.w; ++i) {
                 const std::size_t p = t.pixel(i, j);
-                setup_ray(rays[j * t.w + i], p % t.width, p / t.width);
+                setup_ray(rays[j * t.w + i], p);
             }
 
         const std::size_t max_req = m_c.s->samples_per_batch;
@@ -290,8 +290,8 @@ public:
     }
 
 private:
-    void setup_ray(Ray& r, std::size_t i, std::size_t j) {
-        const d2vr::Ray ray = m_c.camera->ray(i, j);
+    void setup_ray(Ray& r, std::size_t p) {  // p: the pixel's index in the image
+        const d2vr::Ray ray = m_c.camera->ray(p % m_c.width, p / m_c.width);
         double t0 = ray.t_min, t1 = ray.t_max;
         r.reset();
         r.o = ray.o;
@@ -316,7 +316,7 @@ private:
         } else {
             r.phase = Phase::all;
         }
-        m_i.start(r, j * m_c.width + i);
+        m_i.start(r, p);
     }
 
     // The samples whose z lies in the segment: [ka, kb) of [0, n) (z is monotonic along the ray,

@@ -210,6 +210,7 @@ private:
     bool m_projective = false;  // cone beam: ProjectiveView everywhere (projection_model.hpp)
     double m_du_mm = 1.0, m_dv_mm = 1.0;
     bool m_shares_rows = false;
+    bool m_separates_z = false;  // parallel beam about z: u from x, y and v from z alone (the octree's slabs)
     std::shared_ptr<const ProjectionSet> m_set;  // kept only to make dQ/du on demand (else null)
     bool m_set_is_copy = false;                  // m_set is ours alone (counted in memory_bytes)
     std::shared_ptr<Tables> m_tables;
