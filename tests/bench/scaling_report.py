@@ -61,14 +61,10 @@ def fit_power_law(xs, ys) -> tuple[float, float]:
         raise ValueError(f"fit_power_law: need >= 2 points of equal count; got {len(xs)} x and {len(ys)} y")
     if any(not (v > 0 and math.isfinite(v)) for v in list(xs) + list(ys)):
         raise ValueError(f"fit_power_law: every x and y must be positive and finite; got x {list(xs)}, y {list(ys)}")
-    lx = [math.log(x) for x in xs]
-    ly = [math.log(y) for y in ys]
-    mx, my = statistics.fmean(lx), statistics.fmean(ly)
-    sxx = sum((a - mx) ** 2 for a in lx)
-    if sxx == 0:
+    if len(set(xs)) == 1:
         raise ValueError(f"fit_power_law: every x is the same ({xs[0]}); expected at least two values")
-    e = sum((a - mx) * (b - my) for a, b in zip(lx, ly)) / sxx
-    return e, math.exp(my - e * mx)
+    log_c, e = fit_affine([math.log(x) for x in xs], [math.log(y) for y in ys])
+    return e, math.exp(log_c)
 
 
 def fit_affine(xs, ys) -> tuple[float, float]:
@@ -352,6 +348,10 @@ SWEEPS = (("K", "K (views)"), ("pixels", "image pixels"), ("detector", "detector
 
 def analyse(res) -> dict:
     out = {"exponents": {}, "one_time_exponents": {}, "grid": {}}
+    cfg = res["config"]
+    # The base configuration's run (fixed-step runs exist only off the base detector).
+    base = next(r for r in res["runs"] if r["K"] == cfg["base_K"] and r["detector"] == cfg["base_detector"]
+                and r["image"] == cfg["base_image"])
     for sweep, _ in SWEEPS:
         xs, rows = sweep_rows(res, sweep)
         if len(xs) < 2:
@@ -365,22 +365,17 @@ def analyse(res) -> dict:
         out["exponents"][sweep] = e
         if sweep == "K":
             # Frame time = fixed part (rays, octree walk, compositing) + K x per-view part (look-ups).
-            cfg = res["config"]
-            base = next(r for r in rows if r["K"] == cfg["base_K"])
             out["K_affine"] = {}
             for m in MODES:
                 a, b = fit_affine(xs, [r["modes"][m]["render_s"] for r in rows])
                 out["K_affine"][m] = {"fixed_s": a, "per_view_s": b,
                                       "fixed_fraction_at_base": a / base["modes"][m]["render_s"]}
-    cfg = res["config"]
     for sweep, sel, xk in (("K", lambda o: o["detector"] == cfg["base_detector"], "K"),
                            ("detector", lambda o: o["K"] == cfg["base_K"], "detector")):
         rows = sorted((o for o in res["one_time"] if sel(o)), key=lambda o: o[xk])
         xs = [o[xk] if xk == "K" else o[xk] ** 2 for o in rows]
         out["one_time_exponents"][sweep] = {k: fit_power_law(xs, [o[k] for o in rows])[0]
                                             for k in ("field_build_s", "octree_build_s")}
-    base = next(r for r in res["runs"] if r["K"] == cfg["base_K"] and r["detector"] == cfg["base_detector"]
-                and r["image"] == cfg["base_image"])
     b1 = res["base_one_time"]
     g = res["grid"]
     d_once = b1["field_s"] + b1["tree_s"]

@@ -136,6 +136,14 @@ def test_partial_images_and_task_arguments_pickle(scan):
     assert np.array_equal(sub.data, scan.data[:, 4:20])
 
 
+def test_a_pixel_stride_is_refused_before_any_slab_task(scan):
+    s = d2vr.RenderSettings(mode="mip")
+    s.pixel_stride = 2
+    field = d2vr.ProjectionField(scan)
+    with pytest.raises(d2vr.InvalidArgument, match="render_frames: RenderSettings.pixel_stride is 2"):
+        dd.render(scan, frame(field, "perspective"), s, slabs=2)
+
+
 def test_composite_refuses_mismatched_partials(scan):
     a = d2vr.PartialImage("dvr", 2, 2, np.zeros(16), np.zeros(4))
     b = d2vr.PartialImage("mip", 2, 2, np.zeros(16), np.zeros(4))

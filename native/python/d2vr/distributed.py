@@ -384,6 +384,9 @@ def render_frames(source, cameras, settings=None, client=None, slabs="auto", int
     if not cameras:
         raise _n.InvalidArgument("distributed.render_frames: no cameras; expected at least one")
     settings = _n.RenderSettings() if settings is None else settings
+    if settings.pixel_stride != 1:  # render_partial refuses it too, but only inside every task
+        raise _n.InvalidArgument(f"distributed.render_frames: RenderSettings.pixel_stride is {settings.pixel_stride}; "
+                                 "expected 1 (slab images are composited pixel by pixel)")
     # Every slab steps as the unsplit render would (step_mm = 0: half the finest detector pitch).
     step = _step_mm(source, settings)
     if isinstance(slabs, str) and slabs == "auto":
