@@ -325,12 +325,11 @@ def steps():
         yield preview_refined(obj)
         screenshot(f"mode_{mode.lower()}.png")
 
-    # Render image as a job (a size that takes a few seconds here), into an Image Editor. The
-    # phantom renders about 3x faster than the Savu stack: full size (capped at 1024 px), so the
-    # job still lasts several window redraws and the ticks during it mean something.
+    # Render image as a job, into an Image Editor, at full size (capped at 1024 px): the job must
+    # last several window redraws (each up to ~0.8 s on software OpenGL under load) for the ticks
+    # during it to mean something. At 50 % the Savu stack's job took 3.3 s in CI and saw only two.
     scene = bpy.context.scene
-    percent = 50 if results["data"] == "savu_image_test" else 100
-    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 1280, 720, percent
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 1280, 720, 100
     set_phase("render job")
     t0 = time.perf_counter()
     with override():
