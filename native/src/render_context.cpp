@@ -5,6 +5,8 @@
 #include <d2vr/render_context.hpp>
 #include <d2vr/renderer.hpp>
 
+#include "pixel_lattice.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -40,8 +42,9 @@ int RenderContext::octree_depth(const Camera& camera, const RenderSettings& sett
     // after it build their own); one that refines may cast any share, so it is sized as a full one.
     double rays = double(camera.resolution_x) * double(camera.resolution_y);
     if (settings.pixel_stride > 1 && settings.refine_threshold < 0) {
-        const double s = double(settings.pixel_stride);
-        rays = (std::ceil(double(camera.resolution_x) / s) + 1) * (std::ceil(double(camera.resolution_y) / s) + 1);
+        const std::size_t s = std::size_t(settings.pixel_stride);
+        rays = double(detail::PixelLattice::points_along(camera.resolution_x, s)) *
+               double(detail::PixelLattice::points_along(camera.resolution_y, s));
     }
     const double leaf_cost = std::max(m_field->octree_leaf_cost(), 1e-3);
     const double budget = 32.0 * rays * double(1 + m_reusing_renders.load());

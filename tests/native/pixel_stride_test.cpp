@@ -11,6 +11,8 @@
 #include <d2vr/scanner.hpp>
 #include <d2vr/view_domain.hpp>
 
+#include "pixel_lattice.hpp"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -151,6 +153,26 @@ TEST(PixelStride, OnePixelWideImagesAndStrideOneAreExact) {
         for (std::size_t p = 0; p < w * h; ++p)
             for (int c = 0; c < 4; ++c) EXPECT_TRUE(std::isfinite(fine.rgba[4 * p + c])) << w << "x" << h << " pixel " << p;
     }
+}
+
+TEST(PixelStride, LatticeCountIsTheLatticeTheRenderCasts) {
+    // points_along (what RenderContext sizes a draft's octree by) against the lattice itself, and
+    // the rays a draft that refines nothing casts: every s-th pixel plus the last, counted once.
+    for (std::size_t n : {1u, 2u, 5u, 8u, 9u, 17u, 256u, 257u})
+        for (std::size_t stride : {1u, 2u, 3u, 4u, 8u}) {
+            const detail::PixelLattice lat(n, 1, stride);
+            EXPECT_EQ(detail::PixelLattice::points_along(n, stride), lat.lattice_pixels()) << n << " / " << stride;
+        }
+    EXPECT_EQ(detail::PixelLattice::points_along(257, 4), 65u);  // 0, 4, ..., 256
+    EXPECT_EQ(detail::PixelLattice::points_along(256, 4), 65u);  // 0, 4, ..., 252, 255
+    const ProjectionField field = blob_field();
+    const Camera cam = Camera::frame_box(kBox, 0.4, 0.2, 17, 9, CameraType::orthographic);
+    RenderSettings s = settings_for(RenderMode::mip);
+    s.pixel_stride = 4;
+    s.refine_threshold = -1.0;
+    RenderStats st;
+    (void)render(field, cam, s, &st);
+    EXPECT_EQ(st.rays, detail::PixelLattice::points_along(17, 4) * detail::PixelLattice::points_along(9, 4));
 }
 
 TEST(PixelStride, SettingsAreValidated) {
