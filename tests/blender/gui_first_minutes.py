@@ -353,6 +353,12 @@ def steps():
     set_phase("render shown")
     yield 1.5
     if editor is not None:
+        # The first capture of a window Blender just opened shows a stale frame (Xvfb, Mesa: the
+        # image's top rows at the bottom edge, although the view is centred and a user sees it
+        # so); the second, after one more redraw, shows what is on screen.
+        screenshot("render_image.png", editor)
+        yield 0.5
+        results["screenshots"].pop()
         screenshot("render_image.png", editor)
 
     # Export OpenVDB as a job.
