@@ -112,6 +112,13 @@ void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, 
     state.counters["samples_per_s"] = double(st.samples) / (render_s / n);
     state.counters["cells_culled"] = double(st.cells_culled);
     state.counters["early_terms"] = double(st.early_terminations);
+    // Where the samples go (the look-ups are samples x views): marching, iso refinement and the
+    // gradient evaluations of shading, per ray in the domain.
+    state.counters["refine"] = double(st.refinement_samples);
+    state.counters["grads"] = double(st.gradient_evaluations);
+    state.counters["boundary"] = double(st.boundary_samples);
+    state.counters["hits"] = double(st.iso_hits);
+    state.counters["rays_in"] = double(st.rays_in_domain);
 }
 
 void BM_D2vrIso(benchmark::State& s) { run(s, *scene().d2vr, scene().d2vr_tree.get(), RenderMode::isosurface); }
