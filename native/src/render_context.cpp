@@ -47,14 +47,28 @@ int RenderContext::octree_depth(const Camera& camera, const RenderSettings& sett
                double(detail::PixelLattice::points_along(camera.resolution_y, s));
     }
     const double leaf_cost = std::max(m_field->octree_leaf_cost(), 1e-3);
-    const double budget = 32.0 * rays * double(1 + m_reusing_renders.load());
-    const int finest = MinMaxOctree::automatic_depth(*m_field);
+    const std::size_t reusing = m_reusing_renders.load();
+    const double budget = 32.0 * rays * double(1 + reusing);
+    const int finest = finest_depth(reusing);
     int depth = finest;
     while (depth > 1 && std::ldexp(1.0, 3 * depth) * leaf_cost > budget) --depth;
     std::lock_guard<std::mutex> lock(m_mutex);
     for (const auto& e : m_octrees)
         if (e.first > depth && e.first <= finest) depth = e.first;  // already paid for
     return depth;
+}
+
+int RenderContext::finest_depth(std::size_t reusing) const {
+    // Leaves finer than the field's texels (automatic_depth + 1: half a detector pixel for D2VR)
+    // still bound tighter (render_bench's scene, frames at depth 8 against 7: iso 0.74x, DVR
+    // 0.72-0.89x, MIP 0.77-0.86x; samples 0.47x, 0.70x, 0.58x), but cost 8x the leaves to build
+    // (1.7 s) and hold (150 MB): only for renders that reuse the field (the budget rule then
+    // builds it once the renders so far took about as long), and only where it takes at most a
+    // quarter of the memory budget.
+    const int automatic = MinMaxOctree::automatic_depth(*m_field);
+    if (reusing == 0 || automatic >= MinMaxOctree::kMaxDepth) return automatic;
+    const double peak = MinMaxOctree::estimate_bytes(automatic + 1).build_peak();
+    return peak <= 0.25 * memory_budget().bytes ? automatic + 1 : automatic;
 }
 
 std::shared_ptr<const MinMaxOctree> RenderContext::octree(int depth, bool* built, const ProgressCallback& progress) {
@@ -98,7 +112,11 @@ RenderContext::OctreeUse RenderContext::octree_for(const Camera& camera, const R
     const int depth = octree_depth(camera, settings);
     use.tree = octree(depth, &built, poll);
     const std::size_t reusing = built ? m_reusing_renders.load() : ++m_reusing_renders;
-    const bool tighten = !built && !use.tree->tight() && reusing >= kTightenAfter;
+    // Trees finer than the automatic depth are not tightened: that costs ~4 of their (8x dearer)
+    // builds, and the finer leaves already bound about as tightly (render_bench: iso 0.154 s at
+    // depth 8 against 0.187 s at depth 7 tightened; DVR, MIP within 4 %).
+    const bool tighten = !built && !use.tree->tight() && reusing >= kTightenAfter &&
+                         use.tree->depth() <= MinMaxOctree::automatic_depth(*m_field);
     if (tighten) use.tree = tightened(use.tree->depth(), poll);
     use.stage.seconds = built || tighten ? seconds_since(t) : 0.0;
     use.stage.skipped = !built && !tighten;

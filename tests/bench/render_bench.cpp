@@ -172,12 +172,15 @@ void BM_OctreeTightenD2vr(benchmark::State& state) {
     state.counters["cpu_s"] = (process_cpu_s() - cpu0) / double(state.iterations());
 }
 
-// Isosurface frame time against the octree depth (the tree is built before the timing).
-void BM_D2vrIsoDepth(benchmark::State& state) {
+// Frames against the octree's depth (arg depth; the tree is built before the timing), per mode
+// (arg mode: 0 iso, 1 DVR, 2 MIP): depth 8
+// is what RenderContext deepens to (one level past the automatic 7) once renders reuse the field.
+void BM_D2vrDepth(benchmark::State& state) {
     const int depth = int(state.range(0));
-    static std::unique_ptr<MinMaxOctree> trees[8];
+    static std::unique_ptr<MinMaxOctree> trees[MinMaxOctree::kMaxDepth + 1];
     if (!trees[depth]) trees[depth] = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*scene().d2vr, depth));
-    const RenderSettings s = settings_for(RenderMode::isosurface, true);
+    const RenderMode mode = state.range(1) == 0 ? RenderMode::isosurface : state.range(1) == 1 ? RenderMode::dvr : RenderMode::mip;
+    const RenderSettings s = settings_for(mode, true);
     RenderStats st;
     double render_s = 0;
     const double cpu0 = process_cpu_s();
@@ -293,7 +296,7 @@ BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMilli
 BENCHMARK(BM_GridDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrStride)->ArgNames({"mode", "stride", "inv_threshold"})->ArgsProduct({{0, 1, 2}, {2}, {64, 16}})
     ->Args({0, 4, 0})->Args({1, 4, 0})->Args({2, 4, 0})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK(BM_D2vrIsoDepth)->ArgName("depth")->Arg(5)->Arg(6)->Arg(7)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrDepth)->ArgNames({"depth", "mode"})->ArgsProduct({{5, 6, 7, 8}, {0, 1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_OctreeTightenD2vr)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_ProjectionFieldBuild)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);

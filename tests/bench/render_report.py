@@ -33,12 +33,13 @@ def medians(path: str) -> dict:
         parts = b["name"].split("/")
         if not parts[0].startswith("BM_"):
             continue
-        arg = None
+        args = []
         for part in parts[1:]:
             m = re.match(r"(\w+):(\d+)", part)
             if m and m.group(1) not in ("iterations", "repeats", "threads"):
-                arg = int(m.group(2))
-        key = (parts[0], arg)
+                args.append(int(m.group(2)))
+        # One argument: the int; several (BM_D2vrDepth's depth, mode): their tuple.
+        key = (parts[0], None if not args else args[0] if len(args) == 1 else tuple(args))
         if b.get("run_type") == "aggregate" or key not in out:
             out[key] = b
     return out, data.get("context", {})
@@ -97,11 +98,12 @@ def main(argv=None) -> int:
     }
     depth_rows = []
     for d in range(1, 10):
-        b = med.get(("BM_D2vrIsoDepth", d))
-        if b:
-            depth_rows.append({"depth": d, "build_s": b.get("build_s"), "frame_s": b.get("frame_s"),
-                               "cpu_s": b.get("cpu_s"), "samples": b.get("samples")})
-    summary = {"rows": rows, "targets": targets, "iso_by_depth": depth_rows, "scan_s": setup.get("scan_s"),
+        by_mode = [med.get(("BM_D2vrDepth", (d, m))) for m in range(3)]  # iso, DVR, MIP
+        if by_mode[0]:
+            depth_rows.append({"depth": d, "build_s": by_mode[0].get("build_s"),
+                               **{f"{k}_s": (b or {}).get("frame_s") for k, b in zip(("iso", "dvr", "mip"), by_mode)},
+                               "iso_samples": by_mode[0].get("samples")})
+    summary = {"rows": rows, "targets": targets, "frames_by_depth": depth_rows, "scan_s": setup.get("scan_s"),
                "grid_fbp_s": setup.get("grid_fbp_s"), "octree_depth": setup.get("octree_depth"),
                "octree_build_d2vr_s": (build_d2vr.get("real_time") or 0) / 1e3 or None,
                "octree_build_grid_s": (build_grid.get("real_time") or 0) / 1e3 or None,
@@ -132,11 +134,12 @@ def main(argv=None) -> int:
                      f"{fmt(r['cpu_speedup'], '.2f')} | {fmt(r['samples_off'], '.0f')} | {fmt(r['samples_on'], '.0f')} | "
                      f"{fmt(r['glookups_per_s_off'], '.2f')} / {fmt(r['glookups_per_s_on'], '.2f')} |")
     if depth_rows:
-        lines += ["", "Isosurface with the octree against its depth (leaves of 2^-depth of the box; 7 = one detector pixel):",
-                  "", "| depth | build (s, once) | wall (s) | CPU (s) | samples |", "|---|---|---|---|---|"]
+        lines += ["", "Frames with the octree against its depth (leaves of 2^-depth of the box; 7 = one detector pixel, "
+                  "the automatic depth; 8 = what RenderContext deepens to once renders reuse the field), wall seconds:",
+                  "", "| depth | build (s, once) | iso | DVR | MIP | iso samples |", "|---|---|---|---|---|---|"]
         for r in depth_rows:
-            lines.append(f"| {r['depth']} | {fmt(r['build_s'])} | {fmt(r['frame_s'])} | {fmt(r['cpu_s'])} | "
-                         f"{fmt(r['samples'], '.0f')} |")
+            lines.append(f"| {r['depth']} | {fmt(r['build_s'])} | {fmt(r['iso_s'])} | {fmt(r['dvr_s'])} | "
+                         f"{fmt(r['mip_s'])} | {fmt(r['iso_samples'], '.0f')} |")
     lines += ["",
               f"Octree build (depth {fmt(summary['octree_depth'], '.0f')}, D2VR, once per field): "
               f"{fmt(summary['octree_build_d2vr_s'])} s; grid octree: {fmt(summary['octree_build_grid_s'])} s. "

@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // RenderContext: one octree decision and build per field, reused by later renders, shared safely
 // between threads; the images are those of a per-call context, bit for bit.
+#include <d2vr/error.hpp>
 #include <d2vr/phantom.hpp>
 #include <d2vr/projection_field.hpp>
 #include <d2vr/render_context.hpp>
@@ -134,4 +135,41 @@ TEST(RenderContext, TightensATreeManyRendersReuseWithoutChangingTheImage) {
     }
     EXPECT_EQ(tightened_at, RenderContext::kTightenAfter);
     EXPECT_TRUE(ctx.octree(st.octree_depth)->tight());
+}
+
+TEST(RenderContext, GoesOneLevelPastTheAutomaticDepthOnlyForRendersThatReuseIt) {
+    const ProjectionField f(blob_scan(), {});
+    const int automatic = MinMaxOctree::automatic_depth(f);
+    ASSERT_LT(automatic, MinMaxOctree::kMaxDepth);
+    RenderContext ctx(f);
+    // A first render stays at the automatic depth, however many rays could pay for a finer tree.
+    const Camera huge = Camera::frame_box(f.bounds(), 0.6, 0.4, 4096, 4096, CameraType::perspective);
+    EXPECT_EQ(ctx.octree_depth(huge, iso()), automatic);
+    EXPECT_EQ(ctx.finest_depth(0), automatic);
+    EXPECT_EQ(ctx.finest_depth(1), automatic + 1);
+    // Renders that reuse the context deepen it (the budget rule) to one level past, no further,
+    // and the images stay those of the first render (culling is exact at any depth).
+    const Camera cam = Camera::frame_box(f.bounds(), 0.6, 0.4, 20, 16, CameraType::perspective);
+    RenderStats st;
+    const RenderImage first = render(ctx, cam, iso(), &st);
+    int deepest = st.octree_depth;
+    std::size_t renders = 1, deepened_at = 0;
+    for (; renders < 200 && !(deepened_at && renders > deepened_at + RenderContext::kTightenAfter + 2); ++renders) {
+        const RenderImage img = render(ctx, cam, iso(), &st);
+        ASSERT_EQ(img.rgba, first.rgba) << "render " << renders;
+        if (st.octree_depth > deepest && st.octree_depth == automatic + 1) deepened_at = renders;
+        deepest = std::max(deepest, st.octree_depth);
+    }
+    EXPECT_EQ(deepest, automatic + 1);
+    ASSERT_GT(deepened_at, 0u);
+    // Reused more than kTightenAfter times, the finer tree is still the built one (tightening it
+    // would cost ~4 of its 8x dearer builds).
+    EXPECT_FALSE(ctx.octree(automatic + 1)->tight());
+    // A memory budget under four times the finer build's peak keeps the ceiling at the automatic depth.
+    const double peak = MinMaxOctree::estimate_bytes(automatic + 1).build_peak();
+    set_memory_limit(2.0 * peak);
+    const int capped = ctx.finest_depth(renders);
+    set_memory_limit(0.0);
+    EXPECT_EQ(capped, automatic);
+    EXPECT_EQ(ctx.finest_depth(renders), automatic + 1);
 }

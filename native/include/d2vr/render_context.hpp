@@ -40,9 +40,14 @@ public:
     /// scaled by the field's octree_leaf_cost. The budget grows with the culling renders this
     /// context has made that built nothing (n of them: n + 1 times it), so a field whose leaves are dear (cone beam)
     /// starts coarse and deepens as the view is rendered again, the builds staying a fixed share
-    /// of the frames; a deeper tree already held is kept. Images do not depend on the depth
-    /// (culling is exact).
+    /// of the frames; a deeper tree already held is kept. Once renders reuse the context, the
+    /// ceiling is one level past the automatic depth (finest_depth). Images do not depend on the
+    /// depth (culling is exact).
     int octree_depth(const Camera& camera, const RenderSettings& settings) const;
+    /// The deepest tree octree_depth may choose after `reusing` renders reused the context: the
+    /// field's automatic depth for a first render, one level finer (leaves half a texel wide)
+    /// after that where its build fits a quarter of memory_budget().
+    int finest_depth(std::size_t reusing) const;
 
     /// The octree a render of this scene culls with and its "octree build" stage.
     struct OctreeUse {
@@ -53,8 +58,9 @@ public:
     /// Decides whether the scene culls (culling_skip_reason) and at which depth (octree_depth),
     /// and gives the octree of that depth: built here on first use (stage timed, note "built
     /// depth D, N nodes") or reused (stage skipped, note "cached from an earlier render, ...").
-    /// Once kTightenAfter renders have reused a tree (an orbit, an animation), it is replaced by
-    /// its MinMaxOctree::tightened() (stage timed, note "tightened ..."): tighter leaves cost ~4
+    /// Once kTightenAfter renders have reused a tree of at most the automatic depth (an orbit, an
+    /// animation), it is replaced by its MinMaxOctree::tightened() (stage timed, note "tightened
+    /// ..."): tighter leaves cost ~4
     /// builds once and cut the later frames' samples by 10-21 % (render_bench's scene), which
     /// repays them within about 6 (MIP) to 18 (iso) frames, so a first image never pays for it.
     /// `cancel` (optional) is polled during a build (Cancelled). Throws InvalidArgument for
