@@ -325,11 +325,16 @@ def steps():
         yield preview_refined(obj)
         screenshot(f"mode_{mode.lower()}.png")
 
-    # Render image as a job, into an Image Editor, at full size (capped at 1024 px): the job must
-    # last several window redraws (each up to ~0.8 s on software OpenGL under load) for the ticks
-    # during it to mean something. At 50 % the Savu stack's job took 3.3 s in CI and saw only two.
+    # Render image as a job, into an Image Editor: the job must last several window redraws (each
+    # up to ~1.2 s on software OpenGL under load) for the ticks during it to mean something. The
+    # Savu stack at 1024 x 576 (the add-on's default cap) takes 6.5 s here (at 50 % it took 3.3 s
+    # in CI and saw two ticks); the phantom renders about 3x faster, and at that size its job saw
+    # two ticks in a clean clone, so it renders at 1920 x 1080 (the cap raised for the test).
     scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 1280, 720, 100
+    if results["data"] != "savu_image_test":
+        scene.d2vr.render_max_px = 1920
+    scene.render.resolution_x, scene.render.resolution_y = (1280, 720) if results["data"] == "savu_image_test" else (1920, 1080)
+    scene.render.resolution_percentage = 100
     set_phase("render job")
     t0 = time.perf_counter()
     with override():
