@@ -190,10 +190,11 @@ MinMaxOctree MinMaxOctree::tightened(const Field& field, const ProgressCallback&
     check_allocation("MinMaxOctree.tightened", {{"leaf bounds", bytes.leaf_bounds}, {"nodes", bytes.held}});
     std::vector<float> lo, hi;
     level_bounds(m_depth, lo, hi);
-    field.tighten_cells(CellLattice::over(m_box, n), lo.data(), hi.data(), progress);
+    const bool narrowed = field.tighten_cells(CellLattice::over(m_box, n), lo.data(), hi.data(), progress);
     MinMaxOctree t(m_box, m_depth, std::move(lo), std::move(hi));
     t.m_signature = m_signature;
     t.m_tight = true;
+    t.m_narrowed = narrowed;
     t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     return t;
 }

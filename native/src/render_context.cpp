@@ -121,7 +121,9 @@ RenderContext::OctreeUse RenderContext::octree_for(const Camera& camera, const R
     use.stage.seconds = built || tighten ? seconds_since(t) : 0.0;
     use.stage.skipped = !built && !tighten;
     use.stage.note = (built     ? "built "
-                      : tighten ? "tightened (first-order leaf bounds) after " + std::to_string(reusing) + " renders reused it, "
+                      : tighten ? (use.tree->narrowed() ? "tightened (first-order leaf bounds) after "
+                                                          : "not tightened (the field has no tighter bounds) after ") +
+                                      std::to_string(reusing) + " renders reused it, "
                                 : "cached from an earlier render, ") +
                      describe(*use.tree);
     return use;

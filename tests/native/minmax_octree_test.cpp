@@ -548,6 +548,8 @@ TEST(MinMaxOctree, TightenedBoundsAreConservativeAndNarrower) {
         const MinMaxOctree tt = t.tightened(f);
         EXPECT_FALSE(t.tight());
         EXPECT_TRUE(tt.tight());
+        EXPECT_FALSE(t.narrowed());
+        EXPECT_TRUE(tt.narrowed());
         check_bounds(f, tt, 500 + std::uint32_t(ph), "tightened phantom " + std::to_string(ph));
         std::vector<float> lo, hi, tlo, thi;
         t.level_bounds(5, lo, hi);
@@ -586,5 +588,6 @@ TEST(MinMaxOctree, TightenedBoundsAreConservativeAndNarrower) {
     EXPECT_EQ(lo, tlo);
     EXPECT_EQ(hi, thi);
     EXPECT_TRUE(tt.tight());
+    EXPECT_FALSE(tt.narrowed());  // what RenderContext's stage note reports ("not tightened ...")
     EXPECT_THROW(t.tightened(d2vr_field(1, Interpolation::catmull_rom)), InvalidArgument);  // another field
 }

@@ -137,6 +137,25 @@ TEST(RenderContext, TightensATreeManyRendersReuseWithoutChangingTheImage) {
     EXPECT_TRUE(ctx.octree(st.octree_depth)->tight());
 }
 
+TEST(RenderContext, SaysSoWhenAFieldHasNoTighterBounds) {
+    // Catmull-Rom tables have no first-order model: the stage says the tree was kept.
+    ProjectionFieldOptions po;
+    po.interpolation = Interpolation::catmull_rom;
+    const ProjectionField f(blob_scan(), po);
+    const Camera cam = Camera::frame_box(f.bounds(), 0.6, 0.4, 20, 16, CameraType::perspective);
+    RenderContext ctx(f);
+    RenderSettings s = iso();
+    s.octree_depth = 4;
+    RenderStats st;
+    std::string note;
+    for (std::size_t k = 0; k <= RenderContext::kTightenAfter; ++k) {
+        render(ctx, cam, s, &st);
+        if (!st.stage("octree build")->skipped) note = st.stage("octree build")->note;
+    }
+    EXPECT_EQ(note.rfind("not tightened (the field has no tighter bounds)", 0), 0u) << note;
+    EXPECT_FALSE(ctx.octree(4)->narrowed());
+}
+
 TEST(RenderContext, GoesOneLevelPastTheAutomaticDepthOnlyForRendersThatReuseIt) {
     const ProjectionField f(blob_scan(), {});
     const int automatic = MinMaxOctree::automatic_depth(f);

@@ -314,6 +314,7 @@ def test_octree_tightened_keeps_the_image_and_narrows_the_leaves(gauss_field):
     tree = d2vr.MinMaxOctree.build(field, 4)
     tight = tree.tightened(field)
     assert not tree.tight and tight.tight
+    assert not tree.narrowed and tight.narrowed
     lo, hi = tree.bounds(4)
     tlo, thi = tight.bounds(4)
     ok = lo <= hi

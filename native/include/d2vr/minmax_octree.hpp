@@ -42,6 +42,9 @@ public:
     MinMaxOctree tightened(const Field& field, const ProgressCallback& progress = {}) const;
     /// Whether this octree is the result of tightened().
     bool tight() const { return m_tight; }
+    /// Whether tightened() narrowed its leaves (false: the field has no tighter model, so the
+    /// leaves are the built ones).
+    bool narrowed() const { return m_narrowed; }
     /// The depth `build` picks for a field: leaves about `leaf_texels` texels of
     /// field.sampling_pitch_mm() wide (0: field.octree_leaf_texels(), 1 detector pixel for D2VR,
     /// 4 voxels for grids), between 1 and 7; 5 for fields with no pitch.
@@ -125,7 +128,7 @@ private:
     std::array<std::array<double, 3>, kMaxDepth + 1> m_cell{};  // per level, per axis
     double m_build_seconds = 0.0;
     FieldSignature m_signature;  // empty name: made from given leaves
-    bool m_tight = false;
+    bool m_tight = false, m_narrowed = false;
 };
 
 /// Front-to-back walk of a ray through an octree: yields either a node the caller culls (whole
