@@ -61,10 +61,10 @@ int RenderContext::octree_depth(const Camera& camera, const RenderSettings& sett
 int RenderContext::finest_depth(std::size_t reusing) const {
     // Leaves finer than the field's texels (automatic_depth + 1: half a detector pixel for D2VR)
     // still bound tighter (render_bench's scene, frames at depth 8 against 7, README "Deeper
-    // octrees": iso 0.67-0.74x, DVR 0.78-0.89x, MIP 0.77-0.83x; samples 0.47x, 0.70x, 0.58x), but cost 8x the leaves to build
-    // (1.7 s) and hold (150 MB): only for renders that reuse the field (the budget rule then
-    // builds it once the renders so far took about as long), and only where it takes at most a
-    // quarter of the memory budget.
+    // octrees": iso 0.67-0.74x, DVR 0.78-0.89x, MIP 0.77-0.83x; samples 0.47x, 0.70x, 0.58x),
+    // but cost 8x the leaves to build (1.7 s) and hold (150 MB): only for renders that reuse the
+    // field (the budget rule then builds it once the renders so far took about as long), and
+    // only where it takes at most a quarter of the memory budget.
     const int automatic = MinMaxOctree::automatic_depth(*m_field);
     if (reusing == 0 || automatic >= MinMaxOctree::kMaxDepth) return automatic;
     const double peak = MinMaxOctree::estimate_bytes(automatic + 1).build_peak();
