@@ -431,7 +431,8 @@ void bind_render(py::module_& m) {
             "This octree with the field's first-order leaf bounds (linear parallel-beam ProjectionField;\n"
             "the same leaves otherwise); RenderContext does this once kTightenAfter renders reused a tree.")
         .def_property_readonly("tight", &MinMaxOctree::tight)
-        .def_property_readonly("narrowed", &MinMaxOctree::narrowed, "whether tightened() narrowed the leaves (False: the field has no tighter model)")
+        .def_property_readonly("narrowed", &MinMaxOctree::narrowed,
+                               "whether tightened() narrowed the leaves (False: the field has no tighter model)")
         .def_static("supports", &MinMaxOctree::supports, py::arg("field"))
         .def_static("automatic_depth", &MinMaxOctree::automatic_depth, py::arg("field"), py::arg("leaf_texels") = 0.0)
         .def_property_readonly("depth", &MinMaxOctree::depth)
