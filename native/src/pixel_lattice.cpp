@@ -21,6 +21,8 @@ std::vector<std::uint32_t> lattice_coords(std::size_t n, std::size_t s) {
 
 }  // namespace
 
+std::size_t PixelLattice::points_along(std::size_t n, std::size_t s) { return lattice_coords(n, s).size(); }
+
 PixelLattice::PixelLattice(std::size_t width, std::size_t height, std::size_t stride)
     : m_w(width), m_h(height), m_xs(lattice_coords(width, stride)), m_ys(lattice_coords(height, stride)) {
     // A one-pixel-wide image has one lattice column and no block between two: give it one block

@@ -31,10 +31,7 @@ public:
     PixelLattice(std::size_t width, std::size_t height, std::size_t stride);
 
     /// Lattice coordinates along an axis of n pixels: every s-th, plus the last (n - 1).
-    static std::size_t points_along(std::size_t n, std::size_t s) {
-        if (n == 0) return 1;
-        return (n + s - 1) / s + ((n - 1) % s != 0 ? 1 : 0);
-    }
+    static std::size_t points_along(std::size_t n, std::size_t s);
 
     /// The lattice pixels, in tiles of tile_size^2 lattice points (their lists live in *this).
     std::vector<TileRect> lattice_tiles(std::size_t tile_size);

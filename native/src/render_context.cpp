@@ -18,6 +18,18 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
+// Leaves finer than the field's texels (automatic_depth + 1: half a detector pixel for D2VR)
+// still bound tighter (render_bench's scene, frames at depth 8 against 7, README "Deeper
+// octrees": iso 0.67-0.74x, DVR 0.78-0.89x, MIP 0.77-0.83x; samples 0.47x, 0.70x, 0.58x), but
+// cost 8x the leaves to build (1.7 s) and hold (150 MB): only for renders that reuse the field
+// (the budget rule then builds it once the renders so far took about as long) ...
+int ceiling_depth(int automatic, std::size_t reusing) {
+    return reusing == 0 ? automatic : std::min(automatic + 1, MinMaxOctree::kMaxDepth);
+}
+// ... and only where its build takes at most a quarter of the memory budget (read from /proc and
+// the cgroup, so asked only for a depth past the automatic one).
+bool fits_memory(int depth) { return MinMaxOctree::estimate_bytes(depth).build_peak() <= 0.25 * memory_budget().bytes; }
+
 std::string describe(const MinMaxOctree& tree) {
     return "depth " + std::to_string(tree.depth()) + ", " + std::to_string(tree.node_count()) + " nodes";
 }
@@ -49,26 +61,25 @@ int RenderContext::octree_depth(const Camera& camera, const RenderSettings& sett
     const double leaf_cost = std::max(m_field->octree_leaf_cost(), 1e-3);
     const std::size_t reusing = m_reusing_renders.load();
     const double budget = 32.0 * rays * double(1 + reusing);
-    const int finest = finest_depth(reusing);
-    int depth = finest;
-    while (depth > 1 && std::ldexp(1.0, 3 * depth) * leaf_cost > budget) --depth;
-    std::lock_guard<std::mutex> lock(m_mutex);
-    for (const auto& e : m_octrees)
-        if (e.first > depth && e.first <= finest) depth = e.first;  // already paid for
-    return depth;
+    const auto pick = [&](int finest) {
+        int depth = finest;
+        while (depth > 1 && std::ldexp(1.0, 3 * depth) * leaf_cost > budget) --depth;
+        std::lock_guard<std::mutex> lock(m_mutex);
+        for (const auto& e : m_octrees)
+            if (e.first > depth && e.first <= finest) depth = e.first;  // already paid for
+        return depth;
+    };
+    // Under the ceiling finest_depth gives, the memory check last: a pick at most automatic is
+    // the same under either ceiling, so the budget is read only for a pick past it.
+    const int automatic = MinMaxOctree::automatic_depth(*m_field);
+    const int depth = pick(ceiling_depth(automatic, reusing));
+    return depth > automatic && !fits_memory(depth) ? pick(automatic) : depth;
 }
 
 int RenderContext::finest_depth(std::size_t reusing) const {
-    // Leaves finer than the field's texels (automatic_depth + 1: half a detector pixel for D2VR)
-    // still bound tighter (render_bench's scene, frames at depth 8 against 7, README "Deeper
-    // octrees": iso 0.67-0.74x, DVR 0.78-0.89x, MIP 0.77-0.83x; samples 0.47x, 0.70x, 0.58x),
-    // but cost 8x the leaves to build (1.7 s) and hold (150 MB): only for renders that reuse the
-    // field (the budget rule then builds it once the renders so far took about as long), and
-    // only where it takes at most a quarter of the memory budget.
     const int automatic = MinMaxOctree::automatic_depth(*m_field);
-    if (reusing == 0 || automatic >= MinMaxOctree::kMaxDepth) return automatic;
-    const double peak = MinMaxOctree::estimate_bytes(automatic + 1).build_peak();
-    return peak <= 0.25 * memory_budget().bytes ? automatic + 1 : automatic;
+    const int ceiling = ceiling_depth(automatic, reusing);
+    return ceiling > automatic && !fits_memory(ceiling) ? automatic : ceiling;
 }
 
 std::shared_ptr<const MinMaxOctree> RenderContext::octree(int depth, bool* built, const ProgressCallback& progress) {

@@ -4,13 +4,13 @@
 sequence of frames (the first frame builds, later ones reuse, deepen past the automatic depth or
 tighten: render_context.hpp).
 
-render_bench's scene: Marschner-Lobb from 128 views of 128^2, 256^2 image, the camera orbiting
-the box [-0.82, 0.82]^3 by 360 / frames degrees a frame. Per mode, two fields render the same
-orbit, frame by frame alternately (so both see the same machine load): one with the automatic
-depth (the policy) and one held at the automatic depth (octree_depth fixed: the policy before
-deeper trees; it still tightens after RenderContext's kTightenAfter reuses). Prints the total
-seconds of each (octree stages included), their ratio, and the frames at which the policy
-built, deepened or tightened.
+render_bench's scene (scaling_report.py's scan, camera and settings): Marschner-Lobb from 128
+views of 128^2, 256^2 image, the camera orbiting the box [-0.82, 0.82]^3 by 360 / frames degrees
+a frame. Per mode, two fields render the same orbit, frame by frame alternately (so both see the
+same machine load): one with the automatic depth (the policy) and one held at the automatic
+depth (octree_depth fixed: the policy before deeper trees; it still tightens after
+RenderContext's kTightenAfter reuses). Prints the total seconds of each (octree stages
+included), their ratio, and the frames at which the policy built, deepened or tightened.
 
   PYTHONPATH=build/python /usr/bin/python3 tests/bench/orbit_bench.py [--frames 60] [--modes iso,dvr,mip]
 """
@@ -18,16 +18,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 
 import d2vr
 
-
-def ml_transfer():
-    # render_bench's ml_transfer(): transparent below 0.4, opaque in ~0.25 mm above 0.6.
-    pts = [[0.0, 0, 0, 0, 0], [0.4, 0.8, 0.3, 0.1, 0], [0.5, 1.0, 0.7, 0.3, 8], [0.6, 1, 1, 1, 20], [1.0, 1, 1, 1, 20]]
-    return d2vr.TransferFunction.from_points(pts, 256, "extinction", 1.0, 0.0, 1.0)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import scaling_report  # noqa: E402  (render_bench's scene for every bench script)
 
 
 def main(argv=None) -> int:
@@ -35,9 +33,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--modes", default="iso,dvr,mip")
     args = ap.parse_args(argv)
-    ml = d2vr.MarschnerLobb()
-    pset = d2vr.scan(ml, d2vr.uniform_geometry(128, 128, 128, 1.1, -1.1, 1.1), 128, 128)
-    lo, hi = [-0.82] * 3, [0.82] * 3
+    pset = d2vr.scan(d2vr.MarschnerLobb(), scaling_report.geometry(d2vr, 128, 128), 128, 128)
     print(f"{'mode':5s} {'policy s':>9s} {'fixed s':>8s} {'ratio':>6s}  policy's octree stages (frame: note)")
     for mode in args.modes.split(","):
         policy, fixed = d2vr.ProjectionField(pset), d2vr.ProjectionField(pset)
@@ -45,12 +41,9 @@ def main(argv=None) -> int:
         totals = {"policy": 0.0, "fixed": 0.0}
         events = []
         for k in range(args.frames):
-            cam = d2vr.Camera.frame_box(lo, hi, 0.6 + 2 * math.pi * k / args.frames, 0.45, 256, 256, "perspective", 50.0,
-                                        1.0)
+            cam = scaling_report.camera(d2vr, 256, 0.6 + 2 * math.pi * k / args.frames)
             for name, field in (("policy", policy), ("fixed", fixed)):
-                s = d2vr.RenderSettings(mode=mode, culling="on")
-                s.iso_value = 0.5
-                s.transfer = ml_transfer()
+                s = scaling_report.settings_for(d2vr, mode)
                 if name == "fixed":
                     s.octree_depth = automatic
                 t = time.perf_counter()

@@ -131,9 +131,11 @@ void BM_GridDvr(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.g
 // Pixel-stride frames (RenderSettings.pixel_stride, octree on): args mode (0 iso, 1 DVR, 2 MIP),
 // stride, 1 / refine_threshold (0: refine none). Counters: the frame, the share of pixels cast, and
 // the error against the full frame (RMS and max over pixels and RGBA channels).
+// A benchmark's "mode" argument.
+constexpr RenderMode kArgModes[3] = {RenderMode::isosurface, RenderMode::dvr, RenderMode::mip};
+
 void BM_D2vrStride(benchmark::State& state) {
-    const RenderMode modes[3] = {RenderMode::isosurface, RenderMode::dvr, RenderMode::mip};
-    const RenderMode mode = modes[state.range(0)];
+    const RenderMode mode = kArgModes[state.range(0)];
     RenderSettings s = settings_for(mode, true);
     const RenderImage full = render(*scene().d2vr, scene().camera, s, nullptr, {}, nullptr, scene().d2vr_tree.get());
     s.pixel_stride = std::size_t(state.range(1));
@@ -173,14 +175,13 @@ void BM_OctreeTightenD2vr(benchmark::State& state) {
 }
 
 // Frames against the octree's depth (arg depth; the tree is built before the timing), per mode
-// (arg mode: 0 iso, 1 DVR, 2 MIP): depth 8
-// is what RenderContext deepens to (one level past the automatic 7) once renders reuse the field.
+// (arg mode: kArgModes): depth 8 is what RenderContext deepens to (one level past the automatic
+// 7) once renders reuse the field.
 void BM_D2vrDepth(benchmark::State& state) {
     const int depth = int(state.range(0));
     static std::unique_ptr<MinMaxOctree> trees[MinMaxOctree::kMaxDepth + 1];
     if (!trees[depth]) trees[depth] = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*scene().d2vr, depth));
-    const RenderMode mode = state.range(1) == 0 ? RenderMode::isosurface : state.range(1) == 1 ? RenderMode::dvr : RenderMode::mip;
-    const RenderSettings s = settings_for(mode, true);
+    const RenderSettings s = settings_for(kArgModes[state.range(1)], true);
     RenderStats st;
     double render_s = 0;
     const double cpu0 = process_cpu_s();

@@ -115,9 +115,9 @@ def settings_for(d2vr, mode: str, step_mm: float = 0.0):
     return s
 
 
-def camera(d2vr, size: int):
+def camera(d2vr, size: int, azimuth: float = 0.6):
     # render_bench's camera: the box [-0.82, 0.82]^3 at azimuth 0.6, elevation 0.45 rad.
-    return d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, size, size, "perspective", 50.0, 1.0)
+    return d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, azimuth, 0.45, size, size, "perspective", 50.0, 1.0)
 
 
 def geometry(d2vr, views: int, det: int):
