@@ -22,6 +22,16 @@ set(D2VR_OIIO_SDK_DIR "" CACHE PATH
 option(D2VR_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(D2VR_BUILD_BENCH "Build Google Benchmark binaries" ON)
 option(D2VR_FUZZ "Build the libFuzzer targets (clang; `make fuzz`)" OFF)
+# The optional GPU backend (native/include/d2vr/device_renderer.hpp): off by default, so neither
+# the build nor `make test` needs the CUDA toolkit or a GPU.
+option(D2VR_CUDA "Build DeviceRenderer's CUDA target with nvcc" OFF)
+set(D2VR_CUDA_ARCHITECTURES "75;80;86;89;90" CACHE STRING "CUDA architectures of the GPU backend (-DD2VR_CUDA=ON; CUDA 13 starts at 75)")
+if(D2VR_CUDA)
+  enable_language(CUDA)
+  find_package(CUDAToolkit REQUIRED)
+  set(CMAKE_CUDA_STANDARD 17)  # CMake 3.25 knows no C++20 dialect for nvcc; the .cu needs only 17
+  set(CMAKE_CUDA_STANDARD_REQUIRED ON)
+endif()
 
 # ccache, when present, makes rebuilds (CI reruns, several work trees) cheap; results are unchanged.
 find_program(D2VR_CCACHE ccache)
@@ -51,17 +61,17 @@ if(D2VR_BUILD_TESTS)
 endif()
 
 add_library(d2vr_warnings INTERFACE)
-target_compile_options(d2vr_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow)
+target_compile_options(d2vr_warnings INTERFACE $<$<NOT:$<COMPILE_LANGUAGE:CUDA>>:-Wall;-Wextra;-Wpedantic;-Wshadow>)
 # Vectorisation of the gather loops: no FP trap semantics (GCC will not vectorise floor() +
 # float->int conversions otherwise). Results are unchanged (no fast-math).
-target_compile_options(d2vr_warnings INTERFACE -fno-trapping-math -fno-math-errno)
+target_compile_options(d2vr_warnings INTERFACE $<$<NOT:$<COMPILE_LANGUAGE:CUDA>>:-fno-trapping-math;-fno-math-errno>)
 if(D2VR_NATIVE_ARCH)
-  target_compile_options(d2vr_warnings INTERFACE -march=native)
+  target_compile_options(d2vr_warnings INTERFACE $<$<NOT:$<COMPILE_LANGUAGE:CUDA>>:-march=native>)
 elseif(D2VR_PORTABLE_ARCH)
-  target_compile_options(d2vr_warnings INTERFACE -march=${D2VR_PORTABLE_ARCH})
+  target_compile_options(d2vr_warnings INTERFACE $<$<NOT:$<COMPILE_LANGUAGE:CUDA>>:-march=${D2VR_PORTABLE_ARCH}>)
 endif()
 if(D2VR_SANITIZE)
-  target_compile_options(d2vr_warnings INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  target_compile_options(d2vr_warnings INTERFACE $<$<NOT:$<COMPILE_LANGUAGE:CUDA>>:-fsanitize=address,undefined;-fno-omit-frame-pointer;-fno-sanitize-recover=undefined>)
   target_link_options(d2vr_warnings INTERFACE -fsanitize=address,undefined)
 endif()
 

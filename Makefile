@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 PY := /usr/bin/python3
 export PYTHONPATH := $(CURDIR)/$(BUILD)/python
 
-.PHONY: all deps configure build test bench demo report sanitize fuzz addon clean bpy-env test-bpy
+.PHONY: all deps configure build test bench demo report sanitize fuzz addon clean bpy-env test-bpy test-cuda
 
 all: build
 
@@ -51,8 +51,17 @@ fuzz: deps
 	cmake --build build-fuzz -j $(JOBS) --target manifest_fuzz frame_reader_fuzz
 	FUZZ_SECONDS=$(FUZZ_SECONDS) bash tests/fuzz/run_fuzz.sh build-fuzz
 
+# The optional GPU backend (DeviceRenderer's CUDA target, -DD2VR_CUDA=ON; needs nvcc) in its own
+# build tree: its tests, then the pixel kernel's frames beside the CPU renderer's in one run.
+# Without a GPU the CUDA tests and benchmarks say why and skip.
+test-cuda: deps
+	cmake -S . -B build-cuda -DCMAKE_BUILD_TYPE=Release -DD2VR_CUDA=ON -DPython3_EXECUTABLE=$(PY)
+	cmake --build build-cuda -j $(JOBS) --target d2vr_tests render_bench
+	build-cuda/tests/d2vr_tests --gtest_filter='DeviceRenderer.*'
+	build-cuda/tests/bench/render_bench --benchmark_filter='BM_DeviceKernel|BM_D2vr(Iso|Dvr|Mip)/octree:1'
+
 clean:
-	rm -rf $(BUILD) build-sanitize build-fuzz out
+	rm -rf $(BUILD) build-sanitize build-fuzz build-cuda out
 
 # The Blender add-on as an installable zip (Edit > Preferences > Add-ons > Install...).
 addon: build

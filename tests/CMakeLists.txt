@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-# ctest is the single entry; labels: native, python, blender, gpu, samples.
+# ctest is the single entry; labels: native, python, blender, gpu, samples, cuda.
 file(GLOB D2VR_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/native/*_test.cpp)
 add_executable(d2vr_tests ${D2VR_TEST_SOURCES})
 target_link_libraries(d2vr_tests PRIVATE d2vr_core d2vr_warnings GTest::gtest_main)
@@ -22,6 +22,19 @@ foreach(suite ${D2VR_TEST_SUITES})
   add_test(NAME native.${suite} COMMAND d2vr_tests --gtest_filter=${suite}.*:*/${suite}.*)
   set_tests_properties(native.${suite} PROPERTIES LABELS native)
 endforeach()
+
+# The GPU backend's CUDA file compiles with nvcc wherever the toolkit is installed, so the pixel
+# kernel (native/src/device_kernels.hpp, which the host target runs in every build) cannot drift
+# from what nvcc accepts while the default build never enables CUDA (-DD2VR_CUDA=ON links and runs
+# it: `make test-cuda`).
+find_program(D2VR_NVCC nvcc HINTS /usr/local/cuda/bin)
+if(D2VR_NVCC AND NOT D2VR_CUDA)
+  add_test(NAME cuda_backend_compiles
+    COMMAND ${D2VR_NVCC} -std=c++17 -arch=sm_90 -Werror all-warnings -I${PROJECT_SOURCE_DIR}/native/include
+            -I${PROJECT_SOURCE_DIR}/shaders -c ${PROJECT_SOURCE_DIR}/native/src/cuda/cuda_backend.cu
+            -o ${PROJECT_BINARY_DIR}/cuda_backend_check.o)
+  set_tests_properties(cuda_backend_compiles PROPERTIES LABELS cuda TIMEOUT 300)
+endif()
 
 set(D2VR_PYTEST_ENV "PYTHONPATH=${PROJECT_BINARY_DIR}/python;D2VR_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 add_test(NAME pytest_bindings

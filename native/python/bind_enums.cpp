@@ -5,6 +5,7 @@
 #include "bindings.hpp"
 
 #include <d2vr/camera.hpp>
+#include <d2vr/device_renderer.hpp>
 #include <d2vr/enum_table.hpp>
 #include <d2vr/filter.hpp>
 #include <d2vr/geometry.hpp>
@@ -69,7 +70,7 @@ const std::map<std::string, TableAccess>& all_tables() {
     static const std::map<std::string, TableAccess> all =
         tables<RenderMode, CullingPolicy, CameraType, SensorFit, Interpolation, GradientMethod, FilterWindow,
                OpacityUnit, RawDtype, AngularWeighting, SampleRegion::Shape, IntensityModel, NonPositiveRatios,
-               SheppLoganVariant, SaveOptions::Format, ShortScanWeighting, Beam, TableStorage>();
+               SheppLoganVariant, SaveOptions::Format, ShortScanWeighting, Beam, TableStorage, DeviceTarget>();
     return all;
 }
 

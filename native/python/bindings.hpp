@@ -97,6 +97,7 @@ void bind_field_error(py::module_& m);  // needs AnalyticField: called by bind_p
 void bind_render(py::module_& m);
 void bind_io(py::module_& m);
 void bind_slabs(py::module_& m);
+void bind_device(py::module_& m);
 
 }  // namespace d2vr::python
 namespace d2vr {

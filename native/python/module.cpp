@@ -16,4 +16,5 @@ PYBIND11_MODULE(_native, m) {
     bind_render(m);
     bind_io(m);
     bind_slabs(m);
+    bind_device(m);
 }

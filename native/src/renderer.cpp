@@ -97,6 +97,24 @@ double default_step_mm(const Field& field) {
     return diag > 0 ? diag / 256.0 : 1.0;
 }
 
+std::array<double, 3> light_direction_world(const Camera& camera, const Shading& shading) {
+    const auto& m = camera.matrix_world;
+    const auto& l = shading.light_camera;
+    std::array<double, 3> L{0, 0, 0};  // R * light_camera with R the normalised rotation of matrix_world
+    for (int row = 0; row < 3; ++row) {
+        double acc = 0;
+        for (int col = 0; col < 3; ++col) {
+            const double n = std::sqrt(m[col] * m[col] + m[4 + col] * m[4 + col] + m[8 + col] * m[8 + col]);
+            acc += (n > 0 ? m[4 * row + col] / n : 0.0) * double(l[col]);
+        }
+        L[row] = acc;
+    }
+    const double n = std::sqrt(L[0] * L[0] + L[1] * L[1] + L[2] * L[2]);
+    if (n > 0)
+        for (double& x : L) x /= n;
+    return L;
+}
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
@@ -223,23 +241,7 @@ RenderImage render_impl(RenderContext& context, const Camera& camera, const Rend
     c.inv_dt = 1.0 / dt;
     c.width = camera.resolution_x;
     c.height = camera.resolution_y;
-    {
-        const auto& m = camera.matrix_world;
-        const auto& l = settings.shading.light_camera;
-        detail::Vec3 L{0, 0, 0};  // R * light_camera with R the normalised rotation of matrix_world
-        for (int row = 0; row < 3; ++row) {
-            double acc = 0;
-            for (int col = 0; col < 3; ++col) {
-                const double n = std::sqrt(m[col] * m[col] + m[4 + col] * m[4 + col] + m[8 + col] * m[8 + col]);
-                acc += (n > 0 ? m[4 * row + col] / n : 0.0) * double(l[col]);
-            }
-            L[row] = acc;
-        }
-        const double n = std::sqrt(L[0] * L[0] + L[1] * L[1] + L[2] * L[2]);
-        if (n > 0)
-            for (double& x : L) x /= n;
-        c.light_world = L;
-    }
+    c.light_world = light_direction_world(camera, settings.shading);
 
     if (seg) {
         c.lattice = seg->lattice;

@@ -6,6 +6,7 @@
 // Run: build/tests/bench/render_bench --benchmark_repetitions=7 --benchmark_enable_random_interleaving=true
 //        --benchmark_report_aggregates_only=true   (medians are what the report quotes; interleaving
 //        spreads the load of a shared machine over all benchmarks alike)
+#include <d2vr/device_renderer.hpp>
 #include <d2vr/grid_field.hpp>
 #include <d2vr/minmax_octree.hpp>
 #include <d2vr/phantom.hpp>
@@ -164,6 +165,32 @@ void BM_D2vrStride(benchmark::State& state) {
     state.counters["samples"] = double(st.samples);
 }
 
+// The optional GPU backend's pixel kernel (device_renderer.hpp: brute force, every sample on the
+// ray grid, no octree) on arg target (0 the CPU, TBB over pixels; 1 CUDA, skipped without a GPU)
+// per mode (arg mode: kArgModes), the scene's settings without culling. Counters: the whole call
+// and the kernel alone (CUDA: between events, transfers excluded).
+void BM_DeviceKernel(benchmark::State& state) {
+    const DeviceTarget target = state.range(0) == 0 ? DeviceTarget::host : DeviceTarget::cuda;
+    if (target == DeviceTarget::cuda && !DeviceRenderer::cuda_available()) {
+        state.SkipWithError(DeviceRenderer::cuda_unavailable_reason().c_str());
+        return;
+    }
+    static std::unique_ptr<DeviceRenderer> devices[2];
+    auto& dev = devices[state.range(0)];
+    if (!dev) dev = std::make_unique<DeviceRenderer>(*scene().d2vr, target);
+    const RenderSettings s = settings_for(kArgModes[state.range(1)], false);
+    DeviceRenderTiming t;
+    double frame_s = 0, kernel_s = 0;
+    for (auto _ : state) {
+        const RenderImage img = dev->render(scene().camera, s, &t);
+        benchmark::DoNotOptimize(img.rgba.data());
+        frame_s += t.total_seconds;
+        kernel_s += t.kernel_seconds;
+    }
+    state.counters["frame_s"] = frame_s / double(state.iterations());
+    state.counters["kernel_s"] = kernel_s / double(state.iterations());
+}
+
 // MinMaxOctree::tightened of the scene's D2VR octree (first-order leaf bounds).
 void BM_OctreeTightenD2vr(benchmark::State& state) {
     const double cpu0 = process_cpu_s();
@@ -298,6 +325,7 @@ BENCHMARK(BM_GridDvr)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMilli
 BENCHMARK(BM_D2vrStride)->ArgNames({"mode", "stride", "inv_threshold"})->ArgsProduct({{0, 1, 2}, {2}, {64, 16}})
     ->Args({0, 4, 0})->Args({1, 4, 0})->Args({2, 4, 0})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrDepth)->ArgNames({"depth", "mode"})->ArgsProduct({{5, 6, 7, 8}, {0, 1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_DeviceKernel)->ArgNames({"target", "mode"})->ArgsProduct({{0, 1}, {0, 1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(1);
 BENCHMARK(BM_OctreeTightenD2vr)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_OctreeBuildD2vr)->ArgName("depth")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_ProjectionFieldBuild)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);

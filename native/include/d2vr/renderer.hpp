@@ -205,6 +205,9 @@ RenderImage finish_partial(const PartialImage& partial, const RenderSettings& se
 
 /// The step render() uses for step_mm = 0 (half a texel, or 1/256 of the box diagonal).
 double default_step_mm(const Field& field);
+/// The unit direction towards the light in world space: shading.light_camera (camera space)
+/// turned by the camera's rotation (matrix_world's normalised axes); the zero vector stays zero.
+std::array<double, 3> light_direction_world(const Camera& camera, const Shading& shading);
 
 /// Why render() would not cull this scene ("disabled", "not useful for drr ...", "not available
 /// for <field>"), or "" when it would use an octree (given one, `have_octree`, or built). Throws
