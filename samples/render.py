@@ -62,6 +62,9 @@ def parse_args(argv=None):
     dask = ap.add_mutually_exclusive_group()
     dask.add_argument("--workers", type=int, default=0, help="Dask LocalCluster of N worker processes")
     dask.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address (tcp://host:8786)")
+    ap.add_argument("--device", choices=d2vr.enum_names("DeviceTarget"), default=None,
+                    help="render with d2vr.DeviceRenderer instead: 'cuda' on a GPU (a build with -DD2VR_CUDA=ON), "
+                         "'host' its pixel kernel on the CPU; brute force (no octree), iso/DVR/MIP of a D2VR field")
     ap.add_argument("--out", default="render.png", help="output image (.png or .exr)")
     ap.add_argument("--bits", type=int, default=None, help="PNG 8/16, EXR 16/32 (default 8 / 32)")
     ap.add_argument("--stats-json", metavar="PATH", help="write RenderStats and the wall time as JSON")
@@ -90,6 +93,10 @@ def run(args) -> int:
     bar = (lambda label: None) if args.quiet else render_cli.ProgressBar
     extra = {}
     slabbed = bool(args.slabs or args.workers or args.scheduler)
+    if args.device and (slabbed or args.field != "d2vr"):
+        print("render.py: --device renders a single D2VR field (not --field grid, --slabs, --workers or --scheduler)",
+              file=sys.stderr)
+        return 2
     if slabbed and args.pixel_stride != 1:
         print("render.py: --pixel-stride applies to a single-field render, not to --slabs/--workers/--scheduler "
               "(slab images are composited pixel by pixel)", file=sys.stderr)
@@ -156,6 +163,8 @@ def run(args) -> int:
         sigma = args.sigma if args.sigma is not None else render_cli.default_sigma((lo, hi))
         settings.transfer = render_cli.default_transfer(vmin, vmax, sigma)
         settings.dvr_shade = args.shade
+    if args.device:
+        return run_device(args, field, camera, settings, out, bits, t_start, extra)
     if not args.quiet and not slabbed and settings.culling != "off" and args.mode != "drr" and d2vr.MinMaxOctree.supports(field):
         print("building the min-max octree (once per field) ...", file=sys.stderr, flush=True)
 
@@ -173,6 +182,22 @@ def run(args) -> int:
         print(f"{out}: {w}x{h} {args.mode} of {field.name} in {wall:.3f} s "
               f"({stats['samples']} samples, {stats['projection_lookups'] / max(wall, 1e-9) / 1e9:.2f} G look-ups/s)",
               file=sys.stderr)
+    return 0
+
+
+def run_device(args, field, camera, settings, out, bits, t_start, extra) -> int:
+    """--device: the frame from d2vr.DeviceRenderer (its refusals are user errors: exit status 2)."""
+    import json
+
+    dev = d2vr.DeviceRenderer(field, args.device)
+    rgba, timing = dev.render(camera, settings)
+    _write_image(out, rgba, args.mode, bits)
+    if args.stats_json:
+        extra.update(device=args.device, total_wall_seconds=time.perf_counter() - t_start, **timing)
+        render_cli.write_text(args.stats_json, json.dumps(extra, indent=2, sort_keys=True))
+    if not args.quiet:
+        print(f"{out}: {camera.resolution_x}x{camera.resolution_y} {args.mode} of {field.name} on {args.device} in "
+              f"{timing['total_seconds']:.3f} s (kernel {timing['kernel_seconds']:.3f} s)", file=sys.stderr)
     return 0
 
 

@@ -58,6 +58,9 @@ set_tests_properties(sample_make_sample_set_xtekct PROPERTIES LABELS samples ENV
 add_test(NAME sample_render
   COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/render.py --phantom ml --views 16 --detector 16 --mode iso --size 24 --quiet --out ${PROJECT_BINARY_DIR}/sample_render_quick.png --stats-json ${PROJECT_BINARY_DIR}/sample_render_quick.json)
 set_tests_properties(sample_render PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
+add_test(NAME sample_render_device
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/render.py --phantom ml --views 16 --detector 16 --mode dvr --size 24 --device host --quiet --out ${PROJECT_BINARY_DIR}/sample_render_device_quick.png --stats-json ${PROJECT_BINARY_DIR}/sample_render_device_quick.json)
+set_tests_properties(sample_render_device PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}")
 add_test(NAME sample_report
   COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/samples/report.py --quick --quiet --out ${PROJECT_BINARY_DIR}/report_quick)
 set_tests_properties(sample_report PROPERTIES LABELS samples ENVIRONMENT "${D2VR_PYTEST_ENV}" TIMEOUT 120)
