@@ -26,23 +26,26 @@ void bind_device(py::module_& m) {
         .def_property_readonly("target", [](const DeviceRenderer& d) { return to_string(d.target()); })
         .def(
             "render",
-            [](const DeviceRenderer& d, const Camera& camera_obj, const RenderSettings& settings_obj) {
+            [](const DeviceRenderer& d, const Camera& camera_obj, const RenderSettings& settings_obj,
+               py::object progress) {
                 const Camera camera = camera_obj;  // copies: the GIL is released below
                 const RenderSettings settings = settings_obj;
+                const ProgressCallback cb = make_progress(std::move(progress));
                 DeviceRenderTiming timing;
                 RenderImage img;
-                {
-                    py::gil_scoped_release nogil;
-                    img = d.render(camera, settings, &timing);
-                }
+                // Ctrl-C cancels between bands (run_interruptible), as a progress callback's False does.
+                run_interruptible([&](const std::atomic<bool>& interrupted) {
+                    img = d.render(camera, settings, &timing, interruptible(cb, interrupted));
+                });
                 const auto h = py::ssize_t(img.height), w = py::ssize_t(img.width);
                 py::dict t;
                 t["kernel_seconds"] = timing.kernel_seconds;
                 t["total_seconds"] = timing.total_seconds;
                 return py::make_tuple(own(std::move(img.rgba), {h, w, 4}), t);
             },
-            py::arg("camera"), py::arg("settings"),
-            "-> (rgba (H, W, 4) float32 premultiplied, {'kernel_seconds', 'total_seconds'}).")
+            py::arg("camera"), py::arg("settings"), py::arg("progress") = py::none(),
+            "-> (rgba (H, W, 4) float32 premultiplied, {'kernel_seconds', 'total_seconds'}); progress(fraction)\n"
+            "after each band of rows, False cancels (d2vr.Cancelled).")
         .def(
             "values",
             [](const DeviceRenderer& d, const py::object& points) {

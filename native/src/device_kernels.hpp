@@ -350,7 +350,8 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
     double t0 = r.t0, t1 = r.t1;
     const bool in = clip_to_domain(f, r, t0, t1);
     const double dt = s.dt;
-    const long long n = in ? (long long)(::floor((t1 - t0) / dt)) + 1 : 0;
+    const double steps = ::floor((t1 - t0) / dt);  // tile_walker.hpp's setup_ray, its cap included
+    const long long n = in && t1 >= t0 ? (long long)(steps < 1e9 ? steps : 1e9) + 1 : 0;
     const vec3 dir{r.d[0], r.d[1], r.d[2]};
     float p[3];
     if (s.mode == Mode::mip) {

@@ -11,6 +11,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -168,8 +169,8 @@ DeviceRenderer::DeviceRenderer(const ProjectionField& field, DeviceTarget target
 
 DeviceRenderer::~DeviceRenderer() = default;
 
-RenderImage DeviceRenderer::render(const Camera& camera, const RenderSettings& settings,
-                                   DeviceRenderTiming* timing) const {
+RenderImage DeviceRenderer::render(const Camera& camera, const RenderSettings& settings, DeviceRenderTiming* timing,
+                                   const ProgressCallback& progress) const {
     const auto t_start = Clock::now();
     device::Scene sc;
     sc.cam = camera_view(camera);
@@ -180,23 +181,29 @@ RenderImage DeviceRenderer::render(const Camera& camera, const RenderSettings& s
     img.rgba.assign(4 * img.width * img.height, 0.0f);
     const bool iso = settings.mode == RenderMode::isosurface;
     if (iso) img.depth.assign(img.width * img.height, std::numeric_limits<float>::infinity());
+    const std::size_t band = (img.height + kBands - 1) / kBands;
     double kernel_s = 0;
     if (m_target == DeviceTarget::cuda) {
-        detail::cuda_render(*m->cuda, sc, img.rgba.data(), iso ? img.depth.data() : nullptr, &kernel_s);
+        detail::cuda_render(*m->cuda, sc, img.rgba.data(), iso ? img.depth.data() : nullptr, band, progress, &kernel_s);
     } else {
         sc.f = m->host;
-        const auto t_kernel = Clock::now();
         const int w = int(img.width);
-        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, img.height),
-                          [&](const tbb::blocked_range<std::size_t>& rows) {
-                              for (std::size_t j = rows.begin(); j != rows.end(); ++j)
-                                  for (int i = 0; i < w; ++i) {
-                                      const std::size_t p = j * img.width + std::size_t(i);
-                                      device::render_pixel(sc, i, int(j), img.rgba.data() + 4 * p,
-                                                           iso ? img.depth.data() + p : nullptr);
-                                  }
-                          });
-        kernel_s = seconds_since(t_kernel);
+        for (std::size_t r0 = 0; r0 < img.height; r0 += band) {
+            const auto t_band = Clock::now();
+            const std::size_t r1 = std::min(img.height, r0 + band);
+            tbb::parallel_for(tbb::blocked_range<std::size_t>(r0, r1),
+                              [&](const tbb::blocked_range<std::size_t>& rows) {
+                                  for (std::size_t j = rows.begin(); j != rows.end(); ++j)
+                                      for (int i = 0; i < w; ++i) {
+                                          const std::size_t p = j * img.width + std::size_t(i);
+                                          device::render_pixel(sc, i, int(j), img.rgba.data() + 4 * p,
+                                                               iso ? img.depth.data() + p : nullptr);
+                                      }
+                              });
+            kernel_s += seconds_since(t_band);
+            if (progress && !progress(double(r1) / double(img.height)))
+                throw_error<Cancelled>("DeviceRenderer.render: cancelled");
+        }
     }
     if (timing) *timing = {kernel_s, seconds_since(t_start)};
     return img;

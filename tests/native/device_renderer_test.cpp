@@ -217,6 +217,23 @@ TEST(DeviceRenderer, RefusesWhatTheKernelDoesNotDo) {
     EXPECT_NO_THROW(DeviceRenderer(fs, DeviceTarget::host).render(cam, flat));
 }
 
+TEST(DeviceRenderer, ReportsProgressPerBandAndCancels) {
+    const ProjectionField f(parallel_scan(), {});
+    const DeviceRenderer dev(f, DeviceTarget::host);
+    const Camera cam = camera(CameraType::perspective, 0.3, 64);  // 64 x 56: 28 bands of 2 rows
+    std::vector<double> seen;
+    const RenderImage img = dev.render(cam, settings(RenderMode::mip), nullptr, [&](double x) {
+        seen.push_back(x);
+        return true;
+    });
+    ASSERT_EQ(seen.size(), (cam.resolution_y + 1) / 2);
+    EXPECT_TRUE(std::is_sorted(seen.begin(), seen.end()));
+    EXPECT_EQ(seen.back(), 1.0);
+    int calls = 0;
+    EXPECT_THROW(dev.render(cam, settings(RenderMode::mip), nullptr, [&](double) { return ++calls < 3; }), Cancelled);
+    EXPECT_EQ(calls, 3);  // stopped at the band that said so
+}
+
 TEST(DeviceRenderer, CudaTargetSaysWhyItCannotRun) {
     const std::string why = DeviceRenderer::cuda_unavailable_reason();
     if (!why.empty()) {

@@ -44,6 +44,15 @@ def test_host_target_values_are_the_fields(field):
     assert np.abs(a[inside] - b[inside]).max() < 1e-5
 
 
+def test_progress_and_cancel(field):
+    dev = d2vr.DeviceRenderer(field)
+    seen = []
+    dev.render(camera(field, 32), d2vr.RenderSettings(mode="mip"), progress=lambda x: seen.append(x))
+    assert len(seen) == 32 and seen[-1] == 1.0
+    with pytest.raises(d2vr.Cancelled):
+        dev.render(camera(field, 32), d2vr.RenderSettings(mode="mip"), progress=lambda x: x < 0.5)
+
+
 def test_refusals_name_the_setting(field):
     dev = d2vr.DeviceRenderer(field)
     with pytest.raises(d2vr.InvalidArgument, match="RenderSettings.preintegrated"):

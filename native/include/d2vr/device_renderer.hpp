@@ -14,6 +14,7 @@
 // strides) is refused with InvalidArgument naming the setting, never rendered differently.
 #include <d2vr/camera.hpp>
 #include <d2vr/enum_table.hpp>
+#include <d2vr/progress.hpp>
 #include <d2vr/projection_field.hpp>
 #include <d2vr/renderer.hpp>
 
@@ -59,9 +60,12 @@ public:
 
     DeviceTarget target() const { return m_target; }
     /// Renders as render(field, camera, settings) would (see the header comment for what is
-    /// supported); InvalidArgument naming an unsupported setting.
-    RenderImage render(const Camera& camera, const RenderSettings& settings,
-                       DeviceRenderTiming* timing = nullptr) const;
+    /// supported); InvalidArgument naming an unsupported setting. The image is cast in bands of
+    /// rows (about kBands of them): `progress` gets the fraction done after each band and cancels
+    /// (Cancelled) by returning false.
+    RenderImage render(const Camera& camera, const RenderSettings& settings, DeviceRenderTiming* timing = nullptr,
+                       const ProgressCallback& progress = {}) const;
+    static constexpr std::size_t kBands = 32;
     /// f at n points (xyz packed) into out[n], NaN outside the domain (Field::values).
     void values(const float* p_world, std::size_t n, float* out) const;
 

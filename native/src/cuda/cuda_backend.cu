@@ -9,6 +9,7 @@
 
 #include <cuda_runtime.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -50,9 +51,9 @@ struct DeviceArray {
     }
 };
 
-__global__ void pixel_kernel(device::Scene sc, float* rgba, float* depth) {
-    const int i = int(blockIdx.x * blockDim.x + threadIdx.x), j = int(blockIdx.y * blockDim.y + threadIdx.y);
-    if (i >= sc.cam.width || j >= sc.cam.height) return;
+__global__ void pixel_kernel(device::Scene sc, int row0, int row1, float* rgba, float* depth) {
+    const int i = int(blockIdx.x * blockDim.x + threadIdx.x), j = row0 + int(blockIdx.y * blockDim.y + threadIdx.y);
+    if (i >= sc.cam.width || j >= row1) return;
     const std::size_t p = std::size_t(j) * std::size_t(sc.cam.width) + std::size_t(i);
     device::render_pixel(sc, i, j, rgba + 4 * p, depth ? depth + p : nullptr);
 }
@@ -104,7 +105,8 @@ std::shared_ptr<CudaTables> cuda_upload(const device::FieldView& meta, const std
     return t;
 }
 
-void cuda_render(const CudaTables& t, const device::Scene& scene, float* rgba, float* depth, double* kernel_seconds) {
+void cuda_render(const CudaTables& t, const device::Scene& scene, float* rgba, float* depth, std::size_t band_rows,
+                 const ProgressCallback& progress, double* kernel_seconds) {
     device::Scene sc = scene;
     sc.f = t.f;
     const std::size_t w = std::size_t(sc.cam.width), h = std::size_t(sc.cam.height);
@@ -116,15 +118,21 @@ void cuda_render(const CudaTables& t, const device::Scene& scene, float* rgba, f
         Event() { check(cudaEventCreate(&e), "cudaEventCreate"); }
         ~Event() { cudaEventDestroy(e); }
     } start, stop;
-    const dim3 block(16, 8), grid(unsigned((w + 15) / 16), unsigned((h + 7) / 8));
-    check(cudaEventRecord(start.e), "cudaEventRecord");
-    pixel_kernel<<<grid, block>>>(sc, out.p, depth ? dep.p : nullptr);
-    check(cudaGetLastError(), "the pixel kernel's launch");
-    check(cudaEventRecord(stop.e), "cudaEventRecord");
-    check(cudaEventSynchronize(stop.e), "the pixel kernel");
-    float ms = 0;
-    check(cudaEventElapsedTime(&ms, start.e, stop.e), "cudaEventElapsedTime");
-    if (kernel_seconds) *kernel_seconds = 1e-3 * double(ms);
+    double seconds = 0;
+    for (std::size_t r0 = 0; r0 < h; r0 += band_rows) {
+        const std::size_t r1 = std::min(h, r0 + band_rows);
+        const dim3 block(16, 8), grid(unsigned((w + 15) / 16), unsigned((r1 - r0 + 7) / 8));
+        check(cudaEventRecord(start.e), "cudaEventRecord");
+        pixel_kernel<<<grid, block>>>(sc, int(r0), int(r1), out.p, depth ? dep.p : nullptr);
+        check(cudaGetLastError(), "the pixel kernel's launch");
+        check(cudaEventRecord(stop.e), "cudaEventRecord");
+        check(cudaEventSynchronize(stop.e), "the pixel kernel");
+        float ms = 0;
+        check(cudaEventElapsedTime(&ms, start.e, stop.e), "cudaEventElapsedTime");
+        seconds += 1e-3 * double(ms);
+        if (progress && !progress(double(r1) / double(h))) throw_error<Cancelled>("DeviceRenderer.render: cancelled");
+    }
+    if (kernel_seconds) *kernel_seconds = seconds;
     out.download(rgba, out.n);
     if (depth) dep.download(depth, dep.n);
 }

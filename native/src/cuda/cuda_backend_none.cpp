@@ -18,7 +18,8 @@ std::shared_ptr<CudaTables> cuda_upload(const device::FieldView&, const std::vec
     throw_error<ResourceError>("DeviceRenderer: the CUDA target is not available: ", cuda_unavailable_reason());
 }
 
-void cuda_render(const CudaTables&, const device::Scene&, float*, float*, double*) {
+void cuda_render(const CudaTables&, const device::Scene&, float*, float*, std::size_t, const ProgressCallback&,
+                 double*) {
     throw_error<ResourceError>("DeviceRenderer: the CUDA target is not available: ", cuda_unavailable_reason());
 }
 
