@@ -428,8 +428,9 @@ TEST(ConeBeam, AutomaticOctreeDepthAccountsForTheLeafCost) {
     EXPECT_LT(dc, dp);
     // 8^d x cost <= 32 rays, and one level finer would break it (unless the field's own cap binds).
     EXPECT_LE(std::ldexp(1.0, 3 * dc) * cone.octree_leaf_cost(), 32.0 * 64 * 64);
-    if (dc < MinMaxOctree::automatic_depth(cone))
+    if (dc < MinMaxOctree::automatic_depth(cone)) {
         EXPECT_GT(std::ldexp(1.0, 3 * (dc + 1)) * cone.octree_leaf_cost(), 32.0 * 64 * 64);
+    }
 }
 
 // The budget grows with the renders made: the cone field's octree deepens as the view is rendered

@@ -573,7 +573,9 @@ TEST(MinMaxOctree, TightenedBoundsAreConservativeAndNarrower) {
         // Shepp-Logan none (its edges' slopes vary too much across a footprint); Gaussians 48 %,
         // -10.5 %. The smooth phantoms must gain; none may lose.
         EXPECT_LE(tw, w) << "phantom " << ph;
-        if (ph == 0) EXPECT_GT(narrower, finite / 5);
+        if (ph == 0) {
+            EXPECT_GT(narrower, finite / 5);
+        }
         if (ph == 2) {
             EXPECT_GT(narrower, finite / 3);
             EXPECT_LT(tw, 0.95 * w);

@@ -169,7 +169,9 @@ TEST(SortLast, CompositedSlabsEqualTheUnsplitRenderInEveryMode) {
                     EXPECT_LE(e, 1e-5) << to_string(c.mode) << (c.pre ? " pre" : "") << " n=" << n
                                        << (set->beam() == Beam::cone ? " cone" : " parallel")
                                        << (type == CameraType::perspective ? " persp" : " ortho");
-                    if (c.mode == RenderMode::isosurface) EXPECT_TRUE(hit);
+                    if (c.mode == RenderMode::isosurface) {
+                        EXPECT_TRUE(hit);
+                    }
                 }
         }
 }
