@@ -27,7 +27,7 @@ double seconds_since(Clock::time_point t0) {
     return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-const char* kWhere = "DeviceRenderer";
+constexpr const char* kWhere = "DeviceRenderer";
 
 device::FieldView field_meta(const ProjectionField& field) {
     if (field.options().interpolation != Interpolation::linear)

@@ -236,17 +236,14 @@ TEST(DeviceRenderer, ReportsProgressPerBandAndCancels) {
 
 TEST(DeviceRenderer, CudaTargetSaysWhyItCannotRun) {
     const std::string why = DeviceRenderer::cuda_unavailable_reason();
-    if (!why.empty()) {
-        const ProjectionField f(parallel_scan(), {});
-        try {
-            DeviceRenderer dev(f, DeviceTarget::cuda);
-            FAIL() << "a CUDA target without CUDA must be refused";
-        } catch (const ResourceError& e) {
-            EXPECT_NE(std::string(e.what()).find(why), std::string::npos) << e.what();
-        }
-        return;
+    if (why.empty()) GTEST_SKIP() << "a CUDA device is present (the Cuda* tests use it)";
+    const ProjectionField f(parallel_scan(), {});
+    try {
+        DeviceRenderer dev(f, DeviceTarget::cuda);
+        FAIL() << "a CUDA target without CUDA must be refused";
+    } catch (const ResourceError& e) {
+        EXPECT_NE(std::string(e.what()).find(why), std::string::npos) << e.what();
     }
-    SUCCEED() << "CUDA is available";
 }
 
 TEST(DeviceRenderer, CudaValuesAreTheSamplers) {
