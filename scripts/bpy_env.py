@@ -20,6 +20,7 @@ build targets), 5.1 and later are CPython 3.13 only (see docs/blender_versions.m
 from __future__ import annotations
 
 import argparse
+import fcntl
 import os
 import re
 import subprocess
@@ -65,16 +66,22 @@ def cached_wheel(wheels: str, pin: str) -> str | None:
 
 
 def download(wheels: str, pins: list[str], find_links: str = "") -> None:
-    missing = [p for p in pins if cached_wheel(wheels, p) is None]
-    if not missing:
+    if all(cached_wheel(wheels, p) is not None for p in pins):
         return
     os.makedirs(wheels, exist_ok=True)
-    cmd = [BASE_PYTHON, "-m", "pip", "download", "--disable-pip-version-check", "--no-deps",
-           "--only-binary", ":all:", "--python-version", "%d.%d" % BPY_PYTHON, "--dest", wheels]
-    if find_links:
-        cmd += ["--find-links", find_links]
-    print(f"bpy_env: downloading {', '.join(missing)} into {wheels}", flush=True)
-    subprocess.run(cmd + missing, check=True)
+    # One download at a time into the shared cache: ctest runs the 4.5 and 5.0 set-ups in parallel,
+    # and two pips saving the same wheel (numpy, pytest) replace each other's file mid-copy.
+    with open(os.path.join(wheels, ".lock"), "w", encoding="utf-8") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        missing = [p for p in pins if cached_wheel(wheels, p) is None]  # what the other one left to do
+        if not missing:
+            return
+        cmd = [BASE_PYTHON, "-m", "pip", "download", "--disable-pip-version-check", "--no-deps",
+               "--only-binary", ":all:", "--python-version", "%d.%d" % BPY_PYTHON, "--dest", wheels]
+        if find_links:
+            cmd += ["--find-links", find_links]
+        print(f"bpy_env: downloading {', '.join(missing)} into {wheels}", flush=True)
+        subprocess.run(cmd + missing, check=True)
 
 
 def venv_dir(build: str, series: str) -> str:
