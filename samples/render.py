@@ -64,7 +64,7 @@ def parse_args(argv=None):
     dask.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address (tcp://host:8786)")
     ap.add_argument("--device", choices=d2vr.enum_names("DeviceTarget"), default=None,
                     help="render with d2vr.DeviceRenderer instead: 'cuda' on a GPU (a build with -DD2VR_CUDA=ON), "
-                         "'host' its pixel kernel on the CPU; brute force (no octree), iso/DVR/MIP of a D2VR field")
+                         "'host' its pixel kernel on the CPU; brute force (no octree), any mode of a D2VR field")
     ap.add_argument("--out", default="render.png", help="output image (.png or .exr)")
     ap.add_argument("--bits", type=int, default=None, help="PNG 8/16, EXR 16/32 (default 8 / 32)")
     ap.add_argument("--stats-json", metavar="PATH", help="write RenderStats and the wall time as JSON")

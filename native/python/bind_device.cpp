@@ -14,7 +14,7 @@ void bind_device(py::module_& m) {
         "Brute-force D2VR ray casting of a ProjectionField with the pixel kernel that also runs on CUDA GPUs\n"
         "(native/src/device_kernels.hpp): target 'host' (the CPU, TBB) or 'cuda' (a build with -DD2VR_CUDA=ON\n"
         "and a GPU; DeviceRenderer.cuda_unavailable_reason() says why not). Images equal d2vr.render's up to\n"
-        "float rounding; iso, DVR (point-sampled) and MIP, linear interpolation, finite-difference gradients.")
+        "float rounding; every mode, linear interpolation, finite-difference gradients (other settings are refused).")
         .def(py::init([](const ProjectionField& field, const std::string& target) {
                  const DeviceTarget t = parse_enum<DeviceTarget>(target);
                  py::gil_scoped_release nogil;

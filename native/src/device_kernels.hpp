@@ -11,17 +11,15 @@
 // in double rounded to float); f = sum_i w_i Q_i(u_i, v_i), bilinear, float partial sums per block
 // of kViewBlock views added into double (projection_sampler.hpp); isosurface = the first pair
 // (k, k+1) of opposite sides, Illinois-refined, shaded from finite-difference gradients
-// (shaders/d2vr_stencil.glsl) with Blinn-Phong (shaders/d2vr_shading.glsl); DVR point-sampled
-// emission-absorption (optionally shaded) with early termination; MIP the maximum. The GLSL files
+// (shaders/d2vr_stencil.glsl) with Blinn-Phong (shaders/d2vr_shading.glsl); DVR emission-absorption,
+// point-sampled or pre-integrated (tf_segment.hpp), optionally shaded, with early termination; MIP
+// the maximum; DRR the trapezoid rule (drr_integrator.hpp). The GLSL files
 // are the ones the C++ renderer and the preview compile: the formulas live there.
+#include "host_device.hpp"
+#include "tf_segment.hpp"
+
 #include <cmath>
 #include <cstdint>
-
-#if defined(__CUDACC__)
-#define D2VR_HD __host__ __device__
-#else
-#define D2VR_HD
-#endif
 
 namespace d2vr::device {
 
@@ -128,7 +126,7 @@ struct CameraView {
     int width = 1, height = 1;
 };
 
-enum class Mode : int { isosurface = 0, dvr = 1, mip = 2 };
+enum class Mode : int { isosurface = 0, dvr = 1, mip = 2, drr = 3 };
 
 struct SceneSettings {
     Mode mode = Mode::isosurface;
@@ -136,13 +134,13 @@ struct SceneSettings {
     float iso = 0.5f;
     double refine_tolerance = 1e-2;  // of dt
     int refine_max_iterations = 40;
-    bool shade = true, dvr_shade = false;
+    bool shade = true, dvr_shade = false, preintegrated = false;
     float surface[3] = {0.9f, 0.9f, 0.9f};
     vec4 k;                     // ambient, diffuse, specular, shininess
     vec3 light;                 // unit, towards the light (world)
     const float* tf = nullptr;  // N x 4: rgb, sigma
     int tf_entries = 0;
-    float tf_vmin = 0, tf_scale = 1, tf_last = 1;
+    float tf_vmin = 0, tf_scale = 1, tf_last = 1, tf_max_sigma = 1e30f;
     float et_transmittance = 0.005f;  // stop once T <= this
     float background[4] = {0, 0, 0, 0};
     double window[2] = {0, 0};
@@ -354,28 +352,51 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
     const long long n = in && t1 >= t0 ? (long long)(steps < 1e9 ? steps : 1e9) + 1 : 0;
     const vec3 dir{r.d[0], r.d[1], r.d[2]};
     float p[3];
-    if (s.mode == Mode::mip) {
+    if (s.mode == Mode::mip || s.mode == Mode::drr) {
         bool any = false;
-        float vmax = -INFINITY;
+        float vmax = -INFINITY, last_v = 0.0f;
+        double sum = 0.0;
+        long long last_k = -2;
         for (long long k = 0; k < n; ++k) {
             ray_point(r, t0 + double(k) * dt, p);
             float v;
-            if (field_value(f, p[0], p[1], p[2], v) && v == v) any = true, vmax = v > vmax ? v : vmax;
+            if (!field_value(f, p[0], p[1], p[2], v) || !(v == v)) {
+                last_k = -2;
+                continue;
+            }
+            any = true;
+            vmax = v > vmax ? v : vmax;
+            if (last_k + 1 == k) sum += 0.5 * (double(last_v) + double(v)) * dt;  // drr_integrator.hpp
+            last_k = k;
+            last_v = v;
         }
         if (!any) return background(s, px);
-        double v = vmax;  // write_value_pixel
-        if (s.window[0] < s.window[1]) v = (v - s.window[0]) / (s.window[1] - s.window[0]);
+        double v = vmax;
+        if (s.mode == Mode::drr) {
+            v = sum;
+            if (last_k == n - 1) v += double(last_v) * max(0.0, t1 - (t0 + double(n - 1) * dt));  // to the exit
+        }
+        if (s.window[0] < s.window[1]) v = (v - s.window[0]) / (s.window[1] - s.window[0]);  // write_value_pixel
         px[0] = px[1] = px[2] = float(v);
         px[3] = 1.0f;
         return;
     }
     if (s.mode == Mode::dvr) {
-        float T = 1.0f, C[3] = {0, 0, 0};
+        const detail::LutView lut{s.tf, std::size_t(s.tf_entries), s.tf_vmin, s.tf_scale, s.tf_max_sigma};
+        const auto lookup = [&s](float v, float* o) { tf_lookup(s, v, o); };
+        float T = 1.0f, C[3] = {0, 0, 0}, last_v = 0.0f;
         const float dtf = float(dt);
+        bool terminated = false;
         for (long long k = 0; k < n; ++k) {
             ray_point(r, t0 + double(k) * dt, p);
             float v = NAN, e[4] = {0, 0, 0, 0};
-            if (field_value(f, p[0], p[1], p[2], v) && v == v) tf_lookup(s, v, e);
+            if (!field_value(f, p[0], p[1], p[2], v)) v = NAN;
+            if (s.preintegrated) {  // the step from sample k - 1 to k (none before the first)
+                if (k > 0) detail::tf_segment(lut, last_v, v, lookup, e);
+                last_v = v;
+            } else if (v == v) {
+                tf_lookup(s, v, e);
+            }
             const float alpha = 1.0f - ::expf(-e[3] * dtf);
             if (!(alpha > 0.0f)) continue;
             if (s.dvr_shade) {
@@ -392,7 +413,23 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
             const float w = T * alpha;
             for (int c = 0; c < 3; ++c) C[c] += w * e[c];
             T *= 1.0f - alpha;
-            if (T <= s.et_transmittance) break;
+            if (T <= s.et_transmittance) {
+                terminated = true;
+                break;
+            }
+        }
+        if (s.preintegrated && !terminated && n > 0) {
+            // The last sample to the domain's exit with that sample's value (dvr_integrator.hpp).
+            const float ds = float(max(0.0, t1 - (t0 + double(n - 1) * dt)));
+            float e[4];
+            if (last_v == last_v) {
+                tf_lookup(s, last_v, e);
+            } else {
+                e[0] = e[1] = e[2] = e[3] = 0.0f;
+            }
+            const float a = 1.0f - ::expf(-e[3] * ds);
+            for (int c = 0; c < 3; ++c) C[c] += T * a * e[c];
+            T *= 1.0f - a;
         }
         for (int c = 0; c < 3; ++c) px[c] = C[c] + T * s.background[c];  // write_dvr_pixel
         px[3] = (1.0f - T) + T * s.background[3];

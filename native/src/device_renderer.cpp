@@ -90,9 +90,8 @@ device::SceneSettings scene_settings(const ProjectionField& field, const Camera&
         case RenderMode::isosurface: d.mode = device::Mode::isosurface; break;
         case RenderMode::dvr: d.mode = device::Mode::dvr; break;
         case RenderMode::mip: d.mode = device::Mode::mip; break;
-        default: refuse("RenderSettings.mode", "'" + to_string(s.mode) + "'", "isosurface, dvr or mip");
+        case RenderMode::drr: d.mode = device::Mode::drr; break;
     }
-    if (s.mode == RenderMode::dvr && s.preintegrated) refuse("RenderSettings.preintegrated", "= true", "false");
     if (s.pixel_stride != 1) refuse("RenderSettings.pixel_stride", std::to_string(s.pixel_stride), "1");
     const bool gradients = (s.mode == RenderMode::isosurface && s.shade) || (s.mode == RenderMode::dvr && s.dvr_shade);
     if (gradients && field.options().gradient != GradientMethod::finite_difference)
@@ -104,6 +103,7 @@ device::SceneSettings scene_settings(const ProjectionField& field, const Camera&
     d.refine_max_iterations = s.refine_max_iterations;
     d.shade = s.shade;
     d.dvr_shade = s.dvr_shade;
+    d.preintegrated = s.preintegrated;
     for (int c = 0; c < 3; ++c) d.surface[c] = s.surface_color[c];
     d.k = {double(s.shading.ambient), double(s.shading.diffuse), double(s.shading.specular),
            double(s.shading.shininess)};
@@ -115,6 +115,7 @@ device::SceneSettings scene_settings(const ProjectionField& field, const Camera&
     d.tf_vmin = float(tf.vmin());
     d.tf_scale = TransferFunction::index_scale(tf.size(), tf.vmin(), tf.vmax());
     d.tf_last = float(tf.size() - 1);
+    d.tf_max_sigma = TransferFunction::kMaxSigma;
     d.et_transmittance = float(1.0 - s.early_termination);
     for (int c = 0; c < 4; ++c) d.background[c] = s.background[c];
     d.window[0] = s.value_window[0];

@@ -5,6 +5,8 @@
 #include <d2vr/error.hpp>
 #include <d2vr/transfer_function.hpp>
 
+#include "tf_segment.hpp"
+
 #include <algorithm>
 #include <bit>
 #include <cctype>
@@ -172,57 +174,8 @@ float TransferFunction::max_sigma(float lo, float hi) const {
 }
 
 void TransferFunction::segment(float front, float back, float* out) const {
-    if (!(front == front) || !(back == back)) {
-        out[0] = out[1] = out[2] = out[3] = 0.0f;
-        return;
-    }
-    // Positions in entry units with lookup()'s float arithmetic (so the entries read are the ones
-    // max_sigma() reads for the same values), not yet clamped to the window.
-    float sa = (front - m_vmin_f) * m_inv_width, sb = (back - m_vmin_f) * m_inv_width;
-    if (sa > sb) std::swap(sa, sb);
-    if (sa == sb) {  // a point: the plain lookup
-        lookup(front, out);
-        return;
-    }
-    // The mean of sigma over [a, b] and of c sigma, integrating each linear piece exactly. Each
-    // piece's integral is written as (length) x (mean over the piece), so nothing cancels and a
-    // tiny b - a divides out exactly. Infinite field values are taken as far beyond the window.
-    const double a = std::max(double(sa), -1e30), b = std::min(double(sb), 1e30), last = double(m_n - 1);
-    double is = 0.0, ic[3] = {0.0, 0.0, 0.0};
-    auto constant_part = [&](std::size_t k, double len) {  // beyond the window: entry k throughout
-        const float* e = &m_table[4 * k];
-        is += double(e[3]) * len;
-        for (int c = 0; c < 3; ++c) ic[c] += double(e[c]) * double(e[3]) * len;
-    };
-    if (a < 0.0) constant_part(0, std::min(b, 0.0) - a);
-    if (b > last) constant_part(m_n - 1, b - std::max(a, last));
-    const double lo = std::max(a, 0.0), hi = std::min(b, last);
-    if (hi > lo) {
-        std::size_t k = std::min(static_cast<std::size_t>(lo), m_n - 2);
-        for (; double(k) < hi && k + 1 < m_n; ++k) {
-            const double f0 = std::max(lo, double(k)) - double(k), f1 = std::min(hi, double(k + 1)) - double(k);
-            const double len = f1 - f0;
-            if (!(len > 0.0)) continue;
-            const float* e0 = &m_table[4 * k];
-            const float* e1 = e0 + 4;
-            const double s0 = e0[3], ds = double(e1[3]) - s0;
-            const double m1 = 0.5 * (f0 + f1), m2 = (f0 * f0 + f0 * f1 + f1 * f1) / 3.0;  // means of f, f^2
-            is += len * (s0 + ds * m1);
-            for (int c = 0; c < 3; ++c) {
-                const double c0 = e0[c], dc = double(e1[c]) - c0;
-                ic[c] += len * (c0 * s0 + (c0 * ds + dc * s0) * m1 + dc * ds * m2);
-            }
-        }
-    }
-    const double width = b - a;
-    out[3] = float(std::min(is / width, double(kMaxSigma)));
-    if (is > 0.0) {
-        for (int c = 0; c < 3; ++c) out[c] = float(ic[c] / is);
-    } else {  // invisible: the colour does not matter; the lookup's keeps it bounded
-        float mid[4];
-        lookup(0.5f * front + 0.5f * back, mid);
-        for (int c = 0; c < 3; ++c) out[c] = mid[c];
-    }
+    detail::tf_segment({m_table.data(), m_n, m_vmin_f, m_inv_width, kMaxSigma}, front, back,
+                       [this](float v, float* o) { lookup(v, o); }, out);
 }
 
 }  // namespace d2vr

@@ -139,12 +139,19 @@ void expect_same_images(const ProjectionField& field, DeviceTarget target) {
             const Compare c = compare(render(field, cam, s), dev.render(cam, s), tol);
             EXPECT_EQ(c.over, 0u) << "MIP, max diff " << c.max_diff;
         }
-        {  // DVR: n samples (the ray's length over the step), slope 4 / mm of sigma per unit value
-            const RenderSettings s = settings(RenderMode::dvr);
+        for (bool pre : {false, true}) {  // DVR: n samples, slope 4 / mm of sigma per unit value
+            RenderSettings s = settings(RenderMode::dvr);
+            s.preintegrated = pre;
             const double n = 2.0 * std::sqrt(3.0) / default_step_mm(field) + 1.0;
             const double slope = 4.0 * default_step_mm(field) + 1.0;  // alpha and colour per unit value
             const Compare c = compare(render(field, cam, s), dev.render(cam, s), n * slope * tol + 64 * kEps);
-            EXPECT_EQ(c.over, 0u) << "DVR, max diff " << c.max_diff;
+            EXPECT_EQ(c.over, 0u) << "DVR, pre-integrated " << pre << ", max diff " << c.max_diff;
+        }
+        {  // DRR: a trapezoid sum over at most the box's diagonal (plus a step to the exit) of values within tol
+            const RenderSettings s = settings(RenderMode::drr);
+            const double length = 2.0 * std::sqrt(3.0) + default_step_mm(field);
+            const Compare c = compare(render(field, cam, s), dev.render(cam, s), length * tol + 64 * kEps);
+            EXPECT_EQ(c.over, 0u) << "DRR, max diff " << c.max_diff;
         }
         for (bool shade : {false, true}) {  // isosurface: hits and shading
             RenderSettings s = settings(RenderMode::isosurface);
@@ -200,11 +207,6 @@ TEST(DeviceRenderer, RefusesWhatTheKernelDoesNotDo) {
     const ProjectionField f(parallel_scan(), {});
     const DeviceRenderer dev(f, DeviceTarget::host);
     const Camera cam = camera(CameraType::perspective, 0.3);
-    RenderSettings drr = settings(RenderMode::drr);
-    EXPECT_THROW(dev.render(cam, drr), InvalidArgument);
-    RenderSettings pre = settings(RenderMode::dvr);
-    pre.preintegrated = true;
-    EXPECT_THROW(dev.render(cam, pre), InvalidArgument);
     RenderSettings stride = settings(RenderMode::isosurface);
     stride.pixel_stride = 2;
     EXPECT_THROW(dev.render(cam, stride), InvalidArgument);

@@ -21,7 +21,7 @@ def camera(field, size=24):
     return d2vr.Camera.frame_box(lo, hi, 0.5, 0.4, size, size, "perspective")
 
 
-@pytest.mark.parametrize("mode", ["iso", "dvr", "mip"])
+@pytest.mark.parametrize("mode", ["iso", "dvr", "mip", "drr"])
 def test_host_target_renders_what_render_renders(field, mode):
     s = d2vr.RenderSettings(mode=mode, iso_value=0.3)
     dev = d2vr.DeviceRenderer(field, "host")
@@ -55,10 +55,8 @@ def test_progress_and_cancel(field):
 
 def test_refusals_name_the_setting(field):
     dev = d2vr.DeviceRenderer(field)
-    with pytest.raises(d2vr.InvalidArgument, match="RenderSettings.preintegrated"):
-        dev.render(camera(field), d2vr.RenderSettings(mode="dvr", preintegrated=True))
-    with pytest.raises(d2vr.InvalidArgument, match="RenderSettings.mode 'drr'"):
-        dev.render(camera(field), d2vr.RenderSettings(mode="drr"))
+    with pytest.raises(d2vr.InvalidArgument, match="RenderSettings.pixel_stride"):
+        dev.render(camera(field), d2vr.RenderSettings(mode="mip", pixel_stride=2))
     with pytest.raises(d2vr.InvalidArgument, match="unknown name 'tpu'"):
         d2vr.DeviceRenderer(field, "tpu")
     assert "DeviceTarget" in d2vr.enum_kinds() and d2vr.enum_names("DeviceTarget") == ["host", "cuda"]

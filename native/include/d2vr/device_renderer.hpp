@@ -8,10 +8,10 @@
 // everywhere and hold the CUDA target to. Images are those of render() up to float rounding:
 // same sample grid, same sums, same refinement, shading and compositing rules.
 //
-// Supported: isosurface (shaded or flat), DVR (point-sampled, shaded or not), MIP; parallel and
-// cone beam; linear interpolation, float32 or float16 tables; finite-difference gradients.
-// Anything else (pre-integrated DVR, DRR, other kernels, spectral gradients for shading, pixel
-// strides) is refused with InvalidArgument naming the setting, never rendered differently.
+// Supported: every mode (isosurface shaded or flat; DVR point-sampled or pre-integrated, shaded
+// or not; MIP; DRR); parallel and cone beam; linear interpolation, float32 or float16 tables;
+// finite-difference gradients. Anything else (other kernels, spectral gradients for shading,
+// pixel strides) is refused with InvalidArgument naming the setting, never rendered differently.
 #include <d2vr/camera.hpp>
 #include <d2vr/enum_table.hpp>
 #include <d2vr/progress.hpp>
