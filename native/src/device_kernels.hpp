@@ -16,6 +16,8 @@
 // the maximum; DRR the trapezoid rule (drr_integrator.hpp). The GLSL files
 // are the ones the C++ renderer and the preview compile: the formulas live there.
 #include "host_device.hpp"
+#include "iso_refine.hpp"
+#include "pixel_output.hpp"
 #include "tf_segment.hpp"
 
 #include <cmath>
@@ -322,10 +324,6 @@ D2VR_HD inline void ray_point(const DeviceRay& r, double t, float p[3]) {
 
 // ---- One pixel ----------------------------------------------------------------------------------
 
-D2VR_HD inline int side_of(float g) {
-    return g == g ? (g >= 0.0f ? 1 : -1) : 0;
-}
-
 /// The transfer function at v: rgb and sigma (TransferFunction::lookup, d2vr_kernels.glsl's rules).
 D2VR_HD inline void tf_lookup(const SceneSettings& s, float v, float out[4]) {
     const float x = glslf::d2vr_tf_position(v, s.tf_vmin, s.tf_scale, s.tf_last);
@@ -370,16 +368,12 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
             last_k = k;
             last_v = v;
         }
-        if (!any) return background(s, px);
         double v = vmax;
         if (s.mode == Mode::drr) {
             v = sum;
-            if (last_k == n - 1) v += double(last_v) * max(0.0, t1 - (t0 + double(n - 1) * dt));  // to the exit
+            if (any && last_k == n - 1) v += double(last_v) * max(0.0, t1 - (t0 + double(n - 1) * dt));  // to the exit
         }
-        if (s.window[0] < s.window[1]) v = (v - s.window[0]) / (s.window[1] - s.window[0]);  // write_value_pixel
-        px[0] = px[1] = px[2] = float(v);
-        px[3] = 1.0f;
-        return;
+        return detail::value_pixel(px, any, v, s.background, s.window[0], s.window[1]);
     }
     if (s.mode == Mode::dvr) {
         const detail::LutView lut{s.tf, std::size_t(s.tf_entries), s.tf_vmin, s.tf_scale, s.tf_max_sigma};
@@ -431,9 +425,7 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
             for (int c = 0; c < 3; ++c) C[c] += T * a * e[c];
             T *= 1.0f - a;
         }
-        for (int c = 0; c < 3; ++c) px[c] = C[c] + T * s.background[c];  // write_dvr_pixel
-        px[3] = (1.0f - T) + T * s.background[3];
-        return;
+        return detail::dvr_pixel(px, C, T, s.background);
     }
     // Isosurface: the first pair (k - 1, k) of opposite sides.
     if (depth) *depth = INFINITY;
@@ -447,7 +439,7 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
         float v = NAN;
         if (!field_value(f, p[0], p[1], p[2], v)) v = NAN;
         const float g = v - s.iso;
-        const int side = side_of(g);
+        const int side = detail::iso_side(g);
         if (k > 0 && prev_side * side < 0) {
             hit_k = k - 1, ga = prev_g, gb = g;
             break;
@@ -456,46 +448,17 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
         prev_side = side;
     }
     if (hit_k < 0) return;
-    // Illinois on [ta, tb] (iso_integrator.hpp's write, one ray).
-    double ta = t0 + double(hit_k) * dt, tb = ta + dt;
-    float ma = ga, mb = gb;
-    int retained = 0, stall = 0;
+    // The Illinois refinement of iso_refine.hpp, as iso_integrator.hpp runs it for a tile.
+    detail::IsoBracket br = detail::IsoBracket::of(t0 + double(hit_k) * dt, dt, ga, gb);
     const double tol = s.refine_tolerance * dt;
-    for (int it = 0; it < s.refine_max_iterations && tb - ta > tol; ++it) {
-        double c;
-        if (stall >= 4) {
-            c = 0.5 * (ta + tb);
-            stall = 0;
-        } else {
-            c = ta - double(ma) * (tb - ta) / (double(mb) - double(ma));
-            if (!(c > ta && c < tb)) c = 0.5 * (ta + tb);
-        }
+    for (int it = 0; it < s.refine_max_iterations && br.open(tol); ++it) {
+        const double c = br.next();
         ray_point(r, c, p);
         float v = NAN;
         if (!field_value(f, p[0], p[1], p[2], v)) v = NAN;
-        const float g = v - s.iso;
-        const double old = tb - ta;
-        const int sd = side_of(g);
-        if (sd == 0) {  // left the domain inside the bracket: stop here
-            ta = tb = c;
-            break;
-        }
-        if (sd == side_of(ga)) {
-            ta = c, ga = ma = g;
-            if (retained == 1) mb *= 0.5f;
-            retained = 1;
-        } else {
-            tb = c, gb = mb = g;
-            if (retained == -1) ma *= 0.5f;
-            retained = -1;
-        }
-        stall = (tb - ta) > 0.5 * old ? stall + 1 : 0;
+        if (!br.take(c, v - s.iso)) break;  // left the domain inside the bracket: stop here
     }
-    double t_hit = ta;
-    if (ta != tb) {
-        t_hit = ta - double(ga) * (tb - ta) / (double(gb) - double(ga));
-        if (!(t_hit >= ta && t_hit <= tb)) t_hit = 0.5 * (ta + tb);
-    }
+    const double t_hit = br.hit();
     if (depth) *depth = float(t_hit);
     px[3] = 1.0f;
     if (!s.shade) {

@@ -8,6 +8,7 @@
 // run's first and last samples are evaluated; the last is deferred until the sample after it says
 // whether the pair across the run's end can cross at all. Every pair that could change sign then
 // has both values, and interior pairs of a run cannot.
+#include "iso_refine.hpp"
 #include "shading.hpp"
 #include "tile_walker.hpp"
 
@@ -35,8 +36,6 @@ public:
 
     explicit IsoIntegrator(const TileContext& c)
         : m_c(c), m_iso(float(c.s->iso_value)), m_shade(c.s->shade) {}
-
-    static int side_of(float g) { return g == g ? (g >= 0.0f ? 1 : -1) : 0; }
 
     bool walk(Ray& r, OctreeRayWalker::Node& node, Counters& cnt) {
         const float iso = m_iso;
@@ -127,7 +126,7 @@ private:
         if (s.verify) {  // v[0] is the deferred sample defer_k; prev is sample defer_k + 1
             s.verify = false;
             const float g = v[0] - m_iso;
-            if (side_of(g) * s.prev_side < 0) {
+            if (iso_side(g) * s.prev_side < 0) {
                 s.hit = true;
                 s.prev_k = s.defer_k;
                 s.hit_ga = g;
@@ -138,7 +137,7 @@ private:
         }
         for (std::size_t q = 0; q < n; ++q) {
             const float g = v[q] - m_iso;
-            const int side = side_of(g);
+            const int side = iso_side(g);
             if (s.defer && k[q] == s.defer_k + 1) {
                 // Sample defer_k's side is the run's side or NaN: the pair can cross only if this
                 // sample is on the other side; then evaluate defer_k next round (generate() made
@@ -179,11 +178,7 @@ inline void IsoIntegrator::write(std::vector<Ray>& rays, const TileRect& t, floa
     const double dt = m_c.dt, tol = m_c.s->refine_tolerance * dt;
     struct Br {
         std::uint32_t id;
-        double ta, tb;
-        float ga, gb;      // real values of f - iso at the ends
-        float ma, mb;      // Illinois-scaled copies
-        int retained = 0;  // -1: a kept twice in a row direction, +1: b
-        int stall = 0;
+        IsoBracket b;
         bool active = true;
         double t_hit = 0;
     };
@@ -191,14 +186,7 @@ inline void IsoIntegrator::write(std::vector<Ray>& rays, const TileRect& t, floa
     for (std::uint32_t id = 0; id < rays.size(); ++id) {
         const State& s = rays[id].s;
         if (!s.hit) continue;
-        Br x{};
-        x.id = id;
-        x.ta = rays[id].t0 + double(s.prev_k) * dt;
-        x.tb = x.ta + dt;
-        x.ga = x.ma = s.hit_ga;
-        x.gb = x.mb = s.hit_gb;
-        x.active = true;
-        br.push_back(x);
+        br.push_back({id, IsoBracket::of(rays[id].t0 + double(s.prev_k) * dt, dt, s.hit_ga, s.hit_gb)});
     }
     cnt.hits += br.size();
     std::vector<float> pts, vals;
@@ -209,24 +197,12 @@ inline void IsoIntegrator::write(std::vector<Ray>& rays, const TileRect& t, floa
         for (std::size_t q = 0; q < br.size(); ++q) {
             Br& x = br[q];
             if (!x.active) continue;
-            // (An end value exactly at the iso value is not taken as the root: on a plateau f = iso
-            // that would stop anywhere on the plateau. It counts as "above", as in the crossing
-            // test, so the bracket closes on the edge of {f >= iso}; at an ordinary root it closes
-            // on the root all the same.)
-            if (x.tb - x.ta <= tol) {
+            if (!x.b.open(tol)) {
                 x.active = false;
                 continue;
             }
-            double c;
-            if (x.stall >= 4) {  // rarely: Illinois already halves a stuck end
-                c = 0.5 * (x.ta + x.tb);
-                x.stall = 0;
-            } else {
-                c = x.ta - double(x.ma) * (x.tb - x.ta) / (double(x.mb) - double(x.ma));
-                if (!(c > x.ta && c < x.tb)) c = 0.5 * (x.ta + x.tb);
-            }
-            tc[q] = c;
-            rays[x.id].point(c, &pts[3 * n]);
+            tc[q] = x.b.next();
+            rays[x.id].point(tc[q], &pts[3 * n]);
             ++n;
         }
         if (n == 0) break;
@@ -236,39 +212,11 @@ inline void IsoIntegrator::write(std::vector<Ray>& rays, const TileRect& t, floa
         std::size_t v = 0;
         for (std::size_t q = 0; q < br.size(); ++q) {
             Br& x = br[q];
-            if (!x.active || x.tb - x.ta <= tol) continue;
-            const float g = vals[v++] - m_iso;
-            const double c = tc[q], old = x.tb - x.ta;
-            const int s = side_of(g);
-            if (s == 0) {  // left the domain inside the bracket: stop here
-                x.ta = x.tb = c;
-                x.active = false;
-                continue;
-            }
-            if (s == side_of(x.ga)) {
-                x.ta = c;
-                x.ga = x.ma = g;
-                if (x.retained == 1) x.mb *= 0.5f;
-                x.retained = 1;
-            } else {
-                x.tb = c;
-                x.gb = x.mb = g;
-                if (x.retained == -1) x.ma *= 0.5f;
-                x.retained = -1;
-            }
-            x.stall = (x.tb - x.ta) > 0.5 * old ? x.stall + 1 : 0;
+            if (!x.active || !x.b.open(tol)) continue;
+            if (!x.b.take(tc[q], vals[v++] - m_iso)) x.active = false;  // left the domain: stop there
         }
     }
-    // Final estimate: the secant of the real end values, inside the bracket.
-    for (Br& x : br) {
-        if (x.ta == x.tb) {
-            x.t_hit = x.ta;
-            continue;
-        }
-        double c = x.ta - double(x.ga) * (x.tb - x.ta) / (double(x.gb) - double(x.ga));
-        if (!(c >= x.ta && c <= x.tb)) c = 0.5 * (x.ta + x.tb);
-        x.t_hit = c;
-    }
+    for (Br& x : br) x.t_hit = x.b.hit();
     // Gradients at the hits (only when shading).
     std::vector<float> grads;
     if (m_shade && !br.empty()) {

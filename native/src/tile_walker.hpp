@@ -21,6 +21,8 @@
 //   void consume(std::vector<Ray>&, const Batch&, Counters&);  the round's values
 //   void write(std::vector<Ray>&, const TileRect&, float* rgba, float* depth, Counters&);  the tile
 // See native/src/renderer.cpp for the design notes (why the grid is fixed, how culling stays exact).
+#include "pixel_output.hpp"
+
 #include <d2vr/camera.hpp>
 #include <d2vr/error.hpp>
 #include <d2vr/field.hpp>
@@ -170,24 +172,14 @@ struct Batch {
     }
 };
 
-/// MIP and DRR output: background where the ray missed the domain, else grey v mapped through
-/// the value window, alpha 1.
+/// MIP and DRR output (pixel_output.hpp), with the render's background and value window.
 inline void write_value_pixel(float* px, bool any, double v, const RenderSettings& s) {
-    if (!any) {
-        for (int c = 0; c < 4; ++c) px[c] = s.background[c];
-        return;
-    }
-    const auto& win = s.value_window;
-    if (win[0] < win[1]) v = (v - win[0]) / (win[1] - win[0]);
-    px[0] = px[1] = px[2] = float(v);
-    px[3] = 1.0f;
+    value_pixel(px, any, v, s.background.data(), s.value_window[0], s.value_window[1]);
 }
 
-/// DVR output: the premultiplied colour C and transmittance T of the ray over the background.
+/// DVR output (pixel_output.hpp): the premultiplied colour C and transmittance T over the background.
 inline void write_dvr_pixel(float* px, const float* C, float T, const RenderSettings& s) {
-    const auto& bg = s.background;
-    for (int c = 0; c < 3; ++c) px[c] = C[c] + T * bg[c];
-    px[3] = (1.0f - T) + T * bg[3];
+    dvr_pixel(px, C, T, s.background.data());
 }
 
 /// Integrator-independent defaults for the hooks most modes do not need.
