@@ -9,6 +9,8 @@
 //   X = (px - W/2 + shift_px_x) * pixsize,  Y = (py - H/2 + shift_px_y) * pixsize;
 // perspective rays go from the camera through (X, Y, -1) in camera space, orthographic rays start
 // at (X, Y, 0) and go along -Z. Our image rows run top-down: py = H - y.
+#include "camera_ray.hpp"
+
 #include <d2vr/camera.hpp>
 #include <d2vr/error.hpp>
 
@@ -128,29 +130,38 @@ std::array<double, 16> Camera::projection_matrix() const {
     return p;
 }
 
-Ray Camera::ray_at(double x_px, double y_px) const {
-    const ViewPlane vp = view_plane();
-    const double w = double(resolution_x), h = double(resolution_y);
-    const double X = (x_px - 0.5 * w + vp.shift_px_x) * vp.pixel_size;
-    const double Y = ((h - y_px) - 0.5 * h + vp.shift_px_y) * vp.pixel_size;
-    const Vec3 ax = axis(*this, 0), ay = axis(*this, 1), az = axis(*this, 2);
-    const Vec3 loc = vec(location());
-    Ray r;
-    if (type == CameraType::perspective) {
-        // Direction (X, Y, -1) in camera space; depth along -Z is 1 per unit of that vector.
-        const Vec3 d = ax * X + ay * Y - az;
-        const double n = glm::length(d);
-        r.o = arr(loc);
-        r.d = arr(d * (1.0 / n));
-        // depth = t / n  ->  t = depth * n
-        r.t_min = clip_start_mm * n;
-        r.t_max = clip_end_mm * n;
-    } else {
-        r.o = arr(loc + ax * X + ay * Y);
-        r.d = arr(az * -1.0);
-        r.t_min = clip_start_mm;
-        r.t_max = clip_end_mm;
+namespace detail {
+
+CameraFrame camera_frame(const Camera& cam) {
+    CameraFrame c;
+    c.perspective = cam.type == CameraType::perspective;
+    const Vec3 loc = vec(cam.location());
+    for (int k = 0; k < 3; ++k) {
+        const Vec3 a = axis(cam, k);
+        double* dst = k == 0 ? c.ax : (k == 1 ? c.ay : c.az);
+        for (int r = 0; r < 3; ++r) dst[r] = a[r];
+        c.loc[k] = loc[k];
     }
+    const Camera::ViewPlane vp = cam.view_plane();
+    c.pixel_size = vp.pixel_size;
+    c.shift_px_x = vp.shift_px_x;
+    c.shift_px_y = vp.shift_px_y;
+    c.clip_start = cam.clip_start_mm;
+    c.clip_end = cam.clip_end_mm;
+    c.width = double(cam.resolution_x);
+    c.height = double(cam.resolution_y);
+    return c;
+}
+
+}  // namespace detail
+
+Ray Camera::ray_at(double x_px, double y_px) const {
+    const detail::FrameRay f = detail::camera_ray_at(detail::camera_frame(*this), x_px, y_px);
+    Ray r;
+    r.o = {f.o[0], f.o[1], f.o[2]};
+    r.d = {f.d[0], f.d[1], f.d[2]};
+    r.t_min = f.t_min;
+    r.t_max = f.t_max;
     return r;
 }
 

@@ -15,6 +15,7 @@
 // point-sampled or pre-integrated (tf_segment.hpp), optionally shaded, with early termination; MIP
 // the maximum; DRR the trapezoid rule (drr_integrator.hpp). The GLSL files
 // are the ones the C++ renderer and the preview compile: the formulas live there.
+#include "camera_ray.hpp"
 #include "host_device.hpp"
 #include "iso_refine.hpp"
 #include "pixel_output.hpp"
@@ -120,14 +121,6 @@ struct FieldView {
     float fd_step[3] = {1, 1, 1};                         // finite-difference steps (mm)
 };
 
-/// Camera::ray_at's quantities, flattened (camera.cpp).
-struct CameraView {
-    bool perspective = true;
-    double loc[3] = {0, 0, 0}, ax[3] = {1, 0, 0}, ay[3] = {0, 1, 0}, az[3] = {0, 0, 1};
-    double pixel_size = 1, shift_px_x = 0, shift_px_y = 0, clip_start = 0, clip_end = 1;
-    int width = 1, height = 1;
-};
-
 enum class Mode : int { isosurface = 0, dvr = 1, mip = 2, drr = 3 };
 
 struct SceneSettings {
@@ -150,7 +143,7 @@ struct SceneSettings {
 
 struct Scene {
     FieldView f;
-    CameraView cam;
+    detail::CameraFrame cam;
     SceneSettings s;
 };
 
@@ -227,29 +220,7 @@ D2VR_HD inline bool field_gradient(const FieldView& f, const float p[3], float g
 
 // ---- Rays ---------------------------------------------------------------------------------------
 
-struct DeviceRay {
-    double o[3], d[3], t0, t1;
-};
-
-/// Camera::ray(i, j) (camera.cpp's ray_at at the pixel centre).
-D2VR_HD inline DeviceRay camera_ray(const CameraView& c, int i, int j) {
-    const double X = (double(i) + 0.5 - 0.5 * c.width + c.shift_px_x) * c.pixel_size;
-    const double Y = ((double(c.height) - (double(j) + 0.5)) - 0.5 * c.height + c.shift_px_y) * c.pixel_size;
-    DeviceRay r{};
-    if (c.perspective) {
-        double d[3], n2 = 0;
-        for (int a = 0; a < 3; ++a) d[a] = c.ax[a] * X + c.ay[a] * Y - c.az[a], n2 += d[a] * d[a];
-        const double n = ::sqrt(n2);
-        for (int a = 0; a < 3; ++a) r.o[a] = c.loc[a], r.d[a] = d[a] * (1.0 / n);
-        r.t0 = c.clip_start * n;
-        r.t1 = c.clip_end * n;
-    } else {
-        for (int a = 0; a < 3; ++a) r.o[a] = c.loc[a] + c.ax[a] * X + c.ay[a] * Y, r.d[a] = -c.az[a];
-        r.t0 = c.clip_start;
-        r.t1 = c.clip_end;
-    }
-    return r;
-}
+using DeviceRay = detail::FrameRay;
 
 /// Narrows [t0, t1] to the crossings ta, tb in either order, with std::max / std::min's semantics
 /// (a NaN crossing leaves the bound), as clip_ray_to_box and ViewDomain do.
@@ -342,8 +313,8 @@ D2VR_HD inline void background(const SceneSettings& s, float* px) {
 D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float* depth) {
     const SceneSettings& s = sc.s;
     const FieldView& f = sc.f;
-    const DeviceRay r = camera_ray(sc.cam, i, j);
-    double t0 = r.t0, t1 = r.t1;
+    const DeviceRay r = detail::camera_ray_at(sc.cam, double(i) + 0.5, double(j) + 0.5);  // Camera::ray(i, j)
+    double t0 = r.t_min, t1 = r.t_max;
     const bool in = clip_to_domain(f, r, t0, t1);
     const double dt = s.dt;
     const double steps = ::floor((t1 - t0) / dt);  // tile_walker.hpp's setup_ray, its cap included

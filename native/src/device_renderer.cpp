@@ -55,30 +55,6 @@ device::FieldView field_meta(const ProjectionField& field) {
     return f;
 }
 
-device::CameraView camera_view(const Camera& cam) {
-    cam.validate();
-    device::CameraView c;
-    c.perspective = cam.type == CameraType::perspective;
-    const auto& m = cam.matrix_world;
-    for (int a = 0; a < 3; ++a) {
-        c.loc[a] = m[4 * a + 3];
-        double* axis[3] = {c.ax, c.ay, c.az};
-        for (int col = 0; col < 3; ++col) {
-            const double n = std::sqrt(m[col] * m[col] + m[4 + col] * m[4 + col] + m[8 + col] * m[8 + col]);
-            axis[col][a] = n > 0 ? m[4 * a + col] * (1.0 / n) : m[4 * a + col];  // camera.cpp's axis()
-        }
-    }
-    const Camera::ViewPlane vp = cam.view_plane();
-    c.pixel_size = vp.pixel_size;
-    c.shift_px_x = vp.shift_px_x;
-    c.shift_px_y = vp.shift_px_y;
-    c.clip_start = cam.clip_start_mm;
-    c.clip_end = cam.clip_end_mm;
-    c.width = int(cam.resolution_x);
-    c.height = int(cam.resolution_y);
-    return c;
-}
-
 device::SceneSettings scene_settings(const ProjectionField& field, const Camera& cam, const RenderSettings& s) {
     s.validate();
     auto refuse = [](const char* what, const std::string& got, const char* expected) {
@@ -174,7 +150,8 @@ RenderImage DeviceRenderer::render(const Camera& camera, const RenderSettings& s
                                    const ProgressCallback& progress) const {
     const auto t_start = Clock::now();
     device::Scene sc;
-    sc.cam = camera_view(camera);
+    camera.validate();
+    sc.cam = detail::camera_frame(camera);
     sc.s = scene_settings(m_field, camera, settings);
     RenderImage img;
     img.width = camera.resolution_x;

@@ -53,7 +53,7 @@ struct DeviceArray {
 
 __global__ void pixel_kernel(device::Scene sc, int row0, int row1, float* rgba, float* depth) {
     const int i = int(blockIdx.x * blockDim.x + threadIdx.x), j = row0 + int(blockIdx.y * blockDim.y + threadIdx.y);
-    if (i >= sc.cam.width || j >= row1) return;
+    if (i >= int(sc.cam.width) || j >= row1) return;
     const std::size_t p = std::size_t(j) * std::size_t(sc.cam.width) + std::size_t(i);
     device::render_pixel(sc, i, j, rgba + 4 * p, depth ? depth + p : nullptr);
 }
