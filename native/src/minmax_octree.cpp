@@ -227,7 +227,9 @@ bool OctreeRayWalker::start(const MinMaxOctree& tree, const std::array<double, 3
     return true;
 }
 
-void OctreeRayWalker::push_children(const Entry& e) {
+void OctreeRayWalker::push_children(const Entry& parent) {
+    // A copy first: `parent` is the slot just popped, which the children below overwrite.
+    const Entry e = parent;
     // The children's bounds are one cache line (Morton order): ask for it now, the first child is
     // popped right after this.
     const MinMaxOctree::Node* kids_nodes = m_levels[e.level + 1] + 8 * std::size_t(e.code);

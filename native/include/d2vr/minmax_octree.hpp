@@ -184,7 +184,9 @@ private:
 template <class Cull, class Whole>
 bool OctreeRayWalker::next(Cull&& cull, Whole&& whole, Node& out, std::uint64_t& visited) {
     while (m_top > 0) {
-        const Entry e = m_stack[--m_top];
+        // By reference, field by field: a whole-Entry copy loads 16-byte halves that span the
+        // separate stores push_children just made, which the CPU cannot forward from (a stall).
+        const Entry& e = m_stack[--m_top];
         ++visited;
         const MinMaxOctree::Node nd = m_levels[e.level][e.code];
         const float lo = nd.lo, hi = nd.hi;
