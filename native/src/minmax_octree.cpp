@@ -251,23 +251,37 @@ void OctreeRayWalker::push_children(const Entry& parent) {
             bits[a] = m_d[a] > 0 ? (e.t0 >= tm[a] ? 1 : 0) : (e.t0 < tm[a] ? 1 : 0);
         }
     }
-    // Crossings inside (t0, t1), sorted. (Tried: a branch-free sorting network writing all four
-    // children, the missing ones to a scratch slot: 21 % more instructions here, no faster.)
-    int order[3], nc = 0;
-    for (int a = 0; a < 3; ++a)
-        if (tm[a] > e.t0 && tm[a] < e.t1) order[nc++] = a;
-    for (int i = 1; i < nc; ++i)  // insertion sort of <= 3 entries
-        for (int j = i; j > 0 && tm[order[j]] < tm[order[j - 1]]; --j) std::swap(order[j], order[j - 1]);
-    // Child s spans [tm of crossing s - 1, tm of crossing s] (t0, t1 at the ends); pushed in
-    // reverse, so child 0 is popped first.
+    // Crossings inside (t0, t1) as (t, axis) pairs, the others at +inf, sorted by t with the three
+    // adjacent compare-exchanges of an insertion sort of 3 (stable: equal t keep axis order, as the
+    // insertion sort over the inside crossings alone did), all in registers: the index arrays it
+    // replaces were stored and reloaded per step (perf: the loads after them stalled). (Tried
+    // before: a branch-free network writing all four children, the missing ones to a scratch
+    // slot: 21 % more instructions, no faster.)
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    double c0 = tm[0] > e.t0 && tm[0] < e.t1 ? tm[0] : kInf, c1 = tm[1] > e.t0 && tm[1] < e.t1 ? tm[1] : kInf,
+           c2 = tm[2] > e.t0 && tm[2] < e.t1 ? tm[2] : kInf;
+    const int nc = int(c0 < kInf) + int(c1 < kInf) + int(c2 < kInf);
+    int a0 = 0, a1 = 1, a2 = 2;
+    auto exchange = [](double& x, int& ax, double& y, int& ay) {
+        if (y < x) {
+            std::swap(x, y);
+            std::swap(ax, ay);
+        }
+    };
+    exchange(c0, a0, c1, a1);
+    exchange(c1, a1, c2, a2);
+    exchange(c0, a0, c1, a1);
+    // Child s spans [crossing s - 1, crossing s] (t0, t1 at the ends), its octant `m` (bit a: the
+    // upper half along axis a), flipped at each crossing; pushed in reverse, so child 0 is popped
+    // first.
+    unsigned m = unsigned(bits[0]) | unsigned(bits[1]) << 1 | unsigned(bits[2]) << 2;
     Entry* top = m_stack + m_top + nc;
     double ts = e.t0;
     for (int s = 0; s <= nc; ++s) {
-        const double te = s < nc ? tm[order[s]] : e.t1;
-        top[-s] = Entry{ts, te, 2 * e.ix + std::uint32_t(bits[0]), 2 * e.iy + std::uint32_t(bits[1]),
-                        2 * e.iz + std::uint32_t(bits[2]),
-                        8 * e.code + std::uint32_t(bits[0] | (bits[1] << 1) | (bits[2] << 2)), e.level + 1};
-        if (s < nc) bits[order[s]] ^= 1;
+        const double te = s < nc ? (s == 0 ? c0 : s == 1 ? c1 : c2) : e.t1;
+        top[-s] = Entry{ts, te, 2 * e.ix + (m & 1u), 2 * e.iy + ((m >> 1) & 1u), 2 * e.iz + ((m >> 2) & 1u),
+                        8 * e.code + m, e.level + 1};
+        if (s < nc) m ^= 1u << (s == 0 ? a0 : s == 1 ? a1 : a2);
         ts = te;
     }
     m_top += nc + 1;
