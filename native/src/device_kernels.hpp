@@ -3,7 +3,7 @@
 // The brute-force D2VR ray caster as one pixel's work, written once for two compilers: g++ runs it
 // on the CPU (DeviceRenderer's host target, TBB over pixels; the reference the tests hold the GPU
 // to, and what keeps this code tested on machines without a GPU) and nvcc runs it as a CUDA kernel
-// (native/src/cuda/cuda_renderer.cu, -DD2VR_CUDA=ON). Plain structs of pointers and numbers, no
+// (native/src/cuda/cuda_backend.cu, -DD2VR_CUDA=ON). Plain structs of pointers and numbers, no
 // std:: containers, no virtual calls, no exceptions: what device code may hold.
 //
 // What it computes is the CPU renderer's model (native/src/renderer.cpp), without its octree and
@@ -19,6 +19,7 @@
 #include "host_device.hpp"
 #include "iso_refine.hpp"
 #include "pixel_output.hpp"
+#include "ray_box.hpp"
 #include "tf_segment.hpp"
 
 #include <cmath>
@@ -131,12 +132,10 @@ struct SceneSettings {
     int refine_max_iterations = 40;
     bool shade = true, dvr_shade = false, preintegrated = false;
     float surface[3] = {0.9f, 0.9f, 0.9f};
-    vec4 k;                     // ambient, diffuse, specular, shininess
-    vec3 light;                 // unit, towards the light (world)
-    const float* tf = nullptr;  // N x 4: rgb, sigma
-    int tf_entries = 0;
-    float tf_vmin = 0, tf_scale = 1, tf_last = 1, tf_max_sigma = 1e30f;
-    float et_transmittance = 0.005f;  // stop once T <= this
+    vec4 k;                                       // ambient, diffuse, specular, shininess
+    vec3 light;                                   // unit, towards the light (world)
+    detail::LutView tf{nullptr, 0, 0, 1, 1e30f};  // the transfer function (table: N x 4, rgb and sigma)
+    float et_transmittance = 0.005f;              // stop once T <= this
     float background[4] = {0, 0, 0, 0};
     double window[2] = {0, 0};
 };
@@ -222,22 +221,10 @@ D2VR_HD inline bool field_gradient(const FieldView& f, const float p[3], float g
 
 using DeviceRay = detail::FrameRay;
 
-/// Narrows [t0, t1] to the crossings ta, tb in either order, with std::max / std::min's semantics
-/// (a NaN crossing leaves the bound), as clip_ray_to_box and ViewDomain do.
-D2VR_HD inline void narrow(double ta, double tb, double& t0, double& t1) {
-    if (ta > tb) {
-        const double s = ta;
-        ta = tb;
-        tb = s;
-    }
-    t0 = t0 < ta ? ta : t0;
-    t1 = tb < t1 ? tb : t1;
-}
-
 /// Narrows [t0, t1] to lo <= a0 + t a1 <= hi (ViewDomain's affine slab); false for a miss.
 D2VR_HD inline bool clip_slab(double a0, double a1, double lo, double hi, double& t0, double& t1) {
     if (a1 == 0.0) return a0 >= lo && a0 <= hi;
-    narrow((lo - a0) / a1, (hi - a0) / a1, t0, t1);
+    detail::narrow((lo - a0) / a1, (hi - a0) / a1, t0, t1);
     return true;
 }
 
@@ -255,15 +242,7 @@ D2VR_HD inline bool clip_half(double g0, double g1, double& t0, double& t1) {
 /// ProjectionField::clip_ray (view_domain.cpp): the covered box, then every view's detector shrunk
 /// by D2VR_CLIP_MARGIN; false where the ray misses the domain.
 D2VR_HD inline bool clip_to_domain(const FieldView& f, const DeviceRay& r, double& t0, double& t1) {
-    for (int a = 0; a < 3; ++a) {  // clip_ray_to_box
-        if (r.d[a] == 0.0) {
-            if (r.o[a] < f.box_lo[a] || r.o[a] > f.box_hi[a]) return false;
-            continue;
-        }
-        const double inv = 1.0 / r.d[a];
-        narrow((f.box_lo[a] - r.o[a]) * inv, (f.box_hi[a] - r.o[a]) * inv, t0, t1);
-    }
-    if (!(t0 <= t1)) return false;
+    if (!detail::clip_to_box(f.box_lo, f.box_hi, r.o, r.d, t0, t1)) return false;
     const double eps = D2VR_CLIP_MARGIN;
     const double u_lo = eps * f.cols, u_hi = double(f.cols) * (1.0 - eps);
     const double v_lo = eps * f.rows, v_hi = double(f.rows) * (1.0 - eps);
@@ -297,10 +276,10 @@ D2VR_HD inline void ray_point(const DeviceRay& r, double t, float p[3]) {
 
 /// The transfer function at v: rgb and sigma (TransferFunction::lookup, d2vr_kernels.glsl's rules).
 D2VR_HD inline void tf_lookup(const SceneSettings& s, float v, float out[4]) {
-    const float x = glslf::d2vr_tf_position(v, s.tf_vmin, s.tf_scale, s.tf_last);
-    const int k = glslf::d2vr_tf_entry(x, s.tf_entries);
+    const float x = glslf::d2vr_tf_position(v, s.tf.vmin, s.tf.index_scale, float(s.tf.n - 1));
+    const int k = glslf::d2vr_tf_entry(x, int(s.tf.n));
     const float fr = x - float(k);
-    const float* a = s.tf + 4 * k;
+    const float* a = s.tf.table + 4 * k;
     for (int c = 0; c < 4; ++c) out[c] = a[c] + fr * (a[4 + c] - a[c]);
 }
 
@@ -322,6 +301,7 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
     const vec3 dir{r.d[0], r.d[1], r.d[2]};
     float p[3];
     if (s.mode == Mode::mip || s.mode == Mode::drr) {
+        const bool drr = s.mode == Mode::drr;  // MIP needs no sum
         bool any = false;
         float vmax = -INFINITY, last_v = 0.0f;
         double sum = 0.0;
@@ -335,19 +315,18 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
             }
             any = true;
             vmax = v > vmax ? v : vmax;
-            if (last_k + 1 == k) sum += 0.5 * (double(last_v) + double(v)) * dt;  // drr_integrator.hpp
+            if (drr && last_k + 1 == k) sum += 0.5 * (double(last_v) + double(v)) * dt;  // drr_integrator.hpp
             last_k = k;
             last_v = v;
         }
         double v = vmax;
-        if (s.mode == Mode::drr) {
+        if (drr) {
             v = sum;
             if (any && last_k == n - 1) v += double(last_v) * max(0.0, t1 - (t0 + double(n - 1) * dt));  // to the exit
         }
         return detail::value_pixel(px, any, v, s.background, s.window[0], s.window[1]);
     }
     if (s.mode == Mode::dvr) {
-        const detail::LutView lut{s.tf, std::size_t(s.tf_entries), s.tf_vmin, s.tf_scale, s.tf_max_sigma};
         const auto lookup = [&s](float v, float* o) { tf_lookup(s, v, o); };
         float T = 1.0f, C[3] = {0, 0, 0}, last_v = 0.0f;
         const float dtf = float(dt);
@@ -357,7 +336,7 @@ D2VR_HD inline void render_pixel(const Scene& sc, int i, int j, float* px, float
             float v = NAN, e[4] = {0, 0, 0, 0};
             if (!field_value(f, p[0], p[1], p[2], v)) v = NAN;
             if (s.preintegrated) {  // the step from sample k - 1 to k (none before the first)
-                if (k > 0) detail::tf_segment(lut, last_v, v, lookup, e);
+                if (k > 0) detail::tf_segment(s.tf, last_v, v, lookup, e);
                 last_v = v;
             } else if (v == v) {
                 tf_lookup(s, v, e);

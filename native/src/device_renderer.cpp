@@ -4,6 +4,7 @@
 // copies and launches are cuda/cuda_backend.cu's.
 #include "cuda/cuda_backend.hpp"
 #include "device_kernels.hpp"
+#include "sampler_geometry.hpp"
 
 #include <d2vr/device_renderer.hpp>
 #include <d2vr/error.hpp>
@@ -19,6 +20,8 @@
 #include <vector>
 
 namespace d2vr {
+
+static_assert(device::kViewBlock == int(sampler::kViewBlock), "the kernel sums views in the sampler's blocks");
 
 namespace {
 
@@ -38,8 +41,9 @@ device::FieldView field_meta(const ProjectionField& field) {
     f.views = int(field.views());
     f.pitch = int(t0.pitch);
     f.rows_padded = int(t0.rows_padded);
-    f.max_base_u = int(t0.pitch) - 2;  // linear: two taps (Geometry1's max_base)
-    f.max_base_v = int(t0.rows_padded) - 2;
+    const int taps = kernel_taps(Interpolation::linear);  // the clamp of Geometry1's max_base
+    f.max_base_u = int(t0.pitch) - taps;
+    f.max_base_v = int(t0.rows_padded) - taps;
     f.cols = float(field.cols());
     f.rows = float(field.rows());
     f.apron_u = float(t0.apron_u);
@@ -85,13 +89,7 @@ device::SceneSettings scene_settings(const ProjectionField& field, const Camera&
            double(s.shading.shininess)};
     const auto L = light_direction_world(cam, s.shading);
     d.light = device::vec3{L[0], L[1], L[2]};
-    const TransferFunction& tf = s.transfer;
-    d.tf = tf.table().data();
-    d.tf_entries = int(tf.size());
-    d.tf_vmin = float(tf.vmin());
-    d.tf_scale = TransferFunction::index_scale(tf.size(), tf.vmin(), tf.vmax());
-    d.tf_last = float(tf.size() - 1);
-    d.tf_max_sigma = TransferFunction::kMaxSigma;
+    d.tf = detail::lut_view(s.transfer);
     d.et_transmittance = float(1.0 - s.early_termination);
     for (int c = 0; c < 4; ++c) d.background[c] = s.background[c];
     d.window[0] = s.value_window[0];

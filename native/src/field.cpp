@@ -1,4 +1,6 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
+#include "ray_box.hpp"
+
 #include <d2vr/error.hpp>
 #include <d2vr/field.hpp>
 
@@ -91,18 +93,7 @@ void Field::values_along_ray(const std::array<float, 3>& o, const std::array<flo
 
 bool clip_ray_to_box(const Aabb& box, const std::array<double, 3>& o, const std::array<double, 3>& d, double& t0,
                      double& t1) {
-    for (int a = 0; a < 3; ++a) {
-        if (d[a] == 0.0) {
-            if (o[a] < box.lo[a] || o[a] > box.hi[a]) return false;
-            continue;
-        }
-        const double inv = 1.0 / d[a];
-        double ta = (box.lo[a] - o[a]) * inv, tb = (box.hi[a] - o[a]) * inv;
-        if (ta > tb) std::swap(ta, tb);
-        t0 = std::max(t0, ta);
-        t1 = std::min(t1, tb);
-    }
-    return t0 <= t1;
+    return detail::clip_to_box(box.lo.data(), box.hi.data(), o.data(), d.data(), t0, t1);
 }
 
 bool Field::clip_ray(const std::array<double, 3>& o, const std::array<double, 3>& d, double& t0, double& t1) const {

@@ -7,15 +7,23 @@
 
 #include <cstddef>
 
+namespace d2vr {
+class TransferFunction;
+}
+
 namespace d2vr::detail {
 
-/// What tf_segment reads of a TransferFunction: the N x 4 LUT (rgb, sigma), the window's start
-/// and index scale in float (as lookup() uses them) and the largest sigma kept.
+/// What tf_segment (and the GPU kernel's lookup) reads of a TransferFunction: the N x 4 LUT (rgb, sigma), the window's
+/// start and index scale in float (as lookup() uses them) and the largest sigma kept.
 struct LutView {
     const float* table;
     std::size_t n;
     float vmin, index_scale, max_sigma;
 };
+
+/// The view of `tf` (transfer_function.cpp): its table, window start and index scale as lookup()
+/// uses them.
+LutView lut_view(const TransferFunction& tf);
 
 D2VR_HD inline double seg_max(double a, double b) {
     return a < b ? b : a;

@@ -174,8 +174,11 @@ float TransferFunction::max_sigma(float lo, float hi) const {
 }
 
 void TransferFunction::segment(float front, float back, float* out) const {
-    detail::tf_segment({m_table.data(), m_n, m_vmin_f, m_inv_width, kMaxSigma}, front, back,
-                       [this](float v, float* o) { lookup(v, o); }, out);
+    detail::tf_segment(detail::lut_view(*this), front, back, [this](float v, float* o) { lookup(v, o); }, out);
+}
+
+detail::LutView detail::lut_view(const TransferFunction& tf) {
+    return {tf.m_table.data(), tf.m_n, tf.m_vmin_f, tf.m_inv_width, TransferFunction::kMaxSigma};
 }
 
 }  // namespace d2vr

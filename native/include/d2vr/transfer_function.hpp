@@ -19,6 +19,12 @@
 
 namespace d2vr {
 
+class TransferFunction;
+namespace detail {
+struct LutView;
+LutView lut_view(const TransferFunction& tf);  // native/src/tf_segment.hpp
+}  // namespace detail
+
 /// How the A channel of a LUT given to TransferFunction is to be read.
 enum class OpacityUnit {
     extinction,        ///< sigma in 1/mm
@@ -102,6 +108,7 @@ public:
     const std::vector<float>& table() const { return m_table; }
 
 private:
+    friend detail::LutView detail::lut_view(const TransferFunction&);  // tf_segment.hpp
     void finish();
     std::size_t m_n = 0;
     double m_vmin = 0, m_vmax = 1;

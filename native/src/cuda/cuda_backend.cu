@@ -110,9 +110,9 @@ void cuda_render(const CudaTables& t, const device::Scene& scene, float* rgba, f
     device::Scene sc = scene;
     sc.f = t.f;
     const std::size_t w = std::size_t(sc.cam.width), h = std::size_t(sc.cam.height);
-    DeviceArray<float> tf(4 * std::size_t(sc.s.tf_entries)), out(4 * w * h), dep(depth ? w * h : 0);
-    tf.upload(sc.s.tf, tf.n);
-    sc.s.tf = tf.p;
+    DeviceArray<float> tf(4 * sc.s.tf.n), out(4 * w * h), dep(depth ? w * h : 0);
+    tf.upload(sc.s.tf.table, tf.n);
+    sc.s.tf.table = tf.p;
     struct Event {  // destroyed on every path out, a throwing check's included
         cudaEvent_t e = nullptr;
         Event() { check(cudaEventCreate(&e), "cudaEventCreate"); }

@@ -26,11 +26,11 @@ std::string cuda_unavailable_reason();
 std::shared_ptr<CudaTables> cuda_upload(const device::FieldView& meta, const std::vector<const float*>& views,
                                         const float* matrices, const float* weights);
 
-/// Renders `scene` (its FieldView is replaced by the uploaded one; scene.s.tf points at host memory,
-/// tf_entries x 4 floats) into rgba (w x h x 4) and depth (w x h, or null), one kernel launch per
+/// Renders `scene` (its FieldView is replaced by the uploaded one; scene.s.tf's table is in host
+/// memory, copied per call) into rgba (w x h x 4) and depth (w x h, or null), one kernel launch per
 /// band of `band_rows` rows, `progress` called after each (false: Cancelled).
-void cuda_render(const CudaTables& tables, const device::Scene& scene, float* rgba, float* depth,
-                 std::size_t band_rows, const ProgressCallback& progress, double* kernel_seconds);
+void cuda_render(const CudaTables& tables, const device::Scene& scene, float* rgba, float* depth, std::size_t band_rows,
+                 const ProgressCallback& progress, double* kernel_seconds);
 
 /// f at n points (xyz packed) into out[n], NaN outside the domain.
 void cuda_values(const CudaTables& tables, const float* p, std::size_t n, float* out);
