@@ -102,7 +102,6 @@ device::SceneSettings scene_settings(const ProjectionField& field, const Camera&
 struct DeviceRenderer::Impl {
     device::FieldView host;                    // host target: the field's own memory (or `copy`)
     std::vector<float> copy;                   // tables, where the field's are not one float array
-    std::vector<ViewTable> keep;               // the views `host` points into
     std::shared_ptr<detail::CudaTables> cuda;  // CUDA target
 };
 
@@ -116,16 +115,17 @@ DeviceRenderer::DeviceRenderer(const ProjectionField& field, DeviceTarget target
     f.matrices = field.matrices().front().data();  // std::array<float, 12> per view, contiguous
     f.weights = field.weights().data();
     static_assert(sizeof(ViewMatrix) == 12 * sizeof(float));
+    // The views' tables (float16: decoded copies, alive until copied below or uploaded).
+    std::vector<ViewTable> tables;
     std::vector<const float*> views(field.views());
-    m->keep.reserve(field.views());
+    tables.reserve(field.views());
     for (std::size_t i = 0; i < field.views(); ++i) {
-        m->keep.push_back(field.view_table(i, false));  // float16: a decoded copy, kept while needed
-        views[i] = m->keep.back().q;
+        tables.push_back(field.view_table(i, false));
+        views[i] = tables.back().q;
     }
     const std::size_t stride = std::size_t(f.rows_padded) * std::size_t(f.pitch);
     if (target == DeviceTarget::cuda) {
         m->cuda = detail::cuda_upload(f, views, f.matrices, f.weights);
-        m->keep.clear();
         return;
     }
     bool contiguous = true;
@@ -137,7 +137,6 @@ DeviceRenderer::DeviceRenderer(const ProjectionField& field, DeviceTarget target
         for (std::size_t i = 0; i < views.size(); ++i)
             std::memcpy(m->copy.data() + i * stride, views[i], stride * sizeof(float));
         f.tables = m->copy.data();
-        m->keep.clear();
     }
     m->host = f;
 }
