@@ -234,7 +234,7 @@ RenderImage render_impl(RenderContext& context, const Camera& camera, const Rend
 
     detail::TileContext c{};
     c.field = &field;
-    c.camera = &camera;
+    c.camera = detail::camera_frame(camera);
     c.s = &settings;
     c.tree = tree;
     c.dt = dt;

@@ -21,6 +21,7 @@
 //   void consume(std::vector<Ray>&, const Batch&, Counters&);  the round's values
 //   void write(std::vector<Ray>&, const TileRect&, float* rgba, float* depth, Counters&);  the tile
 // See native/src/renderer.cpp for the design notes (why the grid is fixed, how culling stays exact).
+#include "camera_ray.hpp"
 #include "pixel_output.hpp"
 
 #include <d2vr/camera.hpp>
@@ -76,7 +77,7 @@ struct Counters {
 /// Everything constant over a render.
 struct TileContext {
     const Field* field;
-    const Camera* camera;
+    CameraFrame camera;  // the render's camera, flattened once (camera_ray.hpp)
     const RenderSettings* s;
     const MinMaxOctree* tree;  // null: no culling
     double dt, inv_dt;
@@ -283,12 +284,13 @@ public:
 
 private:
     void setup_ray(Ray& r, std::size_t p) {  // p: the pixel's index in the image
-        const d2vr::Ray ray = m_c.camera->ray(p % m_c.width, p / m_c.width);
+        // Camera::ray(i, j): the pixel centre's ray.
+        const FrameRay ray = camera_ray_at(m_c.camera, double(p % m_c.width) + 0.5, double(p / m_c.width) + 0.5);
         double t0 = ray.t_min, t1 = ray.t_max;
         r.reset();
-        r.o = ray.o;
-        r.d = ray.d;
-        const bool in = m_c.lattice ? m_c.lattice->clip_ray(ray.o, ray.d, t0, t1) : m_c.field->clip_ray(ray.o, ray.d, t0, t1);
+        r.o = {ray.o[0], ray.o[1], ray.o[2]};
+        r.d = {ray.d[0], ray.d[1], ray.d[2]};
+        const bool in = m_c.lattice ? m_c.lattice->clip_ray(r.o, r.d, t0, t1) : m_c.field->clip_ray(r.o, r.d, t0, t1);
         if (!in || !(t1 >= t0)) return;
         r.t0 = t0;
         r.t1 = t1;
