@@ -97,6 +97,8 @@ py::object stats_to_dict(const RenderStats& s) {
     d["refinement_samples"] = s.refinement_samples;
     d["gradient_evaluations"] = s.gradient_evaluations;
     d["projection_lookups"] = s.projection_lookups;
+    d["sign_test_samples"] = s.sign_test_samples;
+    d["bracket_resolves"] = s.bracket_resolves;
     d["cells_visited"] = s.cells_visited;
     d["cells_culled"] = s.cells_culled;
     d["leaves_sampled"] = s.leaves_sampled;
@@ -407,16 +409,18 @@ void bind_render(py::module_& m) {
                                                             "Conservative min-max octree of a ProjectionField or GridField.")
         .def_static(
             "build",
-            [](const Field& field, int depth, py::object progress) {
+            [](const Field& field, int depth, py::object progress, bool view_stages) {
                 auto cb = make_progress(progress);
                 std::shared_ptr<MinMaxOctree> tree;
                 run_interruptible([&](const std::atomic<bool>& interrupted) {
-                    tree = std::make_shared<MinMaxOctree>(MinMaxOctree::build(field, depth, interruptible(cb, interrupted)));
+                    tree = std::make_shared<MinMaxOctree>(
+                        MinMaxOctree::build(field, depth, interruptible(cb, interrupted), view_stages));
                 });
                 return tree;
             },
-            py::arg("field"), py::arg("depth") = 0, py::arg("progress") = py::none(),
-            "Build the octree of a ProjectionField or GridField (depth 0 = automatic_depth).")
+            py::arg("field"), py::arg("depth") = 0, py::arg("progress") = py::none(), py::arg("view_stages") = true,
+            "Build the octree of a ProjectionField or GridField (depth 0 = automatic_depth); view_stages=False\n"
+            "leaves out the leaves' view-stage bounds (isosurface sign tests, Field.view_stages).")
         .def(
             "tightened",
             [](const MinMaxOctree& t, const Field& field, py::object progress) {
@@ -438,20 +442,38 @@ void bind_render(py::module_& m) {
         .def_property_readonly("depth", &MinMaxOctree::depth)
         .def_property_readonly("box", [](const MinMaxOctree& t) { return py::make_tuple(t.box().lo, t.box().hi); })
         .def_property_readonly("node_count", &MinMaxOctree::node_count)
-        .def_property_readonly("memory_bytes", &MinMaxOctree::memory_bytes, "Bytes held: 8 per node.")
+        .def_property_readonly("memory_bytes", &MinMaxOctree::memory_bytes,
+                               "Bytes held: 8 per node, 4 per leaf and view stage.")
         .def_static(
             "estimate_bytes",
-            [](int depth) {
-                const MinMaxOctree::Bytes b = MinMaxOctree::estimate_bytes(depth);
+            [](int depth, std::size_t stages) {
+                const MinMaxOctree::Bytes b = MinMaxOctree::estimate_bytes(depth, stages);
                 py::dict d;
                 d["held"] = b.held;
                 d["leaf_bounds"] = b.leaf_bounds;
                 d["build_peak"] = b.build_peak();
                 return d;
             },
-            py::arg("depth"),
+            py::arg("depth"), py::arg("stages") = 0,
             "The memory model of an octree of `depth` (C++ MinMaxOctree::estimate_bytes): held (8 bytes a\n"
-            "node), leaf_bounds (the transient leaf lo/hi), build_peak (their sum, build's check).")
+            "node, 4 a leaf and view stage), leaf_bounds (the transient leaf lo/hi), build_peak (their sum,\n"
+            "build's check).")
+        .def_property_readonly("stage_ends", &MinMaxOctree::stage_ends,
+                               "View stages the leaves carry rest bounds for (Field.view_stages; [] for none).")
+        .def(
+            "stage_bounds",
+            [](const MinMaxOctree& t) {
+                const py::ssize_t n = py::ssize_t(t.cells_per_axis(t.depth())), T = py::ssize_t(t.stage_ends().size());
+                std::vector<float> out(std::size_t(n * n * n * T * 2));
+                for (py::ssize_t z = 0; z < n; ++z)
+                    for (py::ssize_t y = 0; y < n; ++y)
+                        for (py::ssize_t x = 0; x < n; ++x)
+                            t.leaf_rest(std::size_t(x), std::size_t(y), std::size_t(z),
+                                        out.data() + 2 * T * ((z * n + y) * n + x));
+                return own(std::move(out), {n, n, n, T, py::ssize_t(2)});
+            },
+            "The leaves' view-stage bounds, decoded: [z][y][x][stage][lo, hi], the bound of the sum over the\n"
+            "views after stage_ends[stage].")
         .def_property_readonly("build_seconds", &MinMaxOctree::build_seconds)
         .def(
             "bounds",

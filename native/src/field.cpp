@@ -53,6 +53,12 @@ std::array<float, 2> Field::range_over_as_one_cell(const Aabb& box) const {
 
 bool Field::tighten_cells(const CellLattice&, float*, float*, const ProgressCallback&) const { return false; }
 
+void Field::range_over_cells_staged(const CellLattice&, float*, float*, std::int16_t*, float*,
+                                    const ProgressCallback&) const {
+    throw_error<InvalidArgument>("Field.range_over_cells_staged: field '", name(),
+                                 "' has no view stages; expected a field whose view_stages() is not empty");
+}
+
 void Field::range_over_cells(const CellLattice& cells, float* lo, float* hi, const ProgressCallback& progress) const {
     const std::size_t n = cells.n;
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n * n), [&](const tbb::blocked_range<std::size_t>& r) {

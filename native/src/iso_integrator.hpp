@@ -37,6 +37,10 @@ public:
     explicit IsoIntegrator(const TileContext& c)
         : m_c(c), m_iso(float(c.s->iso_value)), m_shade(c.s->shade) {}
 
+    // Until a pair crosses only sides matter: values may come as +-inf (their side, tile_walker.hpp).
+    static constexpr bool kSided = true;
+    float threshold() const { return m_iso; }
+
     bool walk(Ray& r, OctreeRayWalker::Node& node, Counters& cnt) {
         const float iso = m_iso;
         return r.walker.next([iso](float lo, float hi) { return !(lo <= iso && iso <= hi); }, node, cnt.visited);
@@ -183,13 +187,33 @@ inline void IsoIntegrator::write(std::vector<Ray>& rays, const TileRect& t, floa
         double t_hit = 0;
     };
     std::vector<Br> br;
+    std::vector<float> pts, vals;
+    // A sign test (values_sided) gave some bracket ends only their side (+-inf): their values,
+    // as values() gives them, in one batch.
+    std::vector<float*> unknown;
+    for (std::uint32_t id = 0; id < rays.size(); ++id) {
+        State& s = rays[id].s;
+        if (!s.hit) continue;
+        for (int e = 0; e < 2; ++e) {
+            float& g = e == 0 ? s.hit_ga : s.hit_gb;
+            if (std::isfinite(g)) continue;
+            pts.resize(pts.size() + 3);
+            rays[id].point(rays[id].t0 + double(s.prev_k + e) * dt, &pts[pts.size() - 3]);
+            unknown.push_back(&g);
+        }
+    }
+    if (!unknown.empty()) {
+        eval_values(*m_c.field, pts, unknown.size(), vals);
+        cnt.samples += unknown.size();
+        cnt.resolved += unknown.size();
+        for (std::size_t q = 0; q < unknown.size(); ++q) *unknown[q] = vals[q] - m_iso;
+    }
     for (std::uint32_t id = 0; id < rays.size(); ++id) {
         const State& s = rays[id].s;
         if (!s.hit) continue;
         br.push_back({id, IsoBracket::of(rays[id].t0 + double(s.prev_k) * dt, dt, s.hit_ga, s.hit_gb)});
     }
     cnt.hits += br.size();
-    std::vector<float> pts, vals;
     std::vector<double> tc(br.size());
     for (int it = 0; it < m_c.s->refine_max_iterations; ++it) {
         std::size_t n = 0;

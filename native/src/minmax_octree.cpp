@@ -73,10 +73,11 @@ void MinMaxOctree::propagate() {
     for (int l = 0; l <= m_depth; ++l) m_level_ptr[l] = m_nodes[l].data();
 }
 
-MinMaxOctree::Bytes MinMaxOctree::estimate_bytes(int depth) {
+MinMaxOctree::Bytes MinMaxOctree::estimate_bytes(int depth, std::size_t stages) {
     check_depth("MinMaxOctree.estimate_bytes", depth);
     const double n3 = std::ldexp(1.0, 3 * depth);
-    return {double(sizeof(Node)) * (8.0 * n3 - 1.0) / 7.0, 2.0 * n3 * sizeof(float)};
+    const double codes = 2.0 * double(stages) * double(stage_plane_size(std::size_t(1) << depth));
+    return {double(sizeof(Node)) * (8.0 * n3 - 1.0) / 7.0 + codes * sizeof(std::int16_t), 2.0 * n3 * sizeof(float)};
 }
 
 std::size_t MinMaxOctree::node_count() const {
@@ -158,7 +159,7 @@ bool MinMaxOctree::built_for(const Field& field) const {
     return m_signature.name.empty() || m_signature == signature(field);
 }
 
-MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCallback& progress) {
+MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCallback& progress, bool view_stages) {
     const auto t_start = std::chrono::steady_clock::now();
     check_depth("MinMaxOctree.build", depth);
     if (!supports(field))
@@ -167,12 +168,24 @@ MinMaxOctree MinMaxOctree::build(const Field& field, int depth, const ProgressCa
                                      "(ProjectionField, GridField; analytic fields render without culling)");
     if (depth == 0) depth = automatic_depth(field);
     const std::size_t n = std::size_t(1) << depth, cells = n * n * n;
-    const Bytes bytes = estimate_bytes(depth);
+    std::vector<std::size_t> ends = view_stages ? field.view_stages() : std::vector<std::size_t>{};
+    const Bytes bytes = estimate_bytes(depth, ends.size());
     check_allocation("MinMaxOctree.build", {{"leaf bounds", bytes.leaf_bounds}, {"nodes", bytes.held}});
     const Aabb box = field.bounds();
     std::vector<float> lo(cells), hi(cells);
-    field.range_over_cells(CellLattice::over(box, n), lo.data(), hi.data(), progress);
+    std::vector<std::int16_t> rest;
+    float rest_scale = 1.0f;
+    if (ends.empty()) {
+        field.range_over_cells(CellLattice::over(box, n), lo.data(), hi.data(), progress);
+    } else {
+        rest.resize(2 * ends.size() * stage_plane_size(n));
+        field.range_over_cells_staged(CellLattice::over(box, n), lo.data(), hi.data(), rest.data(), &rest_scale,
+                                      progress);
+    }
     MinMaxOctree t(box, depth, std::move(lo), std::move(hi));
+    t.m_stage_ends = std::move(ends);
+    t.m_rest = std::move(rest);
+    t.m_rest_scale = rest_scale;
     t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
     t.m_signature = signature(field);
     if (progress) progress(1.0);
@@ -186,13 +199,16 @@ MinMaxOctree MinMaxOctree::tightened(const Field& field, const ProgressCallback&
                                      "', not for '", field.name(), "'; expected the field it bounds");
     const std::size_t n = std::size_t(1) << m_depth;
     // The new tree beside this one, as a build holds it (the old one is freed by its owner after).
-    const Bytes bytes = estimate_bytes(m_depth);
+    const Bytes bytes = estimate_bytes(m_depth, m_stage_ends.size());
     check_allocation("MinMaxOctree.tightened", {{"leaf bounds", bytes.leaf_bounds}, {"nodes", bytes.held}});
     std::vector<float> lo, hi;
     level_bounds(m_depth, lo, hi);
     const bool narrowed = field.tighten_cells(CellLattice::over(m_box, n), lo.data(), hi.data(), progress);
     MinMaxOctree t(m_box, m_depth, std::move(lo), std::move(hi));
     t.m_signature = m_signature;
+    t.m_stage_ends = m_stage_ends;  // still conservative: tightening narrows the leaves' own bounds only
+    t.m_rest = m_rest;
+    t.m_rest_scale = m_rest_scale;
     t.m_tight = true;
     t.m_narrowed = narrowed;
     t.m_build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

@@ -349,6 +349,31 @@ void ProjectionField::values(const float* p_world, std::size_t n, float* out) co
                                m_projective);
 }
 
+bool view_stages_supported() { return sampler::kWindowLookup; }
+
+std::vector<std::size_t> ProjectionField::view_stages() const {
+    constexpr std::size_t B = sampler::kViewBlock;
+    if (!sampler::kWindowLookup || m_projective || !m_shares_rows || !m_separates_z ||
+        m_options.interpolation != Interpolation::linear || m_options.storage != TableStorage::float32)
+        return {};
+    const std::size_t blocks = m_views / B;  // whole blocks; a partial last block is never a stage end
+    std::vector<std::size_t> ends;
+    for (std::size_t j = 1; j <= kMaxViewStages; ++j) {
+        const std::size_t e = B * ((blocks * j + (kMaxViewStages + 1) / 2) / (kMaxViewStages + 1));
+        if (e > 0 && e < m_views && (ends.empty() || e > ends.back())) ends.push_back(e);
+    }
+    return ends;
+}
+
+double ProjectionField::values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
+                                     float* out) const {
+    const std::vector<std::size_t> ends = view_stages();
+    if (ends.empty()) return Field::values_sided(p_world, n, rest, threshold, out);
+    const Tables& t = *m_tables;
+    const sampler::Geometry1 g = t.geometry(m_rows, m_cols, kernel_taps(m_options.interpolation));
+    return 4.0 * double(sampler::values_sided(g, m_matrices, m_weights, p_world, n, rest, ends, threshold, out));
+}
+
 void ProjectionField::gradients(const float* p_world, std::size_t n, float* out) const {
     if (m_options.gradient == GradientMethod::finite_difference) {
         // The seed's estimate: central differences of f itself, one detector pixel each way. Where

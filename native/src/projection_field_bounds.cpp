@@ -375,16 +375,55 @@ struct BilinearEnvelope {
 // accumulated into the G slabs (one vector op); then the leaves, widened by the rounding margin
 // (kSumMargin of sum_i w_i max|Q_i| over the slab, an upper bound of the magnitude the sampler's
 // float sums err on); empty slabs or columns get the empty range [+inf, -inf].
+// Where the leaves' view-stage bounds go (Field::range_over_cells_staged; none: codes null).
+struct StageRest {
+    std::int16_t* codes = nullptr;
+    float scale = 1.0f;  // one for every leaf: fits sum_i w_i max|Q_i| over all views
+    std::vector<std::size_t> ends;
+};
+
+// The views are summed from the last to the first, so that with stage codes, when the views
+// summed so far are exactly those after a stage's end, the sums are that stage's rest bounds
+// (widened by the margin of the views summed): no copies of the sums are kept. Float runs end at
+// every stage's end as well as after kFloatRun views.
 template <class Kernel>
-void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, float* hi) {
+void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, float* hi, const StageRest& stages = {}) {
     constexpr std::size_t G = Kernel::kSlabs;
     const std::size_t n = t.cells.n, P = t.P, levels = t.levels;
     const std::size_t groups = (n + G - 1) / G;
+    const std::vector<std::size_t>& ends = stages.ends;
+    std::int16_t* const rest = stages.codes;
+    const std::size_t T = rest ? ends.size() : 0;
     tbb::parallel_for(std::size_t(0), groups, [&](std::size_t grp) {
         const std::size_t nn = n * n, z0 = grp * G, g_count = std::min(G, n - z0);
         SlabGroup<G> s(nn, levels, P);
+        // Writes stage j's codes of the group's leaves from the sums so far (a column or slab some
+        // view has missed so far gets no bound: its points are outside the domain anyway).
+        // The codes' bricks are the slab groups (stage_code_index): read and written in order.
+        auto write_codes = [&](std::size_t j) {
+            if constexpr (G != kStageBrick) {
+                throw_error<InvalidArgument>("accumulate_slabs: view-stage codes need slab groups of ", kStageBrick,
+                                             " layers; this kernel's are ", G);
+            }
+            double mg[G];
+            for (std::size_t g = 0; g < G; ++g)
+                mg[g] = s.slab_empty[g] ? kInf : (kSumMargin + kRunMargin) * s.margin[g] + 1e-30;
+            const float scale = stages.scale;
+            std::int16_t* c = rest + 2 * (j * stage_plane_size(n) + stage_code_index(n, 0, 0, z0));
+            for (std::size_t k = 0; k < nn; ++k, c += 2 * G) {
+                const double* al = &s.acc_lo[k * G];
+                const double* ah = &s.acc_hi[k * G];
+                const double none = s.empty[k] ? kInf : 0.0;  // an infinite margin codes "no bound"
+                for (std::size_t g = 0; g < g_count; ++g) {
+                    c[2 * g] = StageRestCode::lo(al[g] - (mg[g] + none), scale);
+                    c[2 * g + 1] = StageRestCode::hi(ah[g] + (mg[g] + none), scale);
+                }
+            }
+        };
+        std::size_t stage = T, run = 0;  // the next stage to meet, counted down
         for (std::size_t g = g_count; g < G; ++g) s.slab_empty[g] = true;  // padding
-        for (std::size_t i = 0; i < t.views; ++i) {
+        for (std::size_t r = 0; r < t.views; ++r) {
+            const std::size_t i = t.views - 1 - r;  // the last view first (see above)
             const AffineView<double> a(t.field.matrices()[i]);
             const double w = t.field.weights()[i];
             const ViewTable tab = t.field.view_table(i, false);
@@ -417,7 +456,9 @@ void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, floa
                 }
             }
             kernel.columns(i, a, w, s);
-            if ((i + 1) % kFloatRun == 0 || i + 1 == t.views) s.flush();
+            const bool stage_end = stage > 0 && i == ends[stage - 1];  // views [ends[stage - 1], K) summed
+            if (++run == kFloatRun || stage_end || i == 0) s.flush(), run = 0;
+            if (stage_end) write_codes(--stage);
         }
         for (std::size_t g = 0; g < g_count; ++g)
             for (std::size_t k = 0; k < nn; ++k) {
@@ -926,6 +967,27 @@ void ProjectionField::range_over_cells(const CellLattice& cells, float* lo, floa
         check_allocation("MinMaxOctree.build", double(m_views) * double(n * n) * sizeof(TapsHull::Query));
         accumulate_slabs(t, TapsHull(t), lo, hi);
     }
+    if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
+}
+
+void ProjectionField::range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
+                                              float* rest_scale, const ProgressCallback& progress) const {
+    const std::vector<std::size_t> ends = view_stages();
+    if (ends.empty())
+        throw_error<InvalidArgument>("ProjectionField.range_over_cells_staged: field '", name(),
+                                     "' has no view stages (parallel beam, linear float32 tables and AVX2 only)");
+    // One scale for every code: |a rest bound| <= sum_i w_i max|Q_i| over the stored tables,
+    // times 1 + the margins (< 1e-4).
+    double magnitude = 0.0;
+    for (std::size_t i = 0; i < m_views; ++i) {
+        const ViewTable tab = view_table(i, false);
+        float m = 0.0f;
+        for (std::size_t x = 0; x < tab.rows_padded * tab.pitch; ++x) m = std::max(m, std::abs(tab.q[x]));
+        magnitude += double(m_weights[i]) * double(m);
+    }
+    *rest_scale = StageRestCode::scale_for(magnitude * (1.0 + 1e-3) + 1e-30);
+    const Footprints t(*this, cells);
+    accumulate_slabs(t, BilinearEnvelope{t}, lo, hi, StageRest{rest, *rest_scale, ends});
     if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");
 }
 

@@ -280,9 +280,8 @@ void accumulate_chunk_shared_rows(const Geometry1& g, const std::vector<ViewMatr
 // the row under parallel beam), so their look-ups share cache lines and window_values finds its
 // windows; a wavefront round lists points by ray instead. The order is (z, index), so it is
 // deterministic, and no point's value depends on it.
-template <int C, class Kernel>
-void in_z_order(const float* p, std::size_t m, float* out, const Kernel& kernel) {
-    std::uint64_t key[kChunk];
+// The (z, index) keys of m points, sorted; the low 32 bits of key[k] are the k-th point's index.
+inline void z_order(const float* p, std::size_t m, std::uint64_t* key) {
     for (std::size_t k = 0; k < m; ++k) {
         // float -> unsigned with the same order (negatives flipped); NaN z sorts last.
         const std::uint32_t b = std::bit_cast<std::uint32_t>(p[3 * k + 2]);
@@ -290,6 +289,11 @@ void in_z_order(const float* p, std::size_t m, float* out, const Kernel& kernel)
         key[k] = (std::uint64_t(ord) << 32) | k;
     }
     std::sort(key, key + m);
+}
+template <int C, class Kernel>
+void in_z_order(const float* p, std::size_t m, float* out, const Kernel& kernel) {
+    std::uint64_t key[kChunk];
+    z_order(p, m, key);
     alignas(64) float sp[3 * kChunk], so[C * kChunk];
     for (std::size_t k = 0; k < m; ++k) {
         const std::size_t src = static_cast<std::uint32_t>(key[k]);
@@ -386,6 +390,14 @@ void gradients(Interpolation interp, const Geometry1& g, const std::vector<ViewM
                const std::vector<float>& weights, const float* p, std::size_t n, float* out) {
     accumulate<1, S>(interp, g, mats, weights, p, n, out, false);
 }
+// values for a sign test against `threshold` (window_values_sided; rest: 2 ends.size() floats a
+// point): parallel beam's shared rows, linear float32 tables, AVX2 (ProjectionField::view_stages
+// is empty elsewhere). Returns the (point, view) terms summed. Defined in
+// projection_sampler_float32.cpp.
+std::size_t values_sided(const Geometry1& g, const std::vector<ViewMatrix>& mats, const std::vector<float>& weights,
+                  const float* p, std::size_t n, const float* rest, const std::vector<std::size_t>& ends,
+                  float threshold, float* out);
+
 extern template void values<float>(Interpolation, const Geometry1&, const std::vector<ViewMatrix>&,
                                    const std::vector<float>&, const float*, std::size_t, float*, bool, bool);
 extern template void values<std::uint16_t>(Interpolation, const Geometry1&, const std::vector<ViewMatrix>&,

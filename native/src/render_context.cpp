@@ -28,7 +28,9 @@ int ceiling_depth(int automatic, std::size_t reusing) {
 }
 // ... and only where its build takes at most a quarter of the memory budget (read from /proc and
 // the cgroup, so asked only for a depth past the automatic one).
-bool fits_memory(int depth) { return MinMaxOctree::estimate_bytes(depth).build_peak() <= 0.25 * memory_budget().bytes; }
+bool fits_memory(const Field& field, int depth) {
+    return MinMaxOctree::estimate_bytes(depth, field.view_stages().size()).build_peak() <= 0.25 * memory_budget().bytes;
+}
 
 std::string describe(const MinMaxOctree& tree) {
     return "depth " + std::to_string(tree.depth()) + ", " + std::to_string(tree.node_count()) + " nodes";
@@ -73,13 +75,13 @@ int RenderContext::octree_depth(const Camera& camera, const RenderSettings& sett
     // the same under either ceiling, so the budget is read only for a pick past it.
     const int automatic = MinMaxOctree::automatic_depth(*m_field);
     const int depth = pick(ceiling_depth(automatic, reusing));
-    return depth > automatic && !fits_memory(depth) ? pick(automatic) : depth;
+    return depth > automatic && !fits_memory(*m_field, depth) ? pick(automatic) : depth;
 }
 
 int RenderContext::finest_depth(std::size_t reusing) const {
     const int automatic = MinMaxOctree::automatic_depth(*m_field);
     const int ceiling = ceiling_depth(automatic, reusing);
-    return ceiling > automatic && !fits_memory(ceiling) ? automatic : ceiling;
+    return ceiling > automatic && !fits_memory(*m_field, ceiling) ? automatic : ceiling;
 }
 
 std::shared_ptr<const MinMaxOctree> RenderContext::octree(int depth, bool* built, const ProgressCallback& progress) {

@@ -285,7 +285,9 @@ RenderImage render_impl(RenderContext& context, const Camera& camera, const Rend
     st.samples = total.samples;
     st.refinement_samples = total.refine;
     st.gradient_evaluations = total.grads;
-    st.projection_lookups = double(total.samples) * field.lookups_per_value();
+    st.projection_lookups = double(total.samples - total.sided) * field.lookups_per_value() + total.sided_lookups;
+    st.sign_test_samples = total.sided;
+    st.bracket_resolves = total.resolved;
     st.cells_visited = total.visited;
     st.cells_culled = total.culled;
     st.leaves_sampled = total.leaves;

@@ -57,6 +57,18 @@ inline void eval_values(const Field& f, const std::vector<float>& pts, std::size
         f.values(pts.data() + 3 * s, std::min(kEvalPiece, n - s), out.data() + s);
 }
 
+// values_sided in the same pieces: rest holds 2 T floats a point (Field::values_sided).
+// Returns the look-ups made.
+inline double eval_values_sided(const Field& f, const std::vector<float>& pts, const std::vector<float>& rest,
+                                std::size_t T, std::size_t n, float threshold, std::vector<float>& out) {
+    out.resize(n);
+    double lookups = 0.0;
+    for (std::size_t s = 0; s < n; s += kEvalPiece)
+        lookups += f.values_sided(pts.data() + 3 * s, std::min(kEvalPiece, n - s), rest.data() + 2 * T * s,
+                                  threshold, out.data() + s);
+    return lookups;
+}
+
 inline void eval_gradients(const Field& f, const std::vector<float>& pts, std::size_t n, std::vector<float>& out) {
     out.resize(3 * n);
     for (std::size_t s = 0; s < n; s += kEvalPiece)
@@ -66,11 +78,12 @@ inline void eval_gradients(const Field& f, const std::vector<float>& pts, std::s
 /// What a tile did (summed into RenderStats).
 struct Counters {
     std::uint64_t samples = 0, refine = 0, grads = 0, visited = 0, culled = 0, leaves = 0, skipped = 0,
-                  early = 0, hits = 0, in_domain = 0, boundary = 0;
+                  early = 0, hits = 0, in_domain = 0, boundary = 0, resolved = 0, sided = 0;
+    double sided_lookups = 0;  // look-ups of the `sided` samples (the others: lookups_per_value each)
     void add(const Counters& o) {
         samples += o.samples, refine += o.refine, grads += o.grads, visited += o.visited, culled += o.culled;
         leaves += o.leaves, skipped += o.skipped, early += o.early, hits += o.hits, in_domain += o.in_domain;
-        boundary += o.boundary;
+        boundary += o.boundary, resolved += o.resolved, sided += o.sided, sided_lookups += o.sided_lookups;
     }
 };
 
@@ -165,6 +178,7 @@ struct Batch {
     std::vector<std::size_t> begin;    // per ray: first request in this round
     std::vector<std::size_t> count;    // per ray: number of requests in this round
     std::vector<float> pts, vals;
+    std::vector<float> rest;  // sign tests: each point's leaf's rest bounds (Field::values_sided)
 
     void emit(std::uint32_t id, std::int64_t kk, std::size_t& got) {
         k.push_back(kk);
@@ -185,6 +199,10 @@ inline void write_dvr_pixel(float* px, const float* C, float T, const RenderSett
 
 /// Integrator-independent defaults for the hooks most modes do not need.
 struct IntegratorDefaults {
+    /// Whether the mode needs only each sample's side against threshold() until a pair crosses
+    /// (iso): then values come from Field::values_sided where the octree carries view stages.
+    static constexpr bool kSided = false;
+    float threshold() const { return 0.0f; }
     /// Called once per ray after its set-up, with its pixel (index in the image).
     template <class Ray>
     void start(Ray&, std::size_t) {}
@@ -275,7 +293,14 @@ public:
                 const Ray& r = rays[b.ray[q]];
                 r.point(r.t0 + double(b.k[q]) * m_c.dt, &b.pts[3 * q]);
             }
-            eval_values(*m_c.field, b.pts, n, b.vals);
+            if (I::kSided && m_c.tree && !m_c.tree->stage_ends().empty()) {
+                rest_bounds(b, n);
+                m_cnt.sided_lookups += eval_values_sided(*m_c.field, b.pts, b.rest, m_c.tree->stage_ends().size(), n,
+                                                         m_i.threshold(), b.vals);
+                m_cnt.sided += n;
+            } else {
+                eval_values(*m_c.field, b.pts, n, b.vals);
+            }
             m_cnt.samples += n;
             m_i.consume(rays, b, m_cnt);
         }
@@ -283,6 +308,24 @@ public:
     }
 
 private:
+    // Each point's rest bounds: those of the octree leaf holding it (any leaf whose widened cell
+    // holds a point bounds it; the cell is found in double from the float point).
+    void rest_bounds(Batch& b, std::size_t n) const {
+        const MinMaxOctree& tree = *m_c.tree;
+        const std::size_t T = tree.stage_ends().size(), cells = tree.cells_per_axis(tree.depth());
+        const Aabb& box = tree.box();
+        const std::array<double, 3>& h = tree.cell_sizes()[tree.depth()];
+        b.rest.resize(2 * T * n);
+        for (std::size_t q = 0; q < n; ++q) {
+            std::size_t c[3];
+            for (int a = 0; a < 3; ++a) {
+                const double x = std::floor((double(b.pts[3 * q + a]) - box.lo[a]) / h[a]);
+                c[a] = x > 0 ? std::min(std::size_t(x), cells - 1) : 0;  // NaN and below: cell 0
+            }
+            tree.leaf_rest(c[0], c[1], c[2], &b.rest[2 * T * q]);
+        }
+    }
+
     void setup_ray(Ray& r, std::size_t p) {  // p: the pixel's index in the image
         // Camera::ray(i, j): the pixel centre's ray.
         const FrameRay ray = camera_ray_at(m_c.camera, double(p % m_c.width) + 0.5, double(p / m_c.width) + 0.5);

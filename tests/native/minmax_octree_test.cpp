@@ -593,3 +593,34 @@ TEST(MinMaxOctree, TightenedBoundsAreConservativeAndNarrower) {
     EXPECT_FALSE(tt.narrowed());  // what RenderContext's stage note reports ("not tightened ...")
     EXPECT_THROW(t.tightened(d2vr_field(1, Interpolation::catmull_rom)), InvalidArgument);  // another field
 }
+
+// The leaves' 16-bit view-stage codes (view_stages.hpp) round outwards and decode exactly: a lower
+// code's value is <= the bound it encodes, an upper one's >=, within one scale step; bounds past
+// the codes' range become infinite, never clipped inwards.
+TEST(StageRestCode, RoundsOutwardsAndDecodesExactly) {
+    constexpr float kInf = std::numeric_limits<float>::infinity();
+    std::mt19937 rng(3);
+    for (double magnitude : {1e-20, 3e-3, 1.0, 7.5, 4e4, 1e30}) {
+        const float s = StageRestCode::scale_for(magnitude);
+        EXPECT_LE(magnitude / double(s), StageRestCode::kMaxCode);
+        EXPECT_GT(magnitude / double(s), StageRestCode::kMaxCode / 2 - 1) << magnitude;  // the smallest such power
+        EXPECT_EQ(std::ldexp(1.0f, std::ilogb(s)), s);                                  // a power of two
+        std::uniform_real_distribution<double> U(-magnitude, magnitude);
+        for (int k = 0; k < 1000; ++k) {
+            const double x = U(rng);
+            const float lo = StageRestCode::decode(StageRestCode::lo(x, s), s);
+            const float hi = StageRestCode::decode(StageRestCode::hi(x, s), s);
+            EXPECT_LE(double(lo), x);
+            EXPECT_GE(double(hi), x);
+            EXPECT_LE(x - double(lo), double(s));
+            EXPECT_LE(double(hi) - x, double(s));
+            EXPECT_EQ(double(lo), double(StageRestCode::lo(x, s)) * double(s));  // exact
+        }
+        EXPECT_EQ(StageRestCode::decode(StageRestCode::lo(-4.0 * magnitude, s), s), -kInf);
+        EXPECT_EQ(StageRestCode::decode(StageRestCode::hi(4.0 * magnitude, s), s), kInf);
+        EXPECT_LE(StageRestCode::decode(StageRestCode::lo(4.0 * magnitude, s), s), 4.0 * magnitude);
+        EXPECT_GE(StageRestCode::decode(StageRestCode::hi(-4.0 * magnitude, s), s), -4.0 * magnitude);
+    }
+    EXPECT_EQ(StageRestCode::decode(StageRestCode::lo(-std::numeric_limits<double>::infinity(), 1.0f), 1.0f), -kInf);
+    EXPECT_EQ(StageRestCode::decode(StageRestCode::hi(std::numeric_limits<double>::infinity(), 1.0f), 1.0f), kInf);
+}

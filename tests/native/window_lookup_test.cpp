@@ -10,6 +10,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -30,7 +31,7 @@ struct Tables {
     std::vector<float> weights;
     Geometry1 g{};
 
-    Tables() {
+    explicit Tables(std::size_t views_ = 37) : views(views_) {
         const std::size_t pitch = cols + 2 * apron_u, rows_padded = rows + 2 * apron_v;
         q.resize(views * rows_padded * pitch);
         std::mt19937 rng(7);
@@ -141,6 +142,77 @@ TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
         }
     }
     EXPECT_GT(alone_counts.windowed, alone_counts.gathered);
+#endif
+}
+
+// window_values_sided (view stages): with rest bounds that hold each point's sum over the views
+// after each stage (its exact tail, widened by random slack), every point gets its value bit for
+// bit, or +inf / -inf where it is at or above / below the threshold, or NaN where a view misses
+// it; a bound that decides nothing changes nothing, and decided points sum fewer views.
+TEST(WindowLookup, SidedValuesAreTheValuesOrTheirSides) {
+#if !defined(D2VR_WINDOW_LOOKUP)
+    GTEST_SKIP() << "built without AVX2 and FMA";
+#else
+    const Tables t(100);  // three 32-view blocks and a partial one: stages after 32 and 64 views
+    const std::vector<std::size_t> ends = {32, 64};
+    const std::size_t T = ends.size();
+    for (unsigned seed : {1u, 2u, 3u}) {
+        const std::size_t n = kChunk;
+        std::vector<float> p = round_points(n, 20 + seed);
+        p[3 * 4] = 0.99f, p[3 * 4 + 1] = 0.99f;  // off the detector for some views: NaN
+        p[3 * 5] = 0.99f, p[3 * 5 + 1] = -0.99f;  // the same, but only for views after the first stage
+        std::vector<float> full(n);
+        window_values(t.g, t.mats, t.weights, p.data(), n, full.data());
+        // Each point's exact tails: the full double sum less the sum over the first ends[j] views.
+        WindowLanes all, head[2];
+        all.load(t.g, AffineView<float>(t.mats[0]), p.data(), nullptr, n, nullptr, nullptr);
+        window_views(t.g, t.mats, t.weights, 0, t.views, all, nullptr);
+        for (std::size_t j = 0; j < T; ++j) {
+            head[j].load(t.g, AffineView<float>(t.mats[0]), p.data(), nullptr, n, nullptr, nullptr);
+            window_views(t.g, t.mats, t.weights, 0, ends[j], head[j], nullptr);
+        }
+        std::mt19937 rng(seed);
+        std::uniform_real_distribution<double> slack(0.0, 0.3 * t.magnitude());
+        std::vector<float> rest(2 * T * n);
+        for (std::size_t k = 0; k < n; ++k)
+            for (std::size_t j = 0; j < T; ++j) {
+                const double tail = all.total[k] - head[j].total[k];
+                rest[2 * (T * k + j)] = std::nextafter(float(tail - slack(rng)), -1e30f);
+                rest[2 * (T * k + j) + 1] = std::nextafter(float(tail + slack(rng)), 1e30f);
+            }
+        // Thresholds: the median value, and a point's own value (a tie counts as at or above).
+        std::vector<float> finite;
+        for (float v : full)
+            if (!std::isnan(v)) finite.push_back(v);
+        std::sort(finite.begin(), finite.end());
+        for (float thr : {finite[finite.size() / 2], finite[finite.size() / 3], finite.front() - 1.0f}) {
+            std::vector<float> got(n);
+            const std::size_t terms = window_values_sided(t.g, t.mats, t.weights, p.data(), n, rest.data(), ends, thr,
+                                                          got.data());
+            std::size_t decided = 0;
+            for (std::size_t k = 0; k < n; ++k) {
+                if (std::isnan(full[k])) {
+                    EXPECT_TRUE(std::isnan(got[k])) << k;
+                } else if (got[k] == std::numeric_limits<float>::infinity()) {
+                    EXPECT_GE(full[k], thr) << k;
+                    ++decided;
+                } else if (got[k] == -std::numeric_limits<float>::infinity()) {
+                    EXPECT_LT(full[k], thr) << k;
+                    ++decided;
+                } else {
+                    EXPECT_EQ(std::memcmp(&got[k], &full[k], sizeof(float)), 0) << k << ": " << got[k] << " vs " << full[k];
+                }
+            }
+            EXPECT_GT(decided, 0u) << thr;
+            EXPECT_LT(terms, n * t.views) << thr;
+        }
+        // Bounds that decide nothing: every value, bit for bit.
+        std::vector<float> wide(2 * T * n);
+        for (std::size_t x = 0; x < wide.size(); ++x) wide[x] = x % 2 ? 1e30f : -1e30f;
+        std::vector<float> got(n);
+        window_values_sided(t.g, t.mats, t.weights, p.data(), n, wide.data(), ends, finite[finite.size() / 2], got.data());
+        EXPECT_EQ(std::memcmp(got.data(), full.data(), sizeof(float) * n), 0);
+    }
 #endif
 }
 

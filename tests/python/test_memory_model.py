@@ -56,8 +56,16 @@ def test_budget_below_the_figure_is_refused_with_both_numbers(sl_scan, no_memory
 
 def test_octree_estimate(sl_scan):
     _, s = sl_scan
-    t = d2vr.MinMaxOctree.build(d2vr.ProjectionField(s), 4)
-    assert t.memory_bytes == d2vr.MinMaxOctree.estimate_bytes(4)["held"] == 8 * (8 ** 5 - 1) // 7
+    field = d2vr.ProjectionField(s)
+    t = d2vr.MinMaxOctree.build(field, 4)
+    stages = len(field.view_stages)
+    assert t.stage_ends == field.view_stages
+    # 8 bytes a node, 4 a leaf and view stage (the sign tests' rest bounds, view_stages.hpp, in
+    # bricks of 32 z-layers: 16 layers take a brick).
+    assert (stages > 0) == d2vr.view_stages_supported()
+    assert t.memory_bytes == d2vr.MinMaxOctree.estimate_bytes(4, stages)["held"] == \
+        8 * (8 ** 5 - 1) // 7 + 4 * stages * 32 * 16 ** 2
+    assert d2vr.MinMaxOctree.estimate_bytes(4)["held"] == 8 * (8 ** 5 - 1) // 7
 
 
 def test_float16_error_is_far_below_the_fbp_error(sl_scan):

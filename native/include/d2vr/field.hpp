@@ -8,11 +8,14 @@
 // A field that can bound its values over a box (`range_over`, `range_over_cells`) gets a min-max
 // octree and empty-space culling; the octree knows no field type (as pbrt-v4's majorant grid).
 #include <d2vr/progress.hpp>
+#include <d2vr/view_stages.hpp>
 
 #include <array>
 #include <cstddef>
+#include <cstdint>
 #include <limits>
 #include <string>
+#include <vector>
 
 namespace d2vr {
 
@@ -94,6 +97,29 @@ public:
     /// partly narrowed, still conservative).
     virtual bool tighten_cells(const CellLattice& cells, float* lo, float* hi,
                                const ProgressCallback& progress = {}) const;
+    /// Sign tests on partial sums ("view stages"). D2VR's f is a sum over views: once the views
+    /// summed so far plus a bound of the rest's sum lie wholly on one side of a threshold (an iso
+    /// value), the rest need not be looked up. view_stages() lists the view counts after which
+    /// values_sided tests (increasing, at most kMaxViewStages); empty, the default: none.
+    virtual std::vector<std::size_t> view_stages() const { return {}; }
+    /// range_over_cells, and for cell (ix, iy, iz) and stage j a conservative bound of
+    /// the sum over the views after view_stages()[j]: rest[2 (P j + c)] (lower) and
+    /// rest[2 (P j + c) + 1] (upper), c = stage_code_index(n, ix, iy, iz), P = stage_plane_size(n),
+    /// StageRestCode codes in units of *rest_scale (one scale for all). Only called where
+    /// view_stages() is not empty; the default throws InvalidArgument.
+    virtual void range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
+                                         float* rest_scale, const ProgressCallback& progress = {}) const;
+    /// `values`, where rest + 2 T k holds point k's bounds (as range_over_cells_staged gives them
+    /// for a cell holding it): a point whose bounds decide its side against `threshold` gets +inf
+    /// (at or above) or -inf (below), or NaN where it lies outside the domain; every other point
+    /// its value, bit for bit. Returns the projection look-ups it made (n lookups_per_value() at
+    /// most). The default returns every value.
+    virtual double values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
+                                float* out) const {
+        (void)rest, (void)threshold;
+        values(p_world, n, out);
+        return double(n) * lookups_per_value();
+    }
     /// Leaf width, in texels of sampling_pitch_mm, the octree's automatic depth aims at (D2VR
     /// bounds are sums over views and tighten only with small footprints: 1; grids: 4).
     virtual double octree_leaf_texels() const { return 4.0; }

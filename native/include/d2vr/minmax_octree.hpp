@@ -34,8 +34,11 @@ public:
     /// Whether `build` can bound this field: field.has_range_bounds().
     static bool supports(const Field& field);
     /// Builds the octree of a field that bounds its range; depth 0 picks automatic_depth(field).
-    /// Throws InvalidArgument for other fields (e.g. analytic ones).
-    static MinMaxOctree build(const Field& field, int depth = 0, const ProgressCallback& progress = {});
+    /// Its leaves carry the field's view-stage bounds (view_stages.hpp) unless `view_stages` is
+    /// false (4 bytes a leaf and stage fewer; isosurfaces then look every view up). Throws
+    /// InvalidArgument for other fields (e.g. analytic ones).
+    static MinMaxOctree build(const Field& field, int depth = 0, const ProgressCallback& progress = {},
+                              bool view_stages = true);
     /// This octree with `field`'s tighter leaf bounds (Field::tighten_cells, the inner nodes
     /// propagated again; the same leaves where the field has no tighter model). tight() is set
     /// either way, so an owner asks once. InvalidArgument if it was not built for `field`.
@@ -92,22 +95,39 @@ public:
     double build_seconds() const { return m_build_seconds; }
     /// Total nodes over all levels.
     std::size_t node_count() const;
-    /// Bytes held.
-    std::size_t memory_bytes() const { return sizeof(Node) * node_count(); }
+    /// Bytes held: the nodes and the leaves' view-stage codes.
+    std::size_t memory_bytes() const {
+        return sizeof(Node) * node_count() + sizeof(std::int16_t) * m_rest.size();
+    }
     /// The memory model of an octree of `depth` (docs/memory_model.md): `held` = 8 bytes (lo, hi)
-    /// per node, (8^(depth+1) - 1) / 7 nodes; `leaf_bounds` = the 2 n^3 floats (n = 2^depth) the
-    /// field's range_over_cells fills before the nodes are made (transient); build's check is
-    /// their sum. InvalidArgument outside 0..kMaxDepth.
+    /// per node, (8^(depth+1) - 1) / 7 nodes, plus 4 bytes per leaf and view stage (`stages`, the
+    /// field's view_stages().size(); leaves rounded up to whole 32-layer bricks); `leaf_bounds` = the 2 n^3 floats (n = 2^depth) the field's
+    /// range_over_cells fills before the nodes are made (transient); build's check is their sum.
+    /// InvalidArgument outside 0..kMaxDepth.
     struct Bytes {
         double held = 0, leaf_bounds = 0;
         double build_peak() const { return held + leaf_bounds; }
     };
-    static Bytes estimate_bytes(int depth);
+    static Bytes estimate_bytes(int depth, std::size_t stages = 0);
 
     /// The node arrays of every level (level_nodes(l) for l = 0 .. depth), for the ray walk.
     const Node* const* level_pointers() const { return m_level_ptr.data(); }
     /// A node's extent along each axis at every level: extent * 2^-level, [level][axis] (exact).
     const std::array<double, 3>* cell_sizes() const { return m_cell.data(); }
+
+    /// View stages (Field::view_stages) the leaves carry rest bounds for: the field's own at
+    /// build, none for trees made from given leaves or fields without them.
+    const std::vector<std::size_t>& stage_ends() const { return m_stage_ends; }
+    /// Leaf (ix, iy, iz)'s rest bounds (view_stages.hpp), decoded into out[2 j] (lower) and
+    /// out[2 j + 1] (upper) for each stage j; nothing where there are no stages.
+    void leaf_rest(std::size_t ix, std::size_t iy, std::size_t iz, float* out) const {
+        const std::size_t T = m_stage_ends.size(), n = cells_per_axis(m_depth), plane = stage_plane_size(n);
+        const std::int16_t* q = m_rest.data() + 2 * stage_code_index(n, ix, iy, iz);
+        for (std::size_t j = 0; j < T; ++j, q += 2 * plane) {
+            out[2 * j] = StageRestCode::decode(q[0], m_rest_scale);
+            out[2 * j + 1] = StageRestCode::decode(q[1], m_rest_scale);
+        }
+    }
 
     /// Morton index of (ix, iy, iz): bits interleaved x0 y0 z0 x1 y1 z1 ...
     static std::size_t morton(std::size_t ix, std::size_t iy, std::size_t iz) {
@@ -128,6 +148,9 @@ private:
     std::array<std::array<double, 3>, kMaxDepth + 1> m_cell{};  // per level, per axis
     double m_build_seconds = 0.0;
     FieldSignature m_signature;  // empty name: made from given leaves
+    std::vector<std::size_t> m_stage_ends;  // view stages of m_rest (empty: none)
+    std::vector<std::int16_t> m_rest;       // per stage, per leaf (stage_code_index): (lo, hi) codes
+    float m_rest_scale = 1.0f;              // of every code
     bool m_tight = false, m_narrowed = false;
 };
 

@@ -155,6 +155,14 @@ public:
     /// beam, leaves of at most a few detector pixels; false otherwise.
     bool tighten_cells(const CellLattice& cells, float* lo, float* hi,
                        const ProgressCallback& progress = {}) const override;
+    /// View stages (Field::view_stages) after every quarter of the views, rounded to the
+    /// sampler's 32-view blocks (so the partial sums are the full sum's, bit for bit): parallel
+    /// beam, linear float32 tables, AVX2 builds and at least 64 views; empty otherwise.
+    std::vector<std::size_t> view_stages() const override;
+    void range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
+                                 float* rest_scale, const ProgressCallback& progress = {}) const override;
+    double values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
+                        float* out) const override;
     /// 1 detector pixel: the bounds are sums over views and tighten only with small footprints.
     double octree_leaf_texels() const override { return 1.0; }
     /// Cone beam: each leaf's footprint is a rectangle scanned per view: ~50 ns per leaf and view

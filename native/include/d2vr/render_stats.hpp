@@ -2,7 +2,8 @@
 #pragma once
 // What a render did, per stage, and what it left out because the scene did not need it. Counts are
 // exact (summed over tiles); projection look-ups are value samples times the field's
-// lookups_per_value() (gradient look-ups are counted as gradient evaluations, not texels).
+// lookups_per_value(), or what a sign test made (gradient look-ups are counted as gradient
+// evaluations, not texels).
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -32,7 +33,9 @@ struct RenderStats {
     std::uint64_t samples = 0;               ///< value evaluations (marching + refinement)
     std::uint64_t refinement_samples = 0;    ///< of which iso refinement
     std::uint64_t gradient_evaluations = 0;  ///< gradient evaluations (shading only)
-    double projection_lookups = 0.0;         ///< samples * field.lookups_per_value()
+    double projection_lookups = 0.0;         ///< look-ups made: samples * field.lookups_per_value(), less what sign tests saved
+    std::uint64_t sign_test_samples = 0;     ///< iso: samples evaluated with view-stage sign tests (Field::values_sided)
+    std::uint64_t bracket_resolves = 0;      ///< iso: crossing ends a sign test had decided, evaluated again
     std::uint64_t cells_visited = 0;         ///< octree nodes examined by the ray walks
     std::uint64_t cells_culled = 0;          ///< octree nodes skipped whole
     std::uint64_t leaves_sampled = 0;        ///< visible leaves the rays sampled
