@@ -27,10 +27,12 @@ int ceiling_depth(int automatic, std::size_t reusing) {
     return reusing == 0 ? automatic : std::min(automatic + 1, MinMaxOctree::kMaxDepth);
 }
 // ... and only where its build takes at most a quarter of the memory budget (read from /proc and
-// the cgroup, so asked only for a depth past the automatic one).
-bool fits_memory(const Field& field, int depth) {
-    return MinMaxOctree::estimate_bytes(depth, field.view_stages().size()).build_peak() <= 0.25 * memory_budget().bytes;
-}
+// the cgroup, so asked only for a depth past the automatic one) ...
+bool fits_memory(int depth) { return MinMaxOctree::estimate_bytes(depth).build_peak() <= 0.25 * memory_budget().bytes; }
+// ... and without view-stage codes (iso sign tests, view_stages.hpp): finer leaves already bound
+// tightly, so on render_bench's scene the codes would add 192 MiB at depth 8 (to 146 MiB of
+// nodes) for 0.95-0.97x iso frames, against 0.84-0.90x for 24 MiB at the automatic depth 7.
+bool with_view_stages(int depth, int automatic) { return depth <= automatic; }
 
 std::string describe(const MinMaxOctree& tree) {
     return "depth " + std::to_string(tree.depth()) + ", " + std::to_string(tree.node_count()) + " nodes";
@@ -75,13 +77,13 @@ int RenderContext::octree_depth(const Camera& camera, const RenderSettings& sett
     // the same under either ceiling, so the budget is read only for a pick past it.
     const int automatic = MinMaxOctree::automatic_depth(*m_field);
     const int depth = pick(ceiling_depth(automatic, reusing));
-    return depth > automatic && !fits_memory(*m_field, depth) ? pick(automatic) : depth;
+    return depth > automatic && !fits_memory(depth) ? pick(automatic) : depth;
 }
 
 int RenderContext::finest_depth(std::size_t reusing) const {
     const int automatic = MinMaxOctree::automatic_depth(*m_field);
     const int ceiling = ceiling_depth(automatic, reusing);
-    return ceiling > automatic && !fits_memory(*m_field, ceiling) ? automatic : ceiling;
+    return ceiling > automatic && !fits_memory(ceiling) ? automatic : ceiling;
 }
 
 std::shared_ptr<const MinMaxOctree> RenderContext::octree(int depth, bool* built, const ProgressCallback& progress) {
@@ -92,7 +94,8 @@ std::shared_ptr<const MinMaxOctree> RenderContext::octree(int depth, bool* built
     std::lock_guard<std::mutex> lock(m_mutex);
     auto it = m_octrees.find(depth);
     if (it != m_octrees.end()) return it->second;
-    auto tree = std::make_shared<const MinMaxOctree>(MinMaxOctree::build(*m_field, depth, progress));
+    const bool stages = with_view_stages(depth, MinMaxOctree::automatic_depth(*m_field));
+    auto tree = std::make_shared<const MinMaxOctree>(MinMaxOctree::build(*m_field, depth, progress, stages));
     m_octrees.emplace(depth, tree);
     if (built) *built = true;
     return tree;

@@ -38,7 +38,7 @@ struct Scene {
     std::unique_ptr<ProjectionSet> set;
     std::unique_ptr<ProjectionField> d2vr;
     std::unique_ptr<GridField> grid;
-    std::unique_ptr<MinMaxOctree> d2vr_tree, grid_tree, d2vr_tight;
+    std::unique_ptr<MinMaxOctree> d2vr_tree, grid_tree, d2vr_tight, d2vr_no_stages;
     Camera camera;
     double scan_s = 0, grid_s = 0;
 };
@@ -62,6 +62,7 @@ Scene& scene() {
         x.grid_s = x.grid->reconstruction_seconds();
         x.d2vr_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.d2vr));
         x.d2vr_tight = std::make_unique<MinMaxOctree>(x.d2vr_tree->tightened(*x.d2vr));
+        x.d2vr_no_stages = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.d2vr, 0, {}, false));
         x.grid_tree = std::make_unique<MinMaxOctree>(MinMaxOctree::build(*x.grid));
         // The cylinder r <= 1, |z| <= 1 fills the view: frame the sphere around it (radius sqrt 2),
         // the box [-0.82, 0.82]^3 (whose bounding sphere has radius 0.82 sqrt 3 = 1.42).
@@ -92,10 +93,11 @@ RenderSettings settings_for(RenderMode mode, bool octree) {
 }
 
 // Arg octree: 0 none, 1 the built tree, 2 (D2VR) the tree tightened as a RenderContext does
-// after kTightenAfter reusing renders.
+// after kTightenAfter reusing renders, 3 (D2VR) the built tree without view stages (no sign tests).
 void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, RenderMode mode) {
     const bool octree = state.range(0) != 0;
     if (state.range(0) == 2) tree = scene().d2vr_tight.get();
+    if (state.range(0) == 3) tree = scene().d2vr_no_stages.get();
     const RenderSettings s = settings_for(mode, octree);
     RenderStats st;
     double render_s = 0;
@@ -316,7 +318,7 @@ void BM_SceneSetup(benchmark::State& state) {
 }  // namespace
 
 BENCHMARK(BM_SceneSetup)->Iterations(1)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrDvr)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrDrr)->ArgName("octree")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);

@@ -192,3 +192,20 @@ TEST(RenderContext, GoesOneLevelPastTheAutomaticDepthOnlyForRendersThatReuseIt) 
     EXPECT_EQ(capped, automatic);
     EXPECT_EQ(ctx.finest_depth(renders), automatic + 1);
 }
+
+// The automatic depth's tree carries the field's view stages (iso sign tests); a deeper one,
+// built for renders that reuse the field, does not (its codes would cost 8x for little).
+TEST(RenderContext, OnlyTheAutomaticDepthCarriesViewStages) {
+    ScanOptions so;
+    so.rows = 12;
+    so.cols = 12;
+    const GaussianPhantom gp({Gaussian{{0.2, 0.0, 0.1}, 0.3, 1.0}}, Aabb{{-1, -1, -1}, {1, 1, 1}});
+    const ProjectionField f(scan(gp, uniform_geometry(128, 12, 12, 1.0, -1.0, 1.0), so), {});
+    if (!view_stages_supported()) GTEST_SKIP() << "built without AVX2 and FMA: no view stages";
+    ASSERT_EQ(f.view_stages(), (std::vector<std::size_t>{32, 64, 96}));
+    RenderContext ctx(f);
+    const int automatic = MinMaxOctree::automatic_depth(f);
+    EXPECT_EQ(ctx.octree(automatic)->stage_ends(), f.view_stages());
+    EXPECT_TRUE(ctx.octree(automatic + 1)->stage_ends().empty());
+    EXPECT_EQ(ctx.octree(automatic + 1)->memory_bytes(), MinMaxOctree::estimate_bytes(automatic + 1).held);
+}
