@@ -157,7 +157,7 @@ public:
                        const ProgressCallback& progress = {}) const override;
     /// View stages (Field::view_stages) after every quarter of the views, rounded to the
     /// sampler's 32-view blocks (so the partial sums are the full sum's, bit for bit): parallel
-    /// beam, linear float32 tables, AVX2 builds and at least 64 views; empty otherwise.
+    /// beam, linear float32 tables, AVX2 builds and more than 32 views; empty otherwise.
     std::vector<std::size_t> view_stages() const override;
     void range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
                                  float* rest_scale, const ProgressCallback& progress = {}) const override;
