@@ -5,6 +5,7 @@
 #include <d2vr/error.hpp>
 #include <d2vr/image_io.hpp>
 #include <d2vr/metrics.hpp>
+#include <d2vr/minmax_octree.hpp>
 #include <d2vr/phantom.hpp>
 #include <d2vr/projection_field.hpp>
 #include <d2vr/renderer.hpp>
@@ -455,4 +456,37 @@ TEST(ImageIo, WritesAtomicallyAndReadsBack) {
     }
     EXPECT_THROW(write_image(dir + "/x.png", px.data(), 2, 3, 4, 32), InvalidArgument);
     EXPECT_THROW(read_image(dir + "/missing.png"), IoError);
+}
+
+// Sign tests on partial sums (view_stages.hpp): an isosurface over a tree with view-stage codes
+// looks fewer views up and gives the image and depths of the same tree without them, bit for bit.
+TEST(Renderer, IsoSignTestsLeaveTheImageAsItWas) {
+    const GaussianPhantom ph({Gaussian{{0.1, 0, 0}, 0.35, 1.0}, Gaussian{{-0.3, 0.2, 0.1}, 0.2, 0.8}}, kUnitBox);
+    ScanOptions so;
+    so.rows = 16;
+    so.cols = 16;
+    const ProjectionField field(scan(ph, uniform_geometry(96, 16, 16, 1.0, -1.0, 1.0), so));
+    if (!view_stages_supported()) GTEST_SKIP() << "built without AVX2 and FMA: no view stages";
+    ASSERT_EQ(field.view_stages(), (std::vector<std::size_t>{32, 64}));
+    const MinMaxOctree with = MinMaxOctree::build(field, 0), without = MinMaxOctree::build(field, 0, {}, false);
+    ASSERT_TRUE(without.stage_ends().empty());
+    for (CameraType type : {CameraType::perspective, CameraType::orthographic})
+        for (bool shade : {true, false})
+            for (double iso : {0.3, 0.5}) {
+                const Camera cam = Camera::frame_box(kUnitBox, 0.6, 0.4, 24, 20, type);
+                RenderSettings s;
+                s.mode = RenderMode::isosurface;
+                s.iso_value = iso;
+                s.shade = shade;
+                RenderStats a, b;
+                const RenderImage ia = render(field, cam, s, &a, {}, nullptr, &with);
+                const RenderImage ib = render(field, cam, s, &b, {}, nullptr, &without);
+                EXPECT_EQ(ia.rgba, ib.rgba);
+                EXPECT_EQ(ia.depth, ib.depth);
+                EXPECT_GT(a.iso_hits, 0u);
+                EXPECT_GT(a.sign_test_samples, 0u);
+                EXPECT_EQ(b.sign_test_samples, 0u);
+                EXPECT_EQ(a.samples, b.samples + a.bracket_resolves);
+                EXPECT_LT(a.projection_lookups, b.projection_lookups);
+            }
 }
