@@ -53,6 +53,11 @@ std::array<float, 2> Field::range_over_as_one_cell(const Aabb& box) const {
 
 bool Field::tighten_cells(const CellLattice&, float*, float*, const ProgressCallback&) const { return false; }
 
+const std::vector<std::size_t>& Field::view_stages() const {
+    static const std::vector<std::size_t> none;
+    return none;
+}
+
 void Field::range_over_cells_staged(const CellLattice&, float*, float*, std::int16_t*, float*,
                                     const ProgressCallback&) const {
     throw_error<InvalidArgument>("Field.range_over_cells_staged: field '", name(),

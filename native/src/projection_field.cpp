@@ -181,6 +181,7 @@ ProjectionField::ProjectionField(const ProjectionSet& set, std::shared_ptr<const
     });
     m_domain = ViewDomain::of(set);
     m_bounds = m_domain.box();
+    m_view_stages = stages_for_options();
 }
 
 ProjectionFieldBytes ProjectionField::estimate_bytes(std::size_t views, std::size_t rows, std::size_t cols,
@@ -351,7 +352,9 @@ void ProjectionField::values(const float* p_world, std::size_t n, float* out) co
 
 bool view_stages_supported() { return sampler::kWindowLookup; }
 
-std::vector<std::size_t> ProjectionField::view_stages() const {
+// The rule of ProjectionField::view_stages, applied once by the constructor (values_sided reads
+// the stages for every piece of every round).
+std::vector<std::size_t> ProjectionField::stages_for_options() const {
     constexpr std::size_t B = sampler::kViewBlock;
     if (!sampler::kWindowLookup || m_projective || !m_shares_rows || !m_separates_z ||
         m_options.interpolation != Interpolation::linear || m_options.storage != TableStorage::float32)
@@ -367,11 +370,11 @@ std::vector<std::size_t> ProjectionField::view_stages() const {
 
 double ProjectionField::values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
                                      float* out) const {
-    const std::vector<std::size_t> ends = view_stages();
-    if (ends.empty()) return Field::values_sided(p_world, n, rest, threshold, out);
+    if (m_view_stages.empty()) return Field::values_sided(p_world, n, rest, threshold, out);
     const Tables& t = *m_tables;
     const sampler::Geometry1 g = t.geometry(m_rows, m_cols, kernel_taps(m_options.interpolation));
-    return 4.0 * double(sampler::values_sided(g, m_matrices, m_weights, p_world, n, rest, ends, threshold, out));
+    return 4.0 *
+           double(sampler::values_sided(g, m_matrices, m_weights, p_world, n, rest, m_view_stages, threshold, out));
 }
 
 void ProjectionField::gradients(const float* p_world, std::size_t n, float* out) const {

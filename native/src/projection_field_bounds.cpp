@@ -496,6 +496,19 @@ void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, floa
 // lies inside its table (no clamped taps) and spans at most kMaxSpan texel intervals. Rounding:
 // the float table differences and lerps err by a few ulps of max|Q_i| per texel of footprint,
 // covered by kSumMargin + kRunMargin + 2^-21 (1 + eta + h_v) of sum_i w_i max|Q_i|.
+// max |Q_i| over each view's stored table (the values the sampler reads), in parallel: the
+// magnitude sum_i w_i max|Q_i| that rounding margins and the stage codes' scale are relative to.
+std::vector<double> table_max_abs(const ProjectionField& f) {
+    std::vector<double> out(f.views(), 0.0);
+    tbb::parallel_for(std::size_t(0), f.views(), [&](std::size_t i) {
+        const ViewTable tab = f.view_table(i, false);
+        float m = 0.0f;
+        for (std::size_t x = 0; x < tab.rows_padded * tab.pitch; ++x) m = std::max(m, std::abs(tab.q[x]));
+        out[i] = double(m);
+    });
+    return out;
+}
+
 struct FirstOrderBilinear {
     static constexpr std::size_t kSlabs = 16;
     static constexpr double kMaxSpan = 4.0;  // texels: wider footprints do not pay (R grows as width^2)
@@ -531,13 +544,7 @@ struct FirstOrderBilinear {
         const std::size_t groups = (n + G - 1) / G;
         double mag = 0.0, span_max = 0.0;
         {
-            std::vector<double> max_abs(V, 0.0);
-            tbb::parallel_for(std::size_t(0), V, [&](std::size_t i) {
-                const ViewTable tab = t.field.view_table(i, false);
-                float m = 0.0f;
-                for (std::size_t x = 0; x < R * P; ++x) m = std::max(m, std::abs(tab.q[x]));
-                max_abs[i] = double(m);
-            });
+            const std::vector<double> max_abs = table_max_abs(t.field);
             for (std::size_t i = 0; i < V; ++i) {
                 const AffineView<double> a(t.field.matrices()[i]);
                 mag += t.field.weights()[i] * max_abs[i];
@@ -972,19 +979,15 @@ void ProjectionField::range_over_cells(const CellLattice& cells, float* lo, floa
 
 void ProjectionField::range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
                                               float* rest_scale, const ProgressCallback& progress) const {
-    const std::vector<std::size_t> ends = view_stages();
+    const std::vector<std::size_t>& ends = view_stages();
     if (ends.empty())
         throw_error<InvalidArgument>("ProjectionField.range_over_cells_staged: field '", name(),
                                      "' has no view stages (parallel beam, linear float32 tables and AVX2 only)");
     // One scale for every code: |a rest bound| <= sum_i w_i max|Q_i| over the stored tables,
     // times 1 + the margins (< 1e-4).
+    const std::vector<double> max_abs = table_max_abs(*this);
     double magnitude = 0.0;
-    for (std::size_t i = 0; i < m_views; ++i) {
-        const ViewTable tab = view_table(i, false);
-        float m = 0.0f;
-        for (std::size_t x = 0; x < tab.rows_padded * tab.pitch; ++x) m = std::max(m, std::abs(tab.q[x]));
-        magnitude += double(m_weights[i]) * double(m);
-    }
+    for (std::size_t i = 0; i < m_views; ++i) magnitude += double(m_weights[i]) * max_abs[i];
     *rest_scale = StageRestCode::scale_for(magnitude * (1.0 + 1e-3) + 1e-30);
     const Footprints t(*this, cells);
     accumulate_slabs(t, BilinearEnvelope{t}, lo, hi, StageRest{rest, *rest_scale, ends});

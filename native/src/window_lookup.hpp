@@ -240,7 +240,7 @@ inline std::size_t window_values_sided(const Geometry1& g, const std::vector<Vie
     alignas(32) double total[kChunk];
     alignas(32) int miss[kChunk];
     std::uint8_t live[kChunk], decided[kChunk];
-    std::size_t nlive = n, ndecided = 0;
+    std::size_t nlive = n;
     for (std::size_t k = 0; k < n; ++k) live[k] = std::uint8_t(k), total[k] = 0.0, miss[k] = 0;
     // "At or above": the float value rounds to >= threshold once the sum is; "below": the sum
     // must stay under the float below threshold, or it could round up to it. The double sums of
@@ -253,8 +253,7 @@ inline std::size_t window_values_sided(const Geometry1& g, const std::vector<Vie
         ln.load(g, a0, p, live, nlive, total, miss);
         window_views(g, mats, weights, i0, i1, ln, nullptr);
         terms += nlive * (i1 - i0);
-        std::size_t kept = 0;
-        ndecided = 0;
+        std::size_t kept = 0, ndecided = 0;
         for (std::size_t l = 0; l < nlive; ++l) {
             const std::size_t k = live[l];
             total[k] = ln.total[l];

@@ -101,7 +101,7 @@ public:
     /// summed so far plus a bound of the rest's sum lie wholly on one side of a threshold (an iso
     /// value), the rest need not be looked up. view_stages() lists the view counts after which
     /// values_sided tests (increasing, at most kMaxViewStages); empty, the default: none.
-    virtual std::vector<std::size_t> view_stages() const { return {}; }
+    virtual const std::vector<std::size_t>& view_stages() const;
     /// range_over_cells, and for cell (ix, iy, iz) and stage j a conservative bound of
     /// the sum over the views after view_stages()[j]: rest[2 (P j + c)] (lower) and
     /// rest[2 (P j + c) + 1] (upper), c = stage_code_index(n, ix, iy, iz), P = stage_plane_size(n),

@@ -158,7 +158,7 @@ public:
     /// View stages (Field::view_stages) after every quarter of the views, rounded to the
     /// sampler's 32-view blocks (so the partial sums are the full sum's, bit for bit): parallel
     /// beam, linear float32 tables, AVX2 builds and more than 32 views; empty otherwise.
-    std::vector<std::size_t> view_stages() const override;
+    const std::vector<std::size_t>& view_stages() const override { return m_view_stages; }
     void range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
                                  float* rest_scale, const ProgressCallback& progress = {}) const override;
     double values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
@@ -209,6 +209,7 @@ private:
     struct Tables;
     ProjectionField(const ProjectionSet& set, std::shared_ptr<const ProjectionSet> shared, ProjectionFieldOptions options);
     void build_tables(Tables& t, const ProjectionSet& set) const;
+    std::vector<std::size_t> stages_for_options() const;  // the view_stages() rule
 
     std::size_t m_views, m_rows, m_cols;
     std::vector<ViewMatrix> m_matrices;
@@ -219,6 +220,7 @@ private:
     double m_du_mm = 1.0, m_dv_mm = 1.0;
     bool m_shares_rows = false;
     bool m_separates_z = false;  // parallel beam about z: u from x, y and v from z alone (the octree's slabs)
+    std::vector<std::size_t> m_view_stages;  // view_stages(): stages_for_options(), made once
     std::shared_ptr<const ProjectionSet> m_set;  // kept only to make dQ/du on demand (else null)
     bool m_set_is_copy = false;                  // m_set is ours alone (counted in memory_bytes)
     std::shared_ptr<Tables> m_tables;
