@@ -301,6 +301,16 @@ void bind_render(py::module_& m) {
         .def_property_readonly("vmin", &TransferFunction::vmin)
         .def_property_readonly("vmax", &TransferFunction::vmax)
         .def_property_readonly("size", &TransferFunction::size)
+        .def_property_readonly(
+            "point_classes",
+            [](const TransferFunction& tf) {
+                const ValueClasses& c = tf.point_classes();
+                py::list out;
+                for (std::size_t k = 0; k < c.n; ++k) out.append(py::make_tuple(c.lo[k], c.hi[k], c.proxy[k]));
+                return out;
+            },
+            "[(lo, hi, proxy)]: the value ranges a point-classified DVR sample needs no more of "
+            "(zero extinction, or all channels constant; value_classes.hpp)")
         .def_property_readonly("table", [](const TransferFunction& tf) {
             py::array_t<float> a({tf.size(), std::size_t(4)});
             std::copy(tf.table().begin(), tf.table().end(), a.mutable_data());

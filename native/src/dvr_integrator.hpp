@@ -31,6 +31,13 @@ public:
           m_shade(c.s->dvr_shade),
           m_et_transmittance(float(1.0 - c.s->early_termination)) {}
 
+    // Point classification needs a sample's value only through the transfer function: a sample
+    // in one of its transparent or constant ranges may come as that range's proxy value. (The
+    // pre-integrated step k -> k+1 needs both values themselves.)
+    const ValueClasses* value_classes() const {
+        return !m_pre && m_tf.point_classes().n > 0 ? &m_tf.point_classes() : nullptr;
+    }
+
     bool walk(Ray& r, OctreeRayWalker::Node& node, Counters& cnt) {
         const TransferFunction& tf = m_tf;
         // A node whose whole range has extinction has no invisible part: no descent.

@@ -35,11 +35,10 @@ public:
     static constexpr std::size_t kMinRequest = 1;
 
     explicit IsoIntegrator(const TileContext& c)
-        : m_c(c), m_iso(float(c.s->iso_value)), m_shade(c.s->shade) {}
+        : m_c(c), m_iso(float(c.s->iso_value)), m_shade(c.s->shade), m_sides(ValueClasses::sides(m_iso)) {}
 
     // Until a pair crosses only sides matter: values may come as +-inf (their side, tile_walker.hpp).
-    static constexpr bool kSided = true;
-    float threshold() const { return m_iso; }
+    const ValueClasses* value_classes() const { return &m_sides; }
 
     bool walk(Ray& r, OctreeRayWalker::Node& node, Counters& cnt) {
         const float iso = m_iso;
@@ -173,6 +172,7 @@ private:
     const TileContext& m_c;
     float m_iso;
     bool m_shade;
+    ValueClasses m_sides;  // below / at or above m_iso
 };
 
 // Refines every hit of the tile (Illinois, batched over the tile's rays), then writes the tile:

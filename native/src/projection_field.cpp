@@ -368,13 +368,13 @@ std::vector<std::size_t> ProjectionField::stages_for_options() const {
     return ends;
 }
 
-double ProjectionField::values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
-                                     float* out) const {
-    if (m_view_stages.empty()) return Field::values_sided(p_world, n, rest, threshold, out);
+double ProjectionField::values_sided(const float* p_world, std::size_t n, const float* rest,
+                                     const ValueClasses& classes, float* out) const {
+    if (m_view_stages.empty()) return Field::values_sided(p_world, n, rest, classes, out);
     const Tables& t = *m_tables;
     const sampler::Geometry1 g = t.geometry(m_rows, m_cols, kernel_taps(m_options.interpolation));
     return 4.0 *
-           double(sampler::values_sided(g, m_matrices, m_weights, p_world, n, rest, m_view_stages, threshold, out));
+           double(sampler::values_sided(g, m_matrices, m_weights, p_world, n, rest, m_view_stages, classes, out));
 }
 
 void ProjectionField::gradients(const float* p_world, std::size_t n, float* out) const {

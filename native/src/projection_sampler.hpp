@@ -390,13 +390,13 @@ void gradients(Interpolation interp, const Geometry1& g, const std::vector<ViewM
                const std::vector<float>& weights, const float* p, std::size_t n, float* out) {
     accumulate<1, S>(interp, g, mats, weights, p, n, out, false);
 }
-// values for a sign test against `threshold` (window_values_sided; rest: 2 ends.size() floats a
+// values for sign tests against value classes (window_values_sided; rest: 2 ends.size() floats a
 // point): parallel beam's shared rows, linear float32 tables, AVX2 (ProjectionField::view_stages
 // is empty elsewhere). Returns the (point, view) terms summed. Defined in
 // projection_sampler_float32.cpp.
 std::size_t values_sided(const Geometry1& g, const std::vector<ViewMatrix>& mats, const std::vector<float>& weights,
                   const float* p, std::size_t n, const float* rest, const std::vector<std::size_t>& ends,
-                  float threshold, float* out);
+                  const ValueClasses& classes, float* out);
 
 extern template void values<float>(Interpolation, const Geometry1&, const std::vector<ViewMatrix>&,
                                    const std::vector<float>&, const float*, std::size_t, float*, bool, bool);

@@ -14,7 +14,7 @@ template void gradients<float>(Interpolation, const Geometry1&, const std::vecto
 
 std::size_t values_sided(const Geometry1& g, const std::vector<ViewMatrix>& mats, const std::vector<float>& weights,
                   const float* p, std::size_t n, const float* rest, const std::vector<std::size_t>& ends,
-                  float threshold, float* out) {
+                  const ValueClasses& classes, float* out) {
     const std::size_t R = 2 * ends.size();
     std::atomic<std::size_t> terms{0};
     auto run = [&](std::size_t begin, std::size_t end) {
@@ -32,7 +32,7 @@ std::size_t values_sided(const Geometry1& g, const std::vector<ViewMatrix>& mats
                 for (std::size_t r = 0; r < R; ++r) sr[R * k + r] = rest[R * (c + src) + r];
             }
 #if defined(D2VR_WINDOW_LOOKUP)
-            t += window_values_sided(g, mats, weights, sp, m, sr, ends, threshold, so);
+            t += window_values_sided(g, mats, weights, sp, m, sr, ends, classes, so);
 #else
             // Never called: ProjectionField::view_stages is empty without the window loop.
             accumulate_chunk_shared_rows<Interpolation::linear, float>(g, mats, weights, sp, m, so);

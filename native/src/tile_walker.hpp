@@ -60,12 +60,13 @@ inline void eval_values(const Field& f, const std::vector<float>& pts, std::size
 // values_sided in the same pieces: rest holds 2 T floats a point (Field::values_sided).
 // Returns the look-ups made.
 inline double eval_values_sided(const Field& f, const std::vector<float>& pts, const std::vector<float>& rest,
-                                std::size_t T, std::size_t n, float threshold, std::vector<float>& out) {
+                                std::size_t T, std::size_t n, const ValueClasses& classes,
+                                std::vector<float>& out) {
     out.resize(n);
     double lookups = 0.0;
     for (std::size_t s = 0; s < n; s += kEvalPiece)
         lookups += f.values_sided(pts.data() + 3 * s, std::min(kEvalPiece, n - s), rest.data() + 2 * T * s,
-                                  threshold, out.data() + s);
+                                  classes, out.data() + s);
     return lookups;
 }
 
@@ -199,10 +200,10 @@ inline void write_dvr_pixel(float* px, const float* C, float T, const RenderSett
 
 /// Integrator-independent defaults for the hooks most modes do not need.
 struct IntegratorDefaults {
-    /// Whether the mode needs only each sample's side against threshold() until a pair crosses
-    /// (iso): then values come from Field::values_sided where the octree carries view stages.
-    static constexpr bool kSided = false;
-    float threshold() const { return 0.0f; }
+    /// The value classes (value_classes.hpp) that are all the mode needs of a sample's value,
+    /// or null where it needs the values: with them, values come from Field::values_sided where
+    /// the octree carries view stages.
+    const ValueClasses* value_classes() const { return nullptr; }
     /// Called once per ray after its set-up, with its pixel (index in the image).
     template <class Ray>
     void start(Ray&, std::size_t) {}
@@ -236,7 +237,7 @@ class TileWalker {
 public:
     using Ray = TileRay<typename I::State>;
 
-    TileWalker(const TileContext& c, Counters& cnt) : m_c(c), m_cnt(cnt), m_i(c) {}
+    TileWalker(const TileContext& c, Counters& cnt) : m_c(c), m_cnt(cnt), m_i(c), m_classes(m_i.value_classes()) {}
 
     void render(const TileRect& t, float* rgba, float* depth) {
         const std::size_t nr = t.w * t.h;
@@ -293,11 +294,8 @@ public:
                 const Ray& r = rays[b.ray[q]];
                 r.point(r.t0 + double(b.k[q]) * m_c.dt, &b.pts[3 * q]);
             }
-            if (I::kSided && m_c.tree && !m_c.tree->stage_ends().empty()) {
-                rest_bounds(b, n);
-                m_cnt.sided_lookups += eval_values_sided(*m_c.field, b.pts, b.rest, m_c.tree->stage_ends().size(), n,
-                                                         m_i.threshold(), b.vals);
-                m_cnt.sided += n;
+            if (m_classes && !m_sided_off && m_c.tree && !m_c.tree->stage_ends().empty()) {
+                eval_sided(b, n, *m_classes);
             } else {
                 eval_values(*m_c.field, b.pts, n, b.vals);
             }
@@ -308,9 +306,10 @@ public:
     }
 
 private:
-    // Each point's rest bounds: those of the octree leaf holding it (any leaf whose widened cell
-    // holds a point bounds it; the cell is found in double from the float point).
-    void rest_bounds(Batch& b, std::size_t n) const {
+    // The batch's values by sign tests against `classes`. Each point's rest bounds are those of
+    // the octree leaf holding it (any leaf whose widened cell holds a point bounds it; the cell is
+    // found in double from the float point).
+    void eval_sided(Batch& b, std::size_t n, const ValueClasses& classes) {
         const MinMaxOctree& tree = *m_c.tree;
         const std::size_t T = tree.stage_ends().size(), cells = tree.cells_per_axis(tree.depth());
         const Aabb& box = tree.box();
@@ -324,6 +323,17 @@ private:
             }
             tree.leaf_rest(c[0], c[1], c[2], &b.rest[2 * T * q]);
         }
+        const double made = eval_values_sided(*m_c.field, b.pts, b.rest, T, n, classes, b.vals);
+        m_cnt.sided_lookups += made;
+        m_cnt.sided += n;
+        // The stages cost more per look-up than one pass over all views (fewer neighbours share
+        // row windows once decided lanes are compacted out), so they pay only where they save
+        // enough: a tile whose first kSidedProbe samples saved less than 1 - kSidedKeep of their
+        // look-ups sums the rest of its samples over all views at once.
+        m_sided_made += made;
+        m_sided_full += double(n) * m_c.field->lookups_per_value();
+        m_sided_samples += n;
+        if (m_sided_samples >= kSidedProbe && m_sided_made > kSidedKeep * m_sided_full) m_sided_off = true;
     }
 
     void setup_ray(Ray& r, std::size_t p) {  // p: the pixel's index in the image
@@ -456,6 +466,12 @@ private:
     const TileContext& m_c;
     Counters& m_cnt;
     I m_i;
+    const ValueClasses* m_classes;  // the integrator's (null: it needs the values)
+    static constexpr std::size_t kSidedProbe = 1024;
+    static constexpr double kSidedKeep = 0.8;
+    double m_sided_made = 0, m_sided_full = 0;  // look-ups the sign tests made, and would have without
+    std::size_t m_sided_samples = 0;
+    bool m_sided_off = false;
     Batch m_b;
 };
 

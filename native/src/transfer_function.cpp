@@ -9,6 +9,8 @@
 
 #include <algorithm>
 #include <bit>
+#include <cstdint>
+#include <limits>
 #include <cctype>
 #include <cmath>
 
@@ -119,6 +121,91 @@ TransferFunction TransferFunction::from_points(const std::vector<TransferPoint>&
     return TransferFunction(std::move(lut), vmin, vmax, unit, reference_step_mm);
 }
 
+namespace {
+
+// Floats in their order as integers, for bisection over all floats (NaN excluded).
+std::int32_t float_order(float v) {
+    const std::int32_t i = std::bit_cast<std::int32_t>(v);
+    return i >= 0 ? i : std::int32_t(0x80000000u - std::uint32_t(i));
+}
+float order_float(std::int32_t i) {
+    return std::bit_cast<float>(i >= 0 ? i : std::int32_t(0x80000000u - std::uint32_t(i)));
+}
+
+// The smallest float v in [-inf, +inf] with pred(v), pred being monotone (false, then true) and
+// true at +inf.
+template <class Pred>
+float first_float_where(Pred pred) {
+    std::int64_t lo = float_order(-std::numeric_limits<float>::infinity()),
+                 hi = float_order(std::numeric_limits<float>::infinity());
+    if (pred(order_float(std::int32_t(lo)))) return order_float(std::int32_t(lo));
+    while (hi - lo > 1) {  // pred(lo) false, pred(hi) true
+        const std::int64_t mid = lo + (hi - lo) / 2;
+        (pred(order_float(std::int32_t(mid))) ? hi : lo) = mid;
+    }
+    return order_float(std::int32_t(hi));
+}
+
+}  // namespace
+
+// lookup() of v reads entries k = d2vr_tf_entry(s) and k + 1 at s = position(v) and returns
+// a + f (b - a), f = s - k. Over a run of entries k0 .. k1 equal in a channel, every s in [k0, k1]
+// gives that channel exactly: either both entries lie in the run (b - a = 0), or k = k1 and f = 0.
+// A run needs two entries (k1 = N - 1 alone is read as a + 1 (b - a), not exactly b), except the
+// first entry alone: s = 0 reads it with f = 0. position() is monotone in v, so the values with s
+// in [k0, k1] are one range of floats, found by bisection; position() clamps, so a run from entry
+// 0 (to entry N - 1) reaches -inf (+inf).
+void TransferFunction::find_point_classes() {
+    struct Run {
+        std::size_t k0, k1;
+    };
+    std::vector<Run> runs;
+    auto equal_at = [&](std::size_t a, std::size_t b, bool all) {
+        for (int c = all ? 0 : 3; c < 4; ++c)
+            if (m_table[4 * a + c] != m_table[4 * b + c]) return false;
+        return true;
+    };
+    for (int pass = 0; pass < 2; ++pass) {  // 0: extinction 0; 1: all channels constant, extinction > 0
+        for (std::size_t k0 = 0; k0 < m_n;) {
+            const bool start = pass == 0 ? m_table[4 * k0 + 3] == 0.0f : m_table[4 * k0 + 3] > 0.0f;
+            std::size_t k1 = k0;
+            if (start)
+                while (k1 + 1 < m_n && equal_at(k0, k1 + 1, pass == 1)) ++k1;
+            if (start && (k1 > k0 || k0 == 0)) runs.push_back({k0, k1});
+            k0 = k1 + 1;
+        }
+    }
+    // The widest runs (in entries; those reaching an end count as endless) first.
+    auto width = [&](const Run& r) { return r.k0 == 0 || r.k1 + 1 == m_n ? m_n : r.k1 - r.k0; };
+    std::stable_sort(runs.begin(), runs.end(), [&](const Run& a, const Run& b) { return width(a) > width(b); });
+    if (runs.size() > ValueClasses::kMax) runs.resize(ValueClasses::kMax);
+    std::sort(runs.begin(), runs.end(), [](const Run& a, const Run& b) { return a.k0 < b.k0; });
+    constexpr float inf = std::numeric_limits<float>::infinity();
+    m_point_classes = ValueClasses{};
+    if (!std::isfinite(m_inv_width)) return;  // a degenerate window: positions may be NaN
+    // lookup(v) equals entry k in channels c0 .. 3.
+    auto reads_entry = [&](float v, std::size_t k, int c0) {
+        float e[4];
+        lookup(v, e);
+        for (int c = c0; c < 4; ++c)
+            if (e[c] != m_table[4 * k + c]) return false;
+        return true;
+    };
+    for (const Run& r : runs) {
+        const float k0 = float(r.k0), k1 = float(r.k1);
+        const float lo = r.k0 == 0 ? -inf : first_float_where([&](float v) { return position(v) >= k0; });
+        const float hi = r.k1 + 1 == m_n ? inf : std::nextafter(first_float_where([&](float v) { return position(v) > k1; }), -inf);
+        const float proxy = std::isfinite(lo) ? lo : std::isfinite(hi) ? hi : 0.0f;
+        const int c0 = m_table[4 * r.k0 + 3] == 0.0f ? 3 : 0;
+        if (!(lo <= hi) || !reads_entry(lo, r.k0, c0) || !reads_entry(hi, r.k1, c0) || !reads_entry(proxy, r.k0, c0))
+            continue;  // (a check of the argument above; never seen to fail)
+        const std::size_t c = m_point_classes.n++;
+        m_point_classes.lo[c] = lo;
+        m_point_classes.hi[c] = hi;
+        m_point_classes.proxy[c] = proxy;
+    }
+}
+
 void TransferFunction::finish() {
     m_vmin_f = float(m_vmin);
     m_inv_width = index_scale(m_n, m_vmin, m_vmax);
@@ -141,6 +228,7 @@ void TransferFunction::finish() {
         m_sparse.push_back(std::move(next));
         m_sparse_min.push_back(std::move(next_min));
     }
+    find_point_classes();
 }
 
 float TransferFunction::alpha(float v, float ds_mm) const {

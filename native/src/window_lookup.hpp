@@ -227,14 +227,14 @@ inline void window_values(const Geometry1& g, const std::vector<ViewMatrix>& mat
     for (std::size_t k = 0; k < n; ++k) out[k] = ln.miss[k] ? kNaN : static_cast<float>(ln.total[k]);
 }
 
-/// window_values for a sign test against `threshold` (view_stages.hpp): after the views of stage
-/// j (ends[j]), a point whose sum plus the bound [rest[2j], rest[2j + 1]] (rest + 2 T k for point
-/// k) of the views still to come lies wholly on one side of `threshold` gets +inf (>= threshold)
-/// or -inf (below) instead of its value, or NaN if a later view misses it; every other point its
+/// window_values for sign tests against value classes (value_classes.hpp, view_stages.hpp): after
+/// the views of stage j (ends[j]), a point whose sum plus the bound [rest[2j], rest[2j + 1]]
+/// (rest + 2 T k for point k) of the views still to come lies wholly in one class's range gets that
+/// class's proxy instead of its value, or NaN if a later view misses it; every other point its
 /// value, bit for bit. Returns the (point, view) terms it summed.
 inline std::size_t window_values_sided(const Geometry1& g, const std::vector<ViewMatrix>& mats,
                                 const std::vector<float>& weights, const float* p, std::size_t n, const float* rest,
-                                const std::vector<std::size_t>& ends, float threshold, float* out) {
+                                const std::vector<std::size_t>& ends, const ValueClasses& classes, float* out) {
     const std::size_t views = mats.size(), T = ends.size();
     const AffineView<float> a0(mats[0]);
     alignas(32) double total[kChunk];
@@ -242,10 +242,9 @@ inline std::size_t window_values_sided(const Geometry1& g, const std::vector<Vie
     std::uint8_t live[kChunk], decided[kChunk];
     std::size_t nlive = n;
     for (std::size_t k = 0; k < n; ++k) live[k] = std::uint8_t(k), total[k] = 0.0, miss[k] = 0;
-    // "At or above": the float value rounds to >= threshold once the sum is; "below": the sum
-    // must stay under the float below threshold, or it could round up to it. The double sums of
-    // at most views / kViewBlock block sums err by far less than 2^-40 of their magnitudes.
-    const double above = double(threshold), below = double(std::nextafter(threshold, -kInfinityF));
+    // A class's range has float ends, so a double sum inside it rounds to a float inside it. The
+    // double sums of at most views / kViewBlock block sums err by far less than 2^-40 of their
+    // magnitudes.
     WindowLanes ln;
     std::size_t i0 = 0, terms = 0;
     for (std::size_t s = 0; s <= T && nlive > 0; ++s) {
@@ -264,8 +263,8 @@ inline std::size_t window_values_sided(const Geometry1& g, const std::vector<Vie
             }
             const float* r = rest + 2 * T * k + 2 * s;
             const double slack = 0x1p-40 * (std::abs(total[k]) + std::abs(double(r[0])) + std::abs(double(r[1])));
-            if (total[k] + double(r[0]) - slack >= above) out[k] = kInfinityF, decided[ndecided++] = std::uint8_t(k);
-            else if (total[k] + double(r[1]) + slack < below) out[k] = -kInfinityF, decided[ndecided++] = std::uint8_t(k);
+            const int c = classes.find(total[k] + double(r[0]) - slack, total[k] + double(r[1]) + slack);
+            if (c >= 0) out[k] = classes.proxy[std::size_t(c)], decided[ndecided++] = std::uint8_t(k);
             else live[kept++] = std::uint8_t(k);
         }
         if (ndecided > 0) {  // a view still to come that misses a decided point makes it NaN
@@ -288,7 +287,7 @@ void window_values(const Geometry1& g, const std::vector<ViewMatrix>& mats, cons
                    const float* p, std::size_t n, float* out, WindowCounts* counts = nullptr);
 std::size_t window_values_sided(const Geometry1& g, const std::vector<ViewMatrix>& mats,
                                 const std::vector<float>& weights, const float* p, std::size_t n, const float* rest,
-                                const std::vector<std::size_t>& ends, float threshold, float* out);
+                                const std::vector<std::size_t>& ends, const ValueClasses& classes, float* out);
 #endif
 
 }  // namespace d2vr::sampler

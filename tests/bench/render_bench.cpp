@@ -93,7 +93,8 @@ RenderSettings settings_for(RenderMode mode, bool octree) {
 }
 
 // Arg octree: 0 none, 1 the built tree, 2 (D2VR) the tree tightened as a RenderContext does
-// after kTightenAfter reusing renders, 3 (D2VR) the built tree without view stages (no sign tests).
+// after kTightenAfter reusing renders, 3 (D2VR) the built tree without view stages (no sign tests;
+// iso and DVR).
 void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, RenderMode mode) {
     const bool octree = state.range(0) != 0;
     if (state.range(0) == 2) tree = scene().d2vr_tight.get();
@@ -126,6 +127,23 @@ void run(benchmark::State& state, const Field& field, const MinMaxOctree* tree, 
 
 void BM_D2vrIso(benchmark::State& s) { run(s, *scene().d2vr, scene().d2vr_tree.get(), RenderMode::isosurface); }
 void BM_D2vrDvr(benchmark::State& s) { run(s, *scene().d2vr, scene().d2vr_tree.get(), RenderMode::dvr); }
+// DVR with a grey ramp (extinction rising from 0 at 0 to 20 / mm at 1): no range of it is
+// transparent or constant but its first entry, so the sign tests can decide almost nothing.
+void BM_D2vrDvrRamp(benchmark::State& state) {
+    const MinMaxOctree* tree = state.range(0) == 3 ? scene().d2vr_no_stages.get() : scene().d2vr_tree.get();
+    RenderSettings s = settings_for(RenderMode::dvr, true);
+    s.transfer = TransferFunction(0.0, 1.0, 20.0);
+    RenderStats st;
+    double render_s = 0;
+    for (auto _ : state) {
+        const RenderImage img = render(*scene().d2vr, scene().camera, s, &st, {}, nullptr, tree);
+        benchmark::DoNotOptimize(img.rgba.data());
+        render_s += st.stage("render")->seconds;
+    }
+    state.counters["frame_s"] = render_s / double(state.iterations());
+    state.counters["samples"] = double(st.samples);
+    state.counters["sided"] = double(st.sign_test_samples);
+}
 void BM_D2vrMip(benchmark::State& s) { run(s, *scene().d2vr, scene().d2vr_tree.get(), RenderMode::mip); }
 void BM_D2vrDrr(benchmark::State& s) { run(s, *scene().d2vr, nullptr, RenderMode::drr); }
 void BM_GridIso(benchmark::State& s) { run(s, *scene().grid, scene().grid_tree.get(), RenderMode::isosurface); }
@@ -319,7 +337,8 @@ void BM_SceneSetup(benchmark::State& state) {
 
 BENCHMARK(BM_SceneSetup)->Iterations(1)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_D2vrIso)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
-BENCHMARK(BM_D2vrDvr)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrDvr)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
+BENCHMARK(BM_D2vrDvrRamp)->ArgName("octree")->Arg(1)->Arg(3)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrMip)->ArgName("octree")->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_D2vrDrr)->ArgName("octree")->Arg(0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_GridIso)->ArgName("octree")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);

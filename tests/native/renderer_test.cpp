@@ -458,14 +458,19 @@ TEST(ImageIo, WritesAtomicallyAndReadsBack) {
     EXPECT_THROW(read_image(dir + "/missing.png"), IoError);
 }
 
-// Sign tests on partial sums (view_stages.hpp): an isosurface over a tree with view-stage codes
-// looks fewer views up and gives the image and depths of the same tree without them, bit for bit.
-TEST(Renderer, IsoSignTestsLeaveTheImageAsItWas) {
+// Sign tests on partial sums (view_stages.hpp): a scan with two view stages (96 views).
+ProjectionField two_gaussians_96_views() {
     const GaussianPhantom ph({Gaussian{{0.1, 0, 0}, 0.35, 1.0}, Gaussian{{-0.3, 0.2, 0.1}, 0.2, 0.8}}, kUnitBox);
     ScanOptions so;
     so.rows = 16;
     so.cols = 16;
-    const ProjectionField field(scan(ph, uniform_geometry(96, 16, 16, 1.0, -1.0, 1.0), so));
+    return ProjectionField(scan(ph, uniform_geometry(96, 16, 16, 1.0, -1.0, 1.0), so));
+}
+
+// An isosurface over a tree with view-stage codes looks fewer views up and gives the image and
+// depths of the same tree without them, bit for bit.
+TEST(Renderer, IsoSignTestsLeaveTheImageAsItWas) {
+    const ProjectionField field = two_gaussians_96_views();
     if (!view_stages_supported()) GTEST_SKIP() << "built without AVX2 and FMA: no view stages";
     ASSERT_EQ(field.view_stages(), (std::vector<std::size_t>{32, 64}));
     const MinMaxOctree with = MinMaxOctree::build(field, 0), without = MinMaxOctree::build(field, 0, {}, false);
@@ -488,5 +493,41 @@ TEST(Renderer, IsoSignTestsLeaveTheImageAsItWas) {
                 EXPECT_EQ(b.sign_test_samples, 0u);
                 EXPECT_EQ(a.samples, b.samples + a.bracket_resolves);
                 EXPECT_LT(a.projection_lookups, b.projection_lookups);
+            }
+}
+
+// Point-classified DVR over a tree with view-stage codes: samples in the transfer function's
+// transparent or constant ranges stop early (TransferFunction::point_classes), fewer views are
+// looked up, and the image is that of the same tree without codes, bit for bit, shaded or not.
+// Pre-integrated DVR needs both values of a step: no sign tests.
+TEST(Renderer, DvrSignTestsLeaveTheImageAsItWas) {
+    const ProjectionField field = two_gaussians_96_views();
+    if (!view_stages_supported()) GTEST_SKIP() << "built without AVX2 and FMA: no view stages";
+    const MinMaxOctree with = MinMaxOctree::build(field, 0), without = MinMaxOctree::build(field, 0, {}, false);
+    const TransferFunction tf = TransferFunction::from_points(
+        {{0.0, {0, 0, 0, 0}}, {0.3, {0.5f, 0.2f, 0.1f, 0}}, {0.5, {1.0f, 0.6f, 0.3f, 6}}, {0.7, {1, 1, 1, 12}}, {1.2, {1, 1, 1, 12}}});
+    ASSERT_EQ(tf.point_classes().n, 2u);
+    for (CameraType type : {CameraType::perspective, CameraType::orthographic})
+        for (bool shade : {true, false})
+            for (bool pre : {false, true}) {
+                const Camera cam = Camera::frame_box(kUnitBox, 0.6, 0.4, 24, 20, type);
+                RenderSettings s;
+                s.mode = RenderMode::dvr;
+                s.transfer = tf;
+                s.dvr_shade = shade;
+                s.preintegrated = pre;
+                RenderStats a, b;
+                const RenderImage ia = render(field, cam, s, &a, {}, nullptr, &with);
+                const RenderImage ib = render(field, cam, s, &b, {}, nullptr, &without);
+                EXPECT_EQ(ia.rgba, ib.rgba);
+                EXPECT_EQ(a.samples, b.samples);
+                EXPECT_EQ(b.sign_test_samples, 0u);
+                if (pre) {
+                    EXPECT_EQ(a.sign_test_samples, 0u);
+                    EXPECT_EQ(a.projection_lookups, b.projection_lookups);
+                } else {
+                    EXPECT_EQ(a.sign_test_samples, a.samples);
+                    EXPECT_LT(a.projection_lookups, 0.9 * b.projection_lookups);
+                }
             }
 }

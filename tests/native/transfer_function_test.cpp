@@ -1,6 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 // Transfer function: LUT interpolation and clamping, opacity units, step-size independence of the
-// exponential opacity model, stiff media, and the exact range maximum used for DVR culling.
+// exponential opacity model, stiff media, the exact range maximum used for DVR culling, and the
+// value classes of point-classified DVR's sign tests.
 #include <d2vr/error.hpp>
 #include <d2vr/transfer_function.hpp>
 
@@ -126,4 +127,66 @@ TEST(TransferFunction, LookupWithAnOverflowingIndexScaleStaysInTheTable) {
     tf.lookup(0.0f, out);  // reads entries 1 and 2 (out of bounds before the fix: a crash)
     tf.lookup(1.0f, out);
     EXPECT_EQ(out[3], 3.0f);
+}
+
+// point_classes (value_classes.hpp): every value in a class's range looks up what its proxy looks
+// up, bit for bit (all four channels, or the extinction of a transparent range), at the ranges'
+// ends, just inside them and at random values in them; the ranges are the LUT's runs (here a
+// transparent start with varying colour, an interior constant plateau, a constant top and single
+// entries that are no runs); a degenerate window has none.
+TEST(TransferFunction, PointClassesLookUpTheirProxies) {
+    std::vector<std::array<float, 4>> lut(40);
+    for (std::size_t k = 0; k < lut.size(); ++k) lut[k] = {float(k) / 40.0f, 0.5f, 0.1f, float(k) * 0.3f};
+    for (std::size_t k = 0; k <= 9; ++k) lut[k] = {float(k) / 10.0f, 0.2f, 0.3f, 0.0f};  // transparent
+    for (std::size_t k = 15; k <= 20; ++k) lut[k] = {0.7f, 0.6f, 0.5f, 4.0f};             // plateau
+    lut[25][3] = 0.0f;                                                                   // one entry: no run
+    for (std::size_t k = 33; k < lut.size(); ++k) lut[k] = {1, 1, 1, 9};                  // constant top
+    const TransferFunction tf(lut, -0.3, 2.7);
+    const ValueClasses& c = tf.point_classes();
+    ASSERT_EQ(c.n, 3u);
+    const double step = 3.0 / 39.0;  // value between entries
+    EXPECT_EQ(c.lo[0], -INFINITY);
+    EXPECT_NEAR(c.hi[0], -0.3 + 9 * step, 1e-6);
+    EXPECT_NEAR(c.lo[1], -0.3 + 15 * step, 1e-6);
+    EXPECT_NEAR(c.hi[1], -0.3 + 20 * step, 1e-6);
+    EXPECT_NEAR(c.lo[2], -0.3 + 33 * step, 1e-6);
+    EXPECT_EQ(c.hi[2], INFINITY);
+    std::mt19937 rng(3);
+    for (std::size_t k = 0; k < c.n; ++k) {
+        ASSERT_LE(c.lo[k], c.proxy[k]);
+        ASSERT_LE(c.proxy[k], c.hi[k]);
+        if (k > 0) {
+            ASSERT_LT(c.hi[k - 1], c.lo[k]);
+        }
+        float want[4];
+        tf.lookup(c.proxy[k], want);
+        const int c0 = want[3] == 0.0f ? 3 : 0;
+        const float a = std::max(c.lo[k], -1.0f), b = std::min(c.hi[k], 4.0f);
+        std::vector<float> vs = {c.lo[k], c.hi[k], std::nextafter(c.lo[k], INFINITY), std::nextafter(c.hi[k], -INFINITY)};
+        std::uniform_real_distribution<float> U(a, b);
+        for (int s = 0; s < 2000; ++s) vs.push_back(U(rng));
+        for (float v : vs) {
+            float got[4];
+            tf.lookup(v, got);
+            for (int ch = c0; ch < 4; ++ch) ASSERT_EQ(got[ch], want[ch]) << "class " << k << " v " << v << " channel " << ch;
+        }
+        // Just outside a finite end the function changes (these runs end where the LUT changes).
+        if (std::isfinite(c.hi[k])) {
+            float out[4];
+            tf.lookup(std::nextafter(c.hi[k] + float(step) / 2, INFINITY), out);
+            EXPECT_NE(out[3], want[3]) << k;
+        }
+    }
+    // The bench's function: transparent below 0.4, constant white above 0.6.
+    const TransferFunction ml = TransferFunction::from_points(
+        {{0.0, {0, 0, 0, 0}}, {0.4, {0.8f, 0.3f, 0.1f, 0}}, {0.5, {1.0f, 0.7f, 0.3f, 8}}, {0.6, {1, 1, 1, 20}}, {1.0, {1, 1, 1, 20}}});
+    ASSERT_EQ(ml.point_classes().n, 2u);
+    EXPECT_NEAR(ml.point_classes().hi[0], 0.4, 1e-6);
+    EXPECT_NEAR(ml.point_classes().lo[1], 0.6, 1e-6);
+    // A grey ramp has only its first entry (below the window, transparent).
+    const TransferFunction ramp(0.0, 1.0, 10.0);
+    ASSERT_EQ(ramp.point_classes().n, 1u);
+    EXPECT_EQ(ramp.point_classes().hi[0], 0.0f);
+    // (N - 1) / (vmax - vmin) overflows: positions can be NaN, no classes.
+    EXPECT_EQ(TransferFunction({{{0, 0, 0, 0}}, {{0, 0, 0, 0}}, {{0, 0, 1, 3}}}, 0.0, 1e-40).point_classes().n, 0u);
 }

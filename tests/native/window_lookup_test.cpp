@@ -147,8 +147,8 @@ TEST(WindowLookup, AValueDoesNotDependOnItsNeighbours) {
 
 // window_values_sided (view stages): with rest bounds that hold each point's sum over the views
 // after each stage (its exact tail, widened by random slack), every point gets its value bit for
-// bit, or +inf / -inf where it is at or above / below the threshold, or NaN where a view misses
-// it; a bound that decides nothing changes nothing, and decided points sum fewer views.
+// bit, or +inf / -inf where it is at or above / below the threshold (or a transfer function's
+// class proxy where its value lies in that class's range), or NaN where a view misses it; a bound that decides nothing changes nothing, and decided points sum fewer views.
 TEST(WindowLookup, SidedValuesAreTheValuesOrTheirSides) {
 #if !defined(D2VR_WINDOW_LOOKUP)
     GTEST_SKIP() << "built without AVX2 and FMA";
@@ -187,8 +187,8 @@ TEST(WindowLookup, SidedValuesAreTheValuesOrTheirSides) {
         std::sort(finite.begin(), finite.end());
         for (float thr : {finite[finite.size() / 2], finite[finite.size() / 3], finite.front() - 1.0f}) {
             std::vector<float> got(n);
-            const std::size_t terms = window_values_sided(t.g, t.mats, t.weights, p.data(), n, rest.data(), ends, thr,
-                                                          got.data());
+            const std::size_t terms = window_values_sided(t.g, t.mats, t.weights, p.data(), n, rest.data(), ends,
+                                                          ValueClasses::sides(thr), got.data());
             std::size_t decided = 0;
             for (std::size_t k = 0; k < n; ++k) {
                 if (std::isnan(full[k])) {
@@ -206,11 +206,49 @@ TEST(WindowLookup, SidedValuesAreTheValuesOrTheirSides) {
             EXPECT_GT(decided, 0u) << thr;
             EXPECT_LT(terms, n * t.views) << thr;
         }
+        // Classes of a transfer function (value_classes.hpp): ranges at the ends and inside; a
+        // point decided gets its class's proxy, and its value lies in that class's range. (Sums
+        // of 100 random texels spread far less than the slack above: narrower bounds here.)
+        std::uniform_real_distribution<double> narrow(0.0, 1e-3 * t.magnitude());
+        for (std::size_t k = 0; k < n; ++k)
+            for (std::size_t j = 0; j < T; ++j) {
+                const double tail = all.total[k] - head[j].total[k];
+                rest[2 * (T * k + j)] = std::nextafter(float(tail - narrow(rng)), -1e30f);
+                rest[2 * (T * k + j) + 1] = std::nextafter(float(tail + narrow(rng)), 1e30f);
+            }
+        ValueClasses classes;
+        const std::size_t m = finite.size();
+        const float q[4] = {finite[m * 15 / 100], finite[m / 4], finite[m * 3 / 4], finite[m * 85 / 100]};
+        classes.n = 3;
+        classes.lo = {-1e30f, q[1], q[3]}, classes.hi = {q[0], q[2], 1e30f}, classes.proxy = {-7.0f, 77.0f, 777.0f};
+        {
+            std::vector<float> got(n);
+            window_values_sided(t.g, t.mats, t.weights, p.data(), n, rest.data(), ends, classes, got.data());
+            std::size_t decided[3] = {0, 0, 0};
+            for (std::size_t k = 0; k < n; ++k) {
+                if (std::isnan(full[k])) {
+                    EXPECT_TRUE(std::isnan(got[k])) << k;
+                    continue;
+                }
+                bool proxy = false;
+                for (std::size_t c = 0; c < classes.n; ++c)
+                    if (got[k] == classes.proxy[c]) {
+                        EXPECT_LE(classes.lo[c], full[k]) << k;
+                        EXPECT_LE(full[k], classes.hi[c]) << k;
+                        ++decided[c], proxy = true;
+                    }
+                if (!proxy) {
+                    EXPECT_EQ(std::memcmp(&got[k], &full[k], sizeof(float)), 0) << k;
+                }
+            }
+            for (std::size_t c = 0; c < classes.n; ++c) EXPECT_GT(decided[c], 0u) << "class " << c;
+        }
         // Bounds that decide nothing: every value, bit for bit.
         std::vector<float> wide(2 * T * n);
         for (std::size_t x = 0; x < wide.size(); ++x) wide[x] = x % 2 ? 1e30f : -1e30f;
         std::vector<float> got(n);
-        window_values_sided(t.g, t.mats, t.weights, p.data(), n, wide.data(), ends, finite[finite.size() / 2], got.data());
+        window_values_sided(t.g, t.mats, t.weights, p.data(), n, wide.data(), ends,
+                            ValueClasses::sides(finite[finite.size() / 2]), got.data());
         EXPECT_EQ(std::memcmp(got.data(), full.data(), sizeof(float) * n), 0);
     }
 #endif

@@ -1,11 +1,13 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """View stages (native/include/d2vr/view_stages.hpp): isosurface samples stop summing views once
-the views so far plus a bound of the rest decide their side of the iso value.
+the views so far plus a bound of the rest decide their side of the iso value, point-classified DVR
+samples once they decide the transfer function's transparent or constant range
+(value_classes.hpp).
 
 What is checked: the stage rule (ProjectionField.view_stages); that the octree's rest bounds hold
 the sums over the views they bound (each against a field made of just those views, whose weights
-are the full field's); and that iso renders with the sign tests are the renders without them bit
-for bit, with fewer look-ups."""
+are the full field's); and that iso and DVR renders with the sign tests are the renders without
+them bit for bit, with fewer look-ups."""
 from __future__ import annotations
 
 import numpy as np
@@ -111,10 +113,59 @@ def test_iso_renders_with_sign_tests_are_the_renders_without(field, projection, 
     assert st_b["projection_lookups"] == st_b["samples"] * field.lookups_per_value
 
 
+def ml_transfer():
+    """render_bench's function: transparent below 0.4, constant white from 0.6."""
+    return d2vr.TransferFunction.from_points([(0.0, 0, 0, 0, 0), (0.4, 0.8, 0.3, 0.1, 0), (0.5, 1.0, 0.7, 0.3, 8),
+                                              (0.6, 1, 1, 1, 20), (1.0, 1, 1, 1, 20)])
+
+
+@needs_stages
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+@pytest.mark.parametrize("shade", [True, False])
+@pytest.mark.parametrize("stride", [1, 2])
+def test_dvr_renders_with_sign_tests_are_the_renders_without(field, projection, shade, stride):
+    # Point classification: a sample whose bounds put it in the transfer function's transparent
+    # range (below 0.4) or its constant one (from 0.6) needs no more views.
+    cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 64, 64, projection, 50.0, 1.0)
+    s = d2vr.RenderSettings(mode="dvr", culling="on")
+    s.transfer = ml_transfer()
+    s.dvr_shade = shade
+    s.pixel_stride = stride
+    with_stages = d2vr.MinMaxOctree.build(field, 5)
+    without = d2vr.MinMaxOctree.build(field, 5, view_stages=False)
+    img_a, st_a = d2vr.render(field, cam, s, octree=with_stages)
+    img_b, st_b = d2vr.render(field, cam, s, octree=without)
+    assert np.array_equal(img_a, img_b, equal_nan=True)
+    assert st_b["sign_test_samples"] == 0
+    assert st_a["samples"] == st_b["samples"]
+    assert 0.5 * st_a["samples"] < st_a["sign_test_samples"] <= st_a["samples"]
+    assert st_a["projection_lookups"] < 0.9 * st_b["projection_lookups"]
+
+
+@needs_stages
+def test_tiles_where_the_sign_tests_do_not_pay_stop_taking_them(field):
+    # A grey ramp has no transparent or constant range but its first entry (values <= 0): each
+    # tile stops the tests once its first samples saved too little, and nothing changes.
+    cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 64, 64, "perspective", 50.0, 1.0)
+    s = d2vr.RenderSettings(mode="dvr", culling="on")
+    s.transfer = d2vr.TransferFunction(0.0, 1.0, 20.0)
+    assert s.transfer.point_classes == [(float("-inf"), 0.0, 0.0)]
+    img_a, st_a = d2vr.render(field, cam, s, octree=d2vr.MinMaxOctree.build(field, 5))
+    img_b, st_b = d2vr.render(field, cam, s, octree=d2vr.MinMaxOctree.build(field, 5, view_stages=False))
+    assert np.array_equal(img_a, img_b, equal_nan=True)
+    # Each tile tests at least 1024 samples (tile_walker.hpp, kSidedProbe) and then finishes its
+    # round (at most 256 samples or one a ray); without the switch every sample would be tested.
+    assert 0 < st_a["sign_test_samples"] <= st_a["tiles"] * (1024 + 256) + st_a["rays"] < st_a["samples"]
+    assert st_a["projection_lookups"] > 0.95 * st_b["projection_lookups"]
+
+
 def test_other_modes_take_no_sign_tests(field):
+    # MIP and DRR need every value; pre-integrated DVR both values of each step.
     cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 32, 32, "perspective", 50.0, 1.0)
-    for mode in ("mip", "dvr", "drr"):
+    for mode, pre in (("mip", False), ("drr", False), ("dvr", True)):
         s = d2vr.RenderSettings(mode=mode, culling="on")
+        s.transfer = ml_transfer()
+        s.preintegrated = pre
         _, st = d2vr.render(field, cam, s)
         assert st["sign_test_samples"] == 0
         assert st["projection_lookups"] == st["samples"] * field.lookups_per_value

@@ -8,6 +8,7 @@
 // A field that can bound its values over a box (`range_over`, `range_over_cells`) gets a min-max
 // octree and empty-space culling; the octree knows no field type (as pbrt-v4's majorant grid).
 #include <d2vr/progress.hpp>
+#include <d2vr/value_classes.hpp>
 #include <d2vr/view_stages.hpp>
 
 #include <array>
@@ -98,8 +99,9 @@ public:
     virtual bool tighten_cells(const CellLattice& cells, float* lo, float* hi,
                                const ProgressCallback& progress = {}) const;
     /// Sign tests on partial sums ("view stages"). D2VR's f is a sum over views: once the views
-    /// summed so far plus a bound of the rest's sum lie wholly on one side of a threshold (an iso
-    /// value), the rest need not be looked up. view_stages() lists the view counts after which
+    /// summed so far plus a bound of the rest's sum lie wholly in one value class (an iso value's
+    /// side, a transfer function's transparent or constant range: value_classes.hpp), the rest need
+    /// not be looked up. view_stages() lists the view counts after which
     /// values_sided tests (increasing, at most kMaxViewStages); empty, the default: none.
     virtual const std::vector<std::size_t>& view_stages() const;
     /// range_over_cells, and for cell (ix, iy, iz) and stage j a conservative bound of
@@ -110,13 +112,12 @@ public:
     virtual void range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
                                          float* rest_scale, const ProgressCallback& progress = {}) const;
     /// `values`, where rest + 2 T k holds point k's bounds (as range_over_cells_staged gives them
-    /// for a cell holding it): a point whose bounds decide its side against `threshold` gets +inf
-    /// (at or above) or -inf (below), or NaN where it lies outside the domain; every other point
-    /// its value, bit for bit. Returns the projection look-ups it made (n lookups_per_value() at
+    /// for a cell holding it): a point whose bounds put it in one of `classes` gets that class's
+    /// proxy, or NaN where it lies outside the domain; every other point its value, bit for bit. Returns the projection look-ups it made (n lookups_per_value() at
     /// most). The default returns every value.
-    virtual double values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
+    virtual double values_sided(const float* p_world, std::size_t n, const float* rest, const ValueClasses& classes,
                                 float* out) const {
-        (void)rest, (void)threshold;
+        (void)rest, (void)classes;
         values(p_world, n, out);
         return double(n) * lookups_per_value();
     }

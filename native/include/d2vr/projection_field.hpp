@@ -161,7 +161,7 @@ public:
     const std::vector<std::size_t>& view_stages() const override { return m_view_stages; }
     void range_over_cells_staged(const CellLattice& cells, float* lo, float* hi, std::int16_t* rest,
                                  float* rest_scale, const ProgressCallback& progress = {}) const override;
-    double values_sided(const float* p_world, std::size_t n, const float* rest, float threshold,
+    double values_sided(const float* p_world, std::size_t n, const float* rest, const ValueClasses& classes,
                         float* out) const override;
     /// 1 detector pixel: the bounds are sums over views and tighten only with small footprints.
     double octree_leaf_texels() const override { return 1.0; }

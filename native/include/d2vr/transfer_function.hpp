@@ -11,6 +11,7 @@
 // which is the usual "opacity correction": a sample at step ds then has 1 - (1 - a)^(ds / ds_ref).
 #include <d2vr/enum_table.hpp>
 #include <d2vr/shared_kernels.hpp>
+#include <d2vr/value_classes.hpp>
 
 #include <array>
 #include <cstddef>
@@ -94,6 +95,12 @@ public:
     /// max_sigma(min, max) reads, so a range it calls invisible gives exactly 0.
     void segment(float front, float back, float* out) const;
 
+    /// The value ranges over which lookup() gives the same result to a point-classified DVR
+    /// sample (value_classes.hpp): extinction exactly 0 (the sample adds nothing, whatever its
+    /// colour), or all four channels constant; the kMax widest, each range's proxy a value in it.
+    /// lookup() of any value in a range equals lookup() of its proxy in every channel that
+    /// matters (all four, or the extinction of a transparent range), bit for bit.
+    const ValueClasses& point_classes() const { return m_point_classes; }
     std::size_t size() const { return m_n; }
     /// (entries - 1) / (vmax - vmin) rounded to float: value -> table position (entry units), as
     /// lookup() and the GLSL preview (PreviewParams packs it) use it.
@@ -110,12 +117,14 @@ public:
 private:
     friend detail::LutView detail::lut_view(const TransferFunction&);  // tf_segment.hpp
     void finish();
+    void find_point_classes();
     std::size_t m_n = 0;
     double m_vmin = 0, m_vmax = 1;
     float m_vmin_f = 0, m_inv_width = 1, m_last = 1;
     std::vector<float> m_table;             // N x 4: r, g, b, sigma
     std::vector<std::vector<float>> m_sparse;  // range-max table of sigma: level l covers 2^l entries
     std::vector<std::vector<float>> m_sparse_min;  // the same for the minimum
+    ValueClasses m_point_classes;
 };
 
 }  // namespace d2vr
