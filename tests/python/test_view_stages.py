@@ -90,22 +90,28 @@ def test_view_stage_bounds_can_be_left_out(field):
     assert tree.memory_bytes == d2vr.MinMaxOctree.estimate_bytes(4)["held"]
 
 
+def with_and_without_stages(field, s, projection="perspective"):
+    """The render of s over a depth-5 tree with view-stage codes and over the same tree without:
+    (image, stats) of each, the images checked equal bit for bit."""
+    cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 64, 64, projection, 50.0, 1.0)
+    img_a, st_a = d2vr.render(field, cam, s, octree=d2vr.MinMaxOctree.build(field, 5))
+    img_b, st_b = d2vr.render(field, cam, s, octree=d2vr.MinMaxOctree.build(field, 5, view_stages=False))
+    assert np.array_equal(img_a, img_b, equal_nan=True)
+    assert st_b["sign_test_samples"] == 0
+    return st_a, st_b
+
+
 @needs_stages
 @pytest.mark.parametrize("projection", ["perspective", "orthographic"])
 @pytest.mark.parametrize("shade", [True, False])
 @pytest.mark.parametrize("stride", [1, 2])
 def test_iso_renders_with_sign_tests_are_the_renders_without(field, projection, shade, stride):
-    cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 64, 64, projection, 50.0, 1.0)
     s = d2vr.RenderSettings(mode="iso", culling="on")
     s.iso_value = 0.5
     s.shade = shade
     s.pixel_stride = stride
-    with_stages = d2vr.MinMaxOctree.build(field, 5)
-    without = d2vr.MinMaxOctree.build(field, 5, view_stages=False)
-    img_a, st_a = d2vr.render(field, cam, s, octree=with_stages)
-    img_b, st_b = d2vr.render(field, cam, s, octree=without)
-    assert np.array_equal(img_a, img_b, equal_nan=True)
-    assert st_b["sign_test_samples"] == 0 and st_b["bracket_resolves"] == 0
+    st_a, st_b = with_and_without_stages(field, s, projection)
+    assert st_b["bracket_resolves"] == 0
     assert st_a["sign_test_samples"] > 0 and st_a["bracket_resolves"] > 0
     # The same samples plus the bracket ends evaluated again; fewer look-ups.
     assert st_a["samples"] == st_b["samples"] + st_a["bracket_resolves"]
@@ -126,17 +132,11 @@ def ml_transfer():
 def test_dvr_renders_with_sign_tests_are_the_renders_without(field, projection, shade, stride):
     # Point classification: a sample whose bounds put it in the transfer function's transparent
     # range (below 0.4) or its constant one (from 0.6) needs no more views.
-    cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 64, 64, projection, 50.0, 1.0)
     s = d2vr.RenderSettings(mode="dvr", culling="on")
     s.transfer = ml_transfer()
     s.dvr_shade = shade
     s.pixel_stride = stride
-    with_stages = d2vr.MinMaxOctree.build(field, 5)
-    without = d2vr.MinMaxOctree.build(field, 5, view_stages=False)
-    img_a, st_a = d2vr.render(field, cam, s, octree=with_stages)
-    img_b, st_b = d2vr.render(field, cam, s, octree=without)
-    assert np.array_equal(img_a, img_b, equal_nan=True)
-    assert st_b["sign_test_samples"] == 0
+    st_a, st_b = with_and_without_stages(field, s, projection)
     assert st_a["samples"] == st_b["samples"]
     assert 0.5 * st_a["samples"] < st_a["sign_test_samples"] <= st_a["samples"]
     assert st_a["projection_lookups"] < 0.9 * st_b["projection_lookups"]
@@ -146,13 +146,10 @@ def test_dvr_renders_with_sign_tests_are_the_renders_without(field, projection, 
 def test_tiles_where_the_sign_tests_do_not_pay_stop_taking_them(field):
     # A grey ramp has no transparent or constant range but its first entry (values <= 0): each
     # tile stops the tests once its first samples saved too little, and nothing changes.
-    cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 64, 64, "perspective", 50.0, 1.0)
     s = d2vr.RenderSettings(mode="dvr", culling="on")
     s.transfer = d2vr.TransferFunction(0.0, 1.0, 20.0)
     assert s.transfer.point_classes == [(float("-inf"), 0.0, 0.0)]
-    img_a, st_a = d2vr.render(field, cam, s, octree=d2vr.MinMaxOctree.build(field, 5))
-    img_b, st_b = d2vr.render(field, cam, s, octree=d2vr.MinMaxOctree.build(field, 5, view_stages=False))
-    assert np.array_equal(img_a, img_b, equal_nan=True)
+    st_a, st_b = with_and_without_stages(field, s)
     # Each tile tests at least 1024 samples (tile_walker.hpp, kSidedProbe) and then finishes its
     # round (at most 256 samples or one a ray); without the switch every sample would be tested.
     assert 0 < st_a["sign_test_samples"] <= st_a["tiles"] * (1024 + 256) + st_a["rays"] < st_a["samples"]
