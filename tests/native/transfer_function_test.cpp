@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -189,4 +190,54 @@ TEST(TransferFunction, PointClassesLookUpTheirProxies) {
     EXPECT_EQ(ramp.point_classes().hi[0], 0.0f);
     // (N - 1) / (vmax - vmin) overflows: positions can be NaN, no classes.
     EXPECT_EQ(TransferFunction({{{0, 0, 0, 0}}, {{0, 0, 0, 0}}, {{0, 0, 1, 3}}}, 0.0, 1e-40).point_classes().n, 0u);
+}
+
+// The same property over random LUTs: runs of random lengths (some transparent, some with varying
+// colour under zero extinction), random sizes and value windows, including windows far from 0
+// (where a float's spacing is coarse against an entry's width).
+TEST(TransferFunction, PointClassesHoldForRandomLuts) {
+    std::mt19937 rng(17);
+    std::uniform_int_distribution<int> run_len(1, 12), kind(0, 3);
+    std::uniform_real_distribution<float> U(0.0f, 1.0f);
+    std::size_t classes_seen = 0;
+    for (int trial = 0; trial < 60; ++trial) {
+        const std::size_t n = 2 + std::size_t(rng() % 200);
+        std::vector<std::array<float, 4>> lut;
+        while (lut.size() < n) {
+            const int k = kind(rng), len = run_len(rng);
+            const std::array<float, 4> c{U(rng), U(rng), U(rng), k == 0 ? 0.0f : 10.0f * U(rng)};
+            for (int e = 0; e < len && lut.size() < n; ++e) {
+                std::array<float, 4> x = c;
+                if (k == 1) x[0] = U(rng);  // transparent, colour varying
+                if (k == 1) x[3] = 0.0f;
+                if (k == 3) x[3] = 10.0f * U(rng);  // no run
+                lut.push_back(x);
+            }
+        }
+        const double vmin = trial % 3 == 0 ? 1000.0 + U(rng) : -1.0 + U(rng), vmax = vmin + 0.01 + 3.0 * U(rng);
+        const TransferFunction tf(lut, vmin, vmax);
+        const ValueClasses& c = tf.point_classes();
+        classes_seen += c.n;
+        for (std::size_t k = 0; k < c.n; ++k) {
+            ASSERT_LE(c.lo[k], c.proxy[k]);
+            ASSERT_LE(c.proxy[k], c.hi[k]);
+            if (k > 0) {
+                ASSERT_LT(c.hi[k - 1], c.lo[k]);
+            }
+            float want[4];
+            tf.lookup(c.proxy[k], want);
+            const int c0 = want[3] == 0.0f ? 3 : 0;
+            const double a = std::isfinite(c.lo[k]) ? c.lo[k] : vmin - 1.0, b = std::isfinite(c.hi[k]) ? c.hi[k] : vmax + 1.0;
+            std::uniform_real_distribution<double> V(a, b);
+            std::vector<float> vs = {c.lo[k], c.hi[k]};
+            for (int s = 0; s < 300; ++s) vs.push_back(std::clamp(float(V(rng)), c.lo[k], c.hi[k]));
+            for (float v : vs) {
+                float got[4];
+                tf.lookup(v, got);
+                for (int ch = c0; ch < 4; ++ch)
+                    ASSERT_EQ(got[ch], want[ch]) << "trial " << trial << " class " << k << " v " << v << " channel " << ch;
+            }
+        }
+    }
+    EXPECT_GT(classes_seen, 60u);
 }
