@@ -77,13 +77,13 @@ void bind_fields(py::module_& m) {
             py::arg("origin"), py::arg("direction"), py::arg("t0") = 0.0, py::arg("t1") = 1e30)
         .def_property_readonly("lookups_per_value", &Field::lookups_per_value)
         .def_property_readonly("view_stages", &Field::view_stages,
-                               "View counts after which isosurface samples test their side on partial sums "
-                               "(view_stages.hpp); [] for none.")
+                               "View counts after which isosurface and point-DVR samples test their value class on "
+                               "partial sums (view_stages.hpp); [] for none.")
         .def_property_readonly("name", &Field::name)
         .def("__repr__", [](const Field& f) { return "<d2vr.Field " + f.name() + ">"; });
 
     m.def("view_stages_supported", &view_stages_supported,
-          "Whether this build has the isosurface sign-test sampler (AVX2 and FMA): else every field's "
+          "Whether this build has the sign-test sampler (AVX2 and FMA): else every field's "
           "view_stages is [].");
 
     py::class_<ProjectionField, Field, std::shared_ptr<ProjectionField>>(

@@ -430,7 +430,7 @@ void bind_render(py::module_& m) {
             },
             py::arg("field"), py::arg("depth") = 0, py::arg("progress") = py::none(), py::arg("view_stages") = true,
             "Build the octree of a ProjectionField or GridField (depth 0 = automatic_depth); view_stages=False\n"
-            "leaves out the leaves' view-stage bounds (isosurface sign tests, Field.view_stages).")
+            "leaves out the leaves' view-stage bounds (iso and DVR sign tests, Field.view_stages).")
         .def(
             "tightened",
             [](const MinMaxOctree& t, const Field& field, py::object progress) {

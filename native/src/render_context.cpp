@@ -29,7 +29,7 @@ int ceiling_depth(int automatic, std::size_t reusing) {
 // ... and only where its build takes at most a quarter of the memory budget (read from /proc and
 // the cgroup, so asked only for a depth past the automatic one) ...
 bool fits_memory(int depth) { return MinMaxOctree::estimate_bytes(depth).build_peak() <= 0.25 * memory_budget().bytes; }
-// ... and without view-stage codes (iso sign tests, view_stages.hpp): finer leaves already bound
+// ... and without view-stage codes (the sign tests, view_stages.hpp): finer leaves already bound
 // tightly, so on render_bench's scene the codes would add 192 MiB at depth 8 (to 146 MiB of
 // nodes) for 0.95-0.97x iso frames, against 0.84-0.90x for 24 MiB at the automatic depth 7.
 bool with_view_stages(int depth, int automatic) { return depth <= automatic; }

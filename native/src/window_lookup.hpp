@@ -24,7 +24,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <limits>
 #include <vector>
 
 #if defined(__AVX2__) && defined(__FMA__)
@@ -43,7 +42,6 @@ struct WindowCounts {
 #if defined(D2VR_WINDOW_LOOKUP)
 constexpr bool kWindowLookup = true;
 constexpr int kWindow = 8;  // floats per row window (one ymm)
-constexpr float kInfinityF = std::numeric_limits<float>::infinity();
 
 namespace window_detail {
 

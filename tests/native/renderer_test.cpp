@@ -459,6 +459,7 @@ TEST(ImageIo, WritesAtomicallyAndReadsBack) {
 }
 
 // Sign tests on partial sums (view_stages.hpp): a scan with two view stages (96 views).
+namespace {
 ProjectionField two_gaussians_96_views() {
     const GaussianPhantom ph({Gaussian{{0.1, 0, 0}, 0.35, 1.0}, Gaussian{{-0.3, 0.2, 0.1}, 0.2, 0.8}}, kUnitBox);
     ScanOptions so;
@@ -466,6 +467,20 @@ ProjectionField two_gaussians_96_views() {
     so.cols = 16;
     return ProjectionField(scan(ph, uniform_geometry(96, 16, 16, 1.0, -1.0, 1.0), so));
 }
+
+// s rendered (camera `type`) over a tree with view-stage codes and over the same tree without them:
+// the images equal bit for bit, and no sign tests without codes; the two renders' images and stats.
+std::pair<RenderImage, RenderImage> with_and_without_stages(const ProjectionField& field, const MinMaxOctree& with,
+                                                            const MinMaxOctree& without, CameraType type,
+                                                            const RenderSettings& s, RenderStats& a, RenderStats& b) {
+    const Camera cam = Camera::frame_box(kUnitBox, 0.6, 0.4, 24, 20, type);
+    RenderImage ia = render(field, cam, s, &a, {}, nullptr, &with);
+    RenderImage ib = render(field, cam, s, &b, {}, nullptr, &without);
+    EXPECT_EQ(ia.rgba, ib.rgba);
+    EXPECT_EQ(b.sign_test_samples, 0u);
+    return {std::move(ia), std::move(ib)};
+}
+}  // namespace
 
 // An isosurface over a tree with view-stage codes looks fewer views up and gives the image and
 // depths of the same tree without them, bit for bit.
@@ -478,19 +493,15 @@ TEST(Renderer, IsoSignTestsLeaveTheImageAsItWas) {
     for (CameraType type : {CameraType::perspective, CameraType::orthographic})
         for (bool shade : {true, false})
             for (double iso : {0.3, 0.5}) {
-                const Camera cam = Camera::frame_box(kUnitBox, 0.6, 0.4, 24, 20, type);
                 RenderSettings s;
                 s.mode = RenderMode::isosurface;
                 s.iso_value = iso;
                 s.shade = shade;
                 RenderStats a, b;
-                const RenderImage ia = render(field, cam, s, &a, {}, nullptr, &with);
-                const RenderImage ib = render(field, cam, s, &b, {}, nullptr, &without);
-                EXPECT_EQ(ia.rgba, ib.rgba);
+                const auto [ia, ib] = with_and_without_stages(field, with, without, type, s, a, b);
                 EXPECT_EQ(ia.depth, ib.depth);
                 EXPECT_GT(a.iso_hits, 0u);
                 EXPECT_GT(a.sign_test_samples, 0u);
-                EXPECT_EQ(b.sign_test_samples, 0u);
                 EXPECT_EQ(a.samples, b.samples + a.bracket_resolves);
                 EXPECT_LT(a.projection_lookups, b.projection_lookups);
             }
@@ -510,18 +521,14 @@ TEST(Renderer, DvrSignTestsLeaveTheImageAsItWas) {
     for (CameraType type : {CameraType::perspective, CameraType::orthographic})
         for (bool shade : {true, false})
             for (bool pre : {false, true}) {
-                const Camera cam = Camera::frame_box(kUnitBox, 0.6, 0.4, 24, 20, type);
                 RenderSettings s;
                 s.mode = RenderMode::dvr;
                 s.transfer = tf;
                 s.dvr_shade = shade;
                 s.preintegrated = pre;
                 RenderStats a, b;
-                const RenderImage ia = render(field, cam, s, &a, {}, nullptr, &with);
-                const RenderImage ib = render(field, cam, s, &b, {}, nullptr, &without);
-                EXPECT_EQ(ia.rgba, ib.rgba);
+                with_and_without_stages(field, with, without, type, s, a, b);
                 EXPECT_EQ(a.samples, b.samples);
-                EXPECT_EQ(b.sign_test_samples, 0u);
                 if (pre) {
                     EXPECT_EQ(a.sign_test_samples, 0u);
                     EXPECT_EQ(a.projection_lookups, b.projection_lookups);

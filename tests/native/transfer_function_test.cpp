@@ -8,8 +8,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <random>
+#include <string>
 
 using namespace d2vr;
 
@@ -130,6 +132,36 @@ TEST(TransferFunction, LookupWithAnOverflowingIndexScaleStaysInTheTable) {
     EXPECT_EQ(out[3], 3.0f);
 }
 
+// Class k of tf.point_classes() holds its proxy and follows class k - 1, and every value of `vs`
+// (values in its range) looks up what the proxy does: in all four channels, or in the extinction
+// of a transparent range. Returns the proxy's look-up.
+namespace {
+std::array<float, 4> expect_class_looks_up_its_proxy(const TransferFunction& tf, std::size_t k,
+                                                     const std::vector<float>& vs, const std::string& what) {
+    const ValueClasses& c = tf.point_classes();
+    EXPECT_LE(c.lo[k], c.proxy[k]) << what;
+    EXPECT_LE(c.proxy[k], c.hi[k]) << what;
+    if (k > 0) {
+        EXPECT_LT(c.hi[k - 1], c.lo[k]) << what;
+    }
+    std::array<float, 4> want;
+    tf.lookup(c.proxy[k], want.data());
+    const int c0 = want[3] == 0.0f ? 3 : 0;
+    for (float v : vs) {
+        float got[4];
+        tf.lookup(v, got);
+        for (int ch = c0; ch < 4; ++ch) {
+            if (got[ch] != want[ch]) {
+                ADD_FAILURE() << what << " class " << k << " v " << v << " channel " << ch << ": " << got[ch]
+                              << " vs " << want[ch];
+                return want;
+            }
+        }
+    }
+    return want;
+}
+}  // namespace
+
 // point_classes (value_classes.hpp): every value in a class's range looks up what its proxy looks
 // up, bit for bit (all four channels, or the extinction of a transparent range), at the ranges'
 // ends, just inside them and at random values in them; the ranges are the LUT's runs (here a
@@ -154,23 +186,11 @@ TEST(TransferFunction, PointClassesLookUpTheirProxies) {
     EXPECT_EQ(c.hi[2], INFINITY);
     std::mt19937 rng(3);
     for (std::size_t k = 0; k < c.n; ++k) {
-        ASSERT_LE(c.lo[k], c.proxy[k]);
-        ASSERT_LE(c.proxy[k], c.hi[k]);
-        if (k > 0) {
-            ASSERT_LT(c.hi[k - 1], c.lo[k]);
-        }
-        float want[4];
-        tf.lookup(c.proxy[k], want);
-        const int c0 = want[3] == 0.0f ? 3 : 0;
         const float a = std::max(c.lo[k], -1.0f), b = std::min(c.hi[k], 4.0f);
         std::vector<float> vs = {c.lo[k], c.hi[k], std::nextafter(c.lo[k], INFINITY), std::nextafter(c.hi[k], -INFINITY)};
         std::uniform_real_distribution<float> U(a, b);
         for (int s = 0; s < 2000; ++s) vs.push_back(U(rng));
-        for (float v : vs) {
-            float got[4];
-            tf.lookup(v, got);
-            for (int ch = c0; ch < 4; ++ch) ASSERT_EQ(got[ch], want[ch]) << "class " << k << " v " << v << " channel " << ch;
-        }
+        const std::array<float, 4> want = expect_class_looks_up_its_proxy(tf, k, vs, "fixed LUT");
         // Just outside a finite end the function changes (these runs end where the LUT changes).
         if (std::isfinite(c.hi[k])) {
             float out[4];
@@ -219,24 +239,11 @@ TEST(TransferFunction, PointClassesHoldForRandomLuts) {
         const ValueClasses& c = tf.point_classes();
         classes_seen += c.n;
         for (std::size_t k = 0; k < c.n; ++k) {
-            ASSERT_LE(c.lo[k], c.proxy[k]);
-            ASSERT_LE(c.proxy[k], c.hi[k]);
-            if (k > 0) {
-                ASSERT_LT(c.hi[k - 1], c.lo[k]);
-            }
-            float want[4];
-            tf.lookup(c.proxy[k], want);
-            const int c0 = want[3] == 0.0f ? 3 : 0;
             const double a = std::isfinite(c.lo[k]) ? c.lo[k] : vmin - 1.0, b = std::isfinite(c.hi[k]) ? c.hi[k] : vmax + 1.0;
             std::uniform_real_distribution<double> V(a, b);
             std::vector<float> vs = {c.lo[k], c.hi[k]};
             for (int s = 0; s < 300; ++s) vs.push_back(std::clamp(float(V(rng)), c.lo[k], c.hi[k]));
-            for (float v : vs) {
-                float got[4];
-                tf.lookup(v, got);
-                for (int ch = c0; ch < 4; ++ch)
-                    ASSERT_EQ(got[ch], want[ch]) << "trial " << trial << " class " << k << " v " << v << " channel " << ch;
-            }
+            expect_class_looks_up_its_proxy(tf, k, vs, "trial " + std::to_string(trial));
         }
     }
     EXPECT_GT(classes_seen, 60u);

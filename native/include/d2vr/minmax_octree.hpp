@@ -35,7 +35,7 @@ public:
     static bool supports(const Field& field);
     /// Builds the octree of a field that bounds its range; depth 0 picks automatic_depth(field).
     /// Its leaves carry the field's view-stage bounds (view_stages.hpp) unless `view_stages` is
-    /// false (4 bytes a leaf and stage fewer; isosurfaces then look every view up). Throws
+    /// false (4 bytes a leaf and stage fewer; isosurfaces and DVR then look every view up). Throws
     /// InvalidArgument for other fields (e.g. analytic ones).
     static MinMaxOctree build(const Field& field, int depth = 0, const ProgressCallback& progress = {},
                               bool view_stages = true);

@@ -34,7 +34,7 @@ struct RenderStats {
     std::uint64_t refinement_samples = 0;    ///< of which iso refinement
     std::uint64_t gradient_evaluations = 0;  ///< gradient evaluations (shading only)
     double projection_lookups = 0.0;         ///< look-ups made: samples * field.lookups_per_value(), less what sign tests saved
-    std::uint64_t sign_test_samples = 0;     ///< iso: samples evaluated with view-stage sign tests (Field::values_sided)
+    std::uint64_t sign_test_samples = 0;     ///< iso, point DVR: samples evaluated with view-stage sign tests (Field::values_sided)
     std::uint64_t bracket_resolves = 0;      ///< iso: crossing ends a sign test had decided, evaluated again
     std::uint64_t cells_visited = 0;         ///< octree nodes examined by the ray walks
     std::uint64_t cells_culled = 0;          ///< octree nodes skipped whole

@@ -1,9 +1,9 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #pragma once
 // View stages: sign tests on D2VR's partial sums. f(x) is a sum over views, so once the views
-// summed so far plus a bound of the sum over the views still to come lie wholly on one side of a
-// threshold (an isosurface's value), the rest need not be looked up (Field::view_stages,
-// Field::values_sided). The bounds of the rest come with the min-max octree's leaves (one per
+// summed so far plus a bound of the sum over the views still to come lie wholly in one value class
+// (an isosurface's side, a transfer function's transparent or constant range: value_classes.hpp),
+// the rest need not be looked up (Field::view_stages, Field::values_sided). The bounds of the rest come with the min-max octree's leaves (one per
 // stage and leaf), stored here in 16-bit fixed point with a power-of-two scale per z-layer of
 // leaves: decoding is exact, encoding rounds outwards, 4 bytes a stage and leaf.
 #include <cmath>
