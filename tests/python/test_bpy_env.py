@@ -3,20 +3,12 @@
 same pins downloads and installs nothing (no network, no pip)."""
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import pytest
-
-ROOT = os.environ.get("D2VR_SOURCE_DIR") or os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture
-def bpy_env():
-    spec = importlib.util.spec_from_file_location("bpy_env", os.path.join(ROOT, "scripts", "bpy_env.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def bpy_env(load_script):
+    return load_script("scripts/bpy_env.py")
 
 
 def test_every_series_pins_a_cpython_311_bpy_and_all_its_requirements(bpy_env):

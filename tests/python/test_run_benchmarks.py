@@ -3,20 +3,12 @@
 JSON: medians in any time unit against each target, the mean and other aggregates ignored."""
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import pytest
-
-ROOT = os.environ.get("D2VR_SOURCE_DIR") or os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope="module")
-def rb():
-    spec = importlib.util.spec_from_file_location("run_benchmarks", os.path.join(ROOT, "tests", "bench", "run_benchmarks.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def rb(load_script):
+    return load_script("tests/bench/run_benchmarks.py")
 
 
 def aggregate(run_name, kind, value, unit):

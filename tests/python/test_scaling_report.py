@@ -3,21 +3,14 @@
 exponents and the overtake frame matches hand-computed orbits."""
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
 
 import pytest
 
-ROOT = os.environ.get("D2VR_SOURCE_DIR") or os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 
 @pytest.fixture(scope="module")
-def sr():
-    spec = importlib.util.spec_from_file_location("scaling_report", os.path.join(ROOT, "tests", "bench", "scaling_report.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def sr(load_script):
+    return load_script("tests/bench/scaling_report.py")
 
 
 def test_fit_recovers_a_linear_law_in_k(sr):
