@@ -475,6 +475,22 @@ void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, floa
     });
 }
 
+// sum_i w_i max|Q_i| over the stored tables (the values the sampler reads; the per-view maxima
+// in parallel, summed in view order): the magnitude that rounding margins and the stage codes'
+// scale are relative to.
+double table_magnitude(const ProjectionField& f) {
+    std::vector<double> max_abs(f.views(), 0.0);
+    tbb::parallel_for(std::size_t(0), f.views(), [&](std::size_t i) {
+        const ViewTable tab = f.view_table(i, false);
+        float m = 0.0f;
+        for (std::size_t x = 0; x < tab.rows_padded * tab.pitch; ++x) m = std::max(m, std::abs(tab.q[x]));
+        max_abs[i] = double(m);
+    });
+    double magnitude = 0.0;
+    for (std::size_t i = 0; i < f.views(); ++i) magnitude += f.weights()[i] * max_abs[i];
+    return magnitude;
+}
+
 // First-order tightening of the bilinear slab bounds (parallel beam). The footprint bound above is
 // a sum over views of each view's own range, so it cannot see the cancellation between views:
 // on Marschner-Lobb its leaves are ~5x wider than f's true range. Around the leaf's centre c,
@@ -496,19 +512,6 @@ void accumulate_slabs(const Footprints& t, const Kernel& kernel, float* lo, floa
 // lies inside its table (no clamped taps) and spans at most kMaxSpan texel intervals. Rounding:
 // the float table differences and lerps err by a few ulps of max|Q_i| per texel of footprint,
 // covered by kSumMargin + kRunMargin + 2^-21 (1 + eta + h_v) of sum_i w_i max|Q_i|.
-// max |Q_i| over each view's stored table (the values the sampler reads), in parallel: the
-// magnitude sum_i w_i max|Q_i| that rounding margins and the stage codes' scale are relative to.
-std::vector<double> table_max_abs(const ProjectionField& f) {
-    std::vector<double> out(f.views(), 0.0);
-    tbb::parallel_for(std::size_t(0), f.views(), [&](std::size_t i) {
-        const ViewTable tab = f.view_table(i, false);
-        float m = 0.0f;
-        for (std::size_t x = 0; x < tab.rows_padded * tab.pitch; ++x) m = std::max(m, std::abs(tab.q[x]));
-        out[i] = double(m);
-    });
-    return out;
-}
-
 struct FirstOrderBilinear {
     static constexpr std::size_t kSlabs = 16;
     static constexpr double kMaxSpan = 4.0;  // texels: wider footprints do not pay (R grows as width^2)
@@ -542,14 +545,11 @@ struct FirstOrderBilinear {
         constexpr std::size_t G = kSlabs;
         const std::size_t n = t.cells.n, nn = n * n, P = t.P, R = t.R, V = t.views;
         const std::size_t groups = (n + G - 1) / G;
-        double mag = 0.0, span_max = 0.0;
-        {
-            const std::vector<double> max_abs = table_max_abs(t.field);
-            for (std::size_t i = 0; i < V; ++i) {
-                const AffineView<double> a(t.field.matrices()[i]);
-                mag += t.field.weights()[i] * max_abs[i];
-                span_max = std::max(span_max, eta(a) + hv(a));
-            }
+        const double mag = table_magnitude(t.field);
+        double span_max = 0.0;
+        for (std::size_t i = 0; i < V; ++i) {
+            const AffineView<double> a(t.field.matrices()[i]);
+            span_max = std::max(span_max, eta(a) + hv(a));
         }
         const double mg = (kSumMargin + kRunMargin + 0x1p-21 * (1.0 + span_max)) * mag + 1e-30;
         const double H[3] = {half(0), half(1), half(2)};
@@ -985,10 +985,7 @@ void ProjectionField::range_over_cells_staged(const CellLattice& cells, float* l
                                      "' has no view stages (parallel beam, linear float32 tables and AVX2 only)");
     // One scale for every code: |a rest bound| <= sum_i w_i max|Q_i| over the stored tables,
     // times 1 + the margins (< 1e-4).
-    const std::vector<double> max_abs = table_max_abs(*this);
-    double magnitude = 0.0;
-    for (std::size_t i = 0; i < m_views; ++i) magnitude += double(m_weights[i]) * max_abs[i];
-    *rest_scale = StageRestCode::scale_for(magnitude * (1.0 + 1e-3) + 1e-30);
+    *rest_scale = StageRestCode::scale_for(table_magnitude(*this) * (1.0 + 1e-3) + 1e-30);
     const Footprints t(*this, cells);
     accumulate_slabs(t, BilinearEnvelope{t}, lo, hi, StageRest{rest, *rest_scale, ends});
     if (progress && !progress(0.95)) throw_error<Cancelled>("MinMaxOctree.build: cancelled after the leaves");

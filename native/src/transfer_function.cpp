@@ -9,10 +9,10 @@
 
 #include <algorithm>
 #include <bit>
-#include <cstdint>
-#include <limits>
 #include <cctype>
 #include <cmath>
+#include <cstdint>
+#include <limits>
 
 namespace d2vr {
 
@@ -123,14 +123,11 @@ TransferFunction TransferFunction::from_points(const std::vector<TransferPoint>&
 
 namespace {
 
-// Floats in their order as integers, for bisection over all floats (NaN excluded).
-std::int32_t float_order(float v) {
-    const std::int32_t i = std::bit_cast<std::int32_t>(v);
-    return i >= 0 ? i : std::int32_t(0x80000000u - std::uint32_t(i));
-}
-float order_float(std::int32_t i) {
-    return std::bit_cast<float>(i >= 0 ? i : std::int32_t(0x80000000u - std::uint32_t(i)));
-}
+// Floats in their order as integers, for bisection over all floats (NaN excluded): the sign-
+// magnitude bits with the negative half mirrored. The map is its own inverse.
+std::int32_t mirror_negatives(std::int32_t i) { return i >= 0 ? i : std::int32_t(0x80000000u - std::uint32_t(i)); }
+std::int32_t float_order(float v) { return mirror_negatives(std::bit_cast<std::int32_t>(v)); }
+float order_float(std::int32_t i) { return std::bit_cast<float>(mirror_negatives(i)); }
 
 // The smallest float v in [-inf, +inf] with pred(v), pred being monotone (false, then true) and
 // true at +inf.

@@ -23,27 +23,23 @@ import subprocess
 import sys
 from pathlib import Path
 
+HERE = os.path.dirname(os.path.abspath(__file__))
+
 MODES = ("iso", "dvr", "mip")
 FRAMES_PER_MODE = 3
 
 # The child: only APIs both ends of issue 15 have (ProjectionSet(data, geometry), ProjectionField,
-# MinMaxOctree.build(field, 0), render(..., octree=)). Timed with perf_counter around each call.
+# MinMaxOctree.build(field, 0), render(..., octree=)), and render_bench's scene as scaling_report.py
+# defines it. Timed with perf_counter around each call.
 CHILD = r"""
 import json, sys, time
 import numpy as np
 import d2vr
-cache = sys.argv[1]
-z = np.load(cache)
-g = d2vr.uniform_geometry(128, 128, 128, 1.1, -1.1, 1.1)
-pset = d2vr.ProjectionSet(np.ascontiguousarray(z["data"]), g)
-cam = d2vr.Camera.frame_box([-0.82] * 3, [0.82] * 3, 0.6, 0.45, 256, 256, "perspective", 50.0, 1.0)
-def settings(mode):
-    s = d2vr.RenderSettings(mode=mode, culling="on")
-    s.iso_value = 0.5
-    s.transfer = d2vr.TransferFunction.from_points(
-        [(0.0, 0, 0, 0, 0), (0.4, 0.8, 0.3, 0.1, 0), (0.5, 1.0, 0.7, 0.3, 8), (0.6, 1, 1, 1, 20),
-         (1.0, 1, 1, 1, 20)], 256, "extinction", 1.0, 0.0, 1.0)
-    return s
+sys.path.insert(0, sys.argv[1])
+import scaling_report as sr
+z = np.load(sys.argv[2])
+pset = d2vr.ProjectionSet(np.ascontiguousarray(z["data"]), sr.geometry(d2vr, 128, 128))
+cam = sr.camera(d2vr, 256)
 out = {}
 images = {}
 t0 = time.perf_counter()
@@ -51,13 +47,13 @@ field = d2vr.ProjectionField(pset, interpolation="linear")
 t1 = time.perf_counter()
 tree = d2vr.MinMaxOctree.build(field, 0)
 t2 = time.perf_counter()
-d2vr.render(field, cam, settings("iso"), octree=tree)
+d2vr.render(field, cam, sr.settings_for(d2vr, "iso"), octree=tree)
 t3 = time.perf_counter()
 out["field_s"], out["octree_s"], out["first_frame_s"] = t1 - t0, t2 - t1, t3 - t2
 out["first_image_s"] = t3 - t0
 out["depth"] = tree.depth
 for mode in %(modes)r:
-    s = settings(mode)
+    s = sr.settings_for(d2vr, mode)
     ts = []
     for _ in range(%(frames)d):
         a = time.perf_counter()
@@ -66,8 +62,8 @@ for mode in %(modes)r:
     out[mode + "_s"] = sorted(ts)[len(ts) // 2]
     out[mode + "_samples"] = st["samples"]
     images[mode] = np.asarray(img)
-if len(sys.argv) > 2:
-    np.savez(sys.argv[2], **images)
+if len(sys.argv) > 3:
+    np.savez(sys.argv[3], **images)
 print("RESULT " + json.dumps(out))
 """ % {"modes": MODES, "frames": FRAMES_PER_MODE}
 
@@ -81,11 +77,12 @@ def make_scan(pythonpath: str, cache: Path) -> None:
     tmp = cache.with_suffix(".tmp.npz")
     code = (
         "import sys, numpy as np, d2vr\n"
-        "g = d2vr.uniform_geometry(128, 128, 128, 1.1, -1.1, 1.1)\n"
-        "p = d2vr.scan(d2vr.MarschnerLobb(), g, 128, 128)\n"
-        "np.savez(sys.argv[1], data=np.asarray(p.data, dtype=np.float32))\n"
+        "sys.path.insert(0, sys.argv[1])\n"
+        "import scaling_report as sr\n"
+        "p = d2vr.scan(d2vr.MarschnerLobb(), sr.geometry(d2vr, 128, 128), 128, 128)\n"
+        "np.savez(sys.argv[2], data=np.asarray(p.data, dtype=np.float32))\n"
     )
-    subprocess.run([sys.executable, "-c", code, str(tmp)], check=True, env=env_for(pythonpath))
+    subprocess.run([sys.executable, "-c", code, HERE, str(tmp)], check=True, env=env_for(pythonpath))
     os.replace(tmp, cache)
 
 
@@ -96,7 +93,7 @@ def env_for(pythonpath: str) -> dict:
 
 
 def run_child(pythonpath: str, cache: Path, images: Path | None = None) -> dict:
-    cmd = [sys.executable, "-c", CHILD, str(cache)] + ([str(images)] if images else [])
+    cmd = [sys.executable, "-c", CHILD, HERE, str(cache)] + ([str(images)] if images else [])
     p = subprocess.run(cmd, capture_output=True, text=True, env=env_for(pythonpath))
     if p.returncode:
         raise SystemExit(f"child for {pythonpath} failed:\n{p.stderr}")
